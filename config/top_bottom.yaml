@@ -1,0 +1,31 @@
+# sphstereo_ros parameters for a top_bottom rig: two forward-looking 195 degree
+# equidistant (Kannala-Brandt) fisheyes, 1024 x 1024 pixels, cam1 0.25 m below cam0 (+y of cam0's optical frame).
+# Replace the calibration with your own (see README, "Bring your own rig");
+# conventions in GEOMETRY.md: T_cam1_cam0 maps cam0 points to cam1, X1 = R X0 + t.
+disparity_node:
+  ros__parameters:
+    rig:
+      orientation: top_bottom
+      rotation: [1.0, 0.0, 0.0,
+                 0.0, 1.0, 0.0,
+                 0.0, 0.0, 1.0]
+      translation: [0.0, -0.25, 0.0]
+    cam0:
+      model: equidistant
+      width: 1024
+      height: 1024
+      intrinsics: [296.0, 296.0, 511.5, 511.5]
+      distortion: [0.012, -0.004, 0.0008, -0.0001]
+      fov_deg: 195.0
+    cam1:
+      model: equidistant
+      width: 1024
+      height: 1024
+      intrinsics: [296.0, 296.0, 511.5, 511.5]
+      distortion: [0.012, -0.004, 0.0008, -0.0001]
+      fov_deg: 195.0
+    erp:
+      width: 640
+      height: 640
+      alpha_range_deg: [-90.0, 90.0]
+      beta_range_deg: [-90.0, 90.0]

@@ -1,0 +1,163 @@
+"""Fisheye and 360 camera models as pure functions over arrays.
+
+Every model is a pair ``project(points_in_camera, params) -> (pixels, valid)`` and
+``unproject(pixels, params) -> (unit_rays, valid)`` (GEOMETRY.md, "Camera models").
+Arrays may have any leading batch shape; the last axis holds the coordinates.
+The camera frame is the ROS optical frame (x right, y down, z forward, metres);
+pixel coordinates put integer values at pixel centres (the ``cv2.remap``
+convention). ``valid`` is False where the model has no solution, outside the
+lens's field of view (a cone of ``fov_deg`` about +z) and outside the image.
+
+Models (parameter layout in :class:`CameraParams`):
+
+- ``equidistant``: Kannala-Brandt, as ``cv2.fisheye``, ROS ``equidistant`` and
+  Kalibr ``pinhole-equi``; ``distortion = (k1, k2, k3, k4)``.
+- ``double_sphere``: Usenko et al. 2018 (Kalibr ``ds``); ``distortion = (xi, alpha)``.
+- ``unified``: Mei's unified model (Kalibr ``omni`` without tangential terms);
+  ``distortion = (xi,)``.
+- ``equirectangular``: a full 360 x 180 degree panorama in the camera frame;
+  no intrinsics, no distortion, every ray valid.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _models_fisheye as _fe
+
+#: Number of distortion terms each model takes.
+DISTORTION_TERMS = {'equidistant': 4, 'double_sphere': 2, 'unified': 1, 'equirectangular': 0}
+#: Number of intrinsics each model takes ((fx, fy, cx, cy) or none).
+INTRINSIC_TERMS = {'equidistant': 4, 'double_sphere': 4, 'unified': 4, 'equirectangular': 0}
+MODELS = tuple(DISTORTION_TERMS)
+
+
+@dataclass(frozen=True)
+class CameraParams:
+    """Intrinsic calibration of one camera.
+
+    Attributes:
+        model: one of :data:`MODELS`.
+        width, height: image size in pixels.
+        intrinsics: ``(fx, fy, cx, cy)`` in pixels; ``()`` for ``equirectangular``.
+        distortion: model-specific terms, see the module docstring.
+        fov_deg: full field of view of the lens in degrees (a cone about +z);
+            ignored by ``equirectangular``.
+    """
+
+    model: str
+    width: int
+    height: int
+    intrinsics: tuple = ()
+    distortion: tuple = ()
+    fov_deg: float = 180.0
+
+    def __post_init__(self):
+        check_params(self)
+
+
+def check_params(params: CameraParams) -> None:
+    """Raise ``ValueError`` naming the field when ``params`` is not usable."""
+    if params.model not in DISTORTION_TERMS:
+        raise ValueError(f"model: got {params.model!r}, expected one of {', '.join(MODELS)}")
+    for name in ('width', 'height'):
+        value = getattr(params, name)
+        if not isinstance(value, (int, np.integer)) or value <= 0:
+            raise ValueError(f'{name}: got {value!r}, expected a positive integer')
+    for name, table in (('intrinsics', INTRINSIC_TERMS), ('distortion', DISTORTION_TERMS)):
+        values = tuple(getattr(params, name))
+        if not all(isinstance(v, (int, float, np.number)) for v in values):
+            raise ValueError(f'{name}: got {list(values)}, expected numbers')
+        if len(values) != table[params.model]:
+            raise ValueError(f'{name}: got {len(values)} values {list(values)}, model '
+                             f'{params.model!r} expects {table[params.model]}')
+        if not all(math.isfinite(float(v)) for v in values):
+            raise ValueError(f'{name}: got {list(values)}, expected finite numbers')
+    if params.intrinsics and (params.intrinsics[0] <= 0 or params.intrinsics[1] <= 0):
+        raise ValueError(f'intrinsics: got fx, fy = {params.intrinsics[:2]}, expected > 0')
+    if params.model != 'equirectangular':
+        if not isinstance(params.fov_deg, (int, float, np.number)) or \
+                not (0.0 < float(params.fov_deg) <= 360.0):
+            raise ValueError(f'fov_deg: got {params.fov_deg!r}, expected 0 < fov_deg <= 360')
+    _fe.check_model_terms(params.model, tuple(params.distortion))
+
+
+def project(points_in_camera: np.ndarray, params: CameraParams):
+    """Project 3-D points (or rays) into the image.
+
+    Args:
+        points_in_camera: ``(..., 3)`` points in the camera frame, metres (any
+            non-zero scale: only the direction matters).
+        params: the camera's :class:`CameraParams`.
+
+    Returns:
+        ``pixels`` ``(..., 2)`` float64 ``(u, v)`` and ``valid`` ``(...)`` bool.
+        Invalid entries hold finite but meaningless pixels.
+    """
+    points = _as_last(points_in_camera, 3, 'points_in_camera')
+    if params.model == 'equirectangular':
+        pixels = _project_equirect(points, params)
+        valid = np.linalg.norm(points, axis=-1) > 0
+    else:
+        pixels, valid = _fe.PROJECT[params.model](points, params)
+        valid &= _inside_fov(points, params.fov_deg)
+    valid &= _inside_image(pixels, params) & np.all(np.isfinite(pixels), axis=-1)
+    return np.where(np.isfinite(pixels), pixels, -1.0), valid
+
+
+def unproject(pixels: np.ndarray, params: CameraParams):
+    """Turn pixels into unit rays in the camera frame.
+
+    Args:
+        pixels: ``(..., 2)`` ``(u, v)`` pixel coordinates.
+        params: the camera's :class:`CameraParams`.
+
+    Returns:
+        ``unit_rays`` ``(..., 3)`` float64 and ``valid`` ``(...)`` bool. Invalid
+        entries hold a finite unit vector (``+z``) so callers need no NaN checks.
+    """
+    pixels = _as_last(pixels, 2, 'pixels')
+    if params.model == 'equirectangular':
+        rays, valid = _unproject_equirect(pixels, params), np.ones(pixels.shape[:-1], bool)
+    else:
+        rays, valid = _fe.UNPROJECT[params.model](pixels, params)
+        valid &= _inside_fov(rays, params.fov_deg)
+    valid &= _inside_image(pixels, params) & np.all(np.isfinite(rays), axis=-1)
+    rays = np.where(valid[..., None], rays, np.array([0.0, 0.0, 1.0]))
+    return rays, valid
+
+
+def _as_last(array, size: int, name: str) -> np.ndarray:
+    array = np.asarray(array, dtype=np.float64)
+    if array.ndim < 1 or array.shape[-1] != size:
+        raise ValueError(f'{name}: expected shape (..., {size}), got {array.shape}')
+    return array
+
+
+def _inside_fov(rays: np.ndarray, fov_deg: float) -> np.ndarray:
+    """True where the angle from +z is within half the field of view (atan2: > 90 deg ok)."""
+    theta = np.arctan2(np.hypot(rays[..., 0], rays[..., 1]), rays[..., 2])
+    return theta <= math.radians(float(fov_deg)) / 2.0 + 1e-12
+
+
+def _inside_image(pixels: np.ndarray, params: CameraParams) -> np.ndarray:
+    u, v = pixels[..., 0], pixels[..., 1]
+    return (u >= -0.5) & (u <= params.width - 0.5) & (v >= -0.5) & (v <= params.height - 0.5)
+
+
+def _project_equirect(points: np.ndarray, params: CameraParams) -> np.ndarray:
+    x, y, z = points[..., 0], points[..., 1], points[..., 2]
+    lon = np.arctan2(x, z)
+    lat = np.arctan2(-y, np.hypot(x, z))  # = asin(-y / |p|), stable near the poles
+    lon = np.where(lon >= math.pi, lon - 2 * math.pi, lon)
+    u = (lon + math.pi) * params.width / (2 * math.pi) - 0.5
+    v = (math.pi / 2 - lat) * params.height / math.pi - 0.5
+    return np.stack([u, v], axis=-1)
+
+
+def _unproject_equirect(pixels: np.ndarray, params: CameraParams) -> np.ndarray:
+    lon = (pixels[..., 0] + 0.5) * (2 * math.pi / params.width) - math.pi
+    lat = math.pi / 2 - (pixels[..., 1] + 0.5) * (math.pi / params.height)
+    return np.stack([np.cos(lat) * np.sin(lon), -np.sin(lat), np.cos(lat) * np.cos(lon)], axis=-1)

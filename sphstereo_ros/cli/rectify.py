@@ -1,0 +1,77 @@
+"""``sphstereo rectify``: fisheye pair -> baseline-aligned ERP pair; Kalibr import."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..erp import build_maps, fixed_point_maps, remap
+from ..kalibr import params_from_camchain, read_camchain
+from ..params import flatten, load_params_file, nest, rig_from_params, write_params
+from .common import CliError, check_size, out_dir, read_image, rig_from_args, write_image
+
+HELP = 'rectify a fisheye pair to the ERP grid, or import a Kalibr camchain'
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser('rectify', help=HELP, description=HELP + '.')
+    parser.add_argument('--params', help='parameter YAML of the rig (config/*.yaml form); '
+                        'with --kalibr, the template for everything Kalibr does not hold')
+    parser.add_argument('--cam0', help='cam0 (left/top) image file')
+    parser.add_argument('--cam1', help='cam1 (right/bottom) image file')
+    parser.add_argument('--out', help='output folder for erp0.png, erp1.png, valid.png')
+    parser.add_argument('--kalibr', help='Kalibr camchain.yaml to import')
+    parser.add_argument('--write-params', help='with --kalibr: write the rig as parameter YAML')
+    parser.add_argument('--fov-deg', type=float, help='with --kalibr: lens field of view '
+                        '(default: the template\'s camN.fov_deg, else 180)')
+    parser.add_argument('--orientation', choices=('left_right', 'top_bottom'),
+                        help='with --kalibr: rig orientation (default: from the baseline)')
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if args.kalibr:
+        rig = _import_kalibr(args)
+    elif args.params:
+        rig = rig_from_args(args.params)
+    else:
+        raise CliError('give --params YAML (or --kalibr camchain.yaml --write-params OUT.yaml)')
+    if args.cam0 or args.cam1 or args.out:
+        if not (args.cam0 and args.cam1 and args.out):
+            raise CliError('rectifying needs all of --cam0, --cam1 and --out')
+        _rectify(rig, args)
+    return 0
+
+
+def _rectify(rig, args) -> None:
+    images = [read_image(args.cam0, '--cam0'), read_image(args.cam1, '--cam1')]
+    for image, cam, what, path in zip(images, (rig.cam0, rig.cam1), ('--cam0', '--cam1'),
+                                      (args.cam0, args.cam1)):
+        check_size(image, cam, what, path)
+    folder = out_dir(args.out)
+    maps = build_maps(rig)
+    for cam, image in enumerate(images):
+        erp = remap(image, maps, cam, fixed_point=fixed_point_maps(maps, cam))
+        write_image(folder / f'erp{cam}.png', erp)
+    write_image(folder / 'valid.png', np.where(maps.valid, 255, 0).astype(np.uint8))
+    print(f'wrote {folder / "erp0.png"}, {folder / "erp1.png"}, {folder / "valid.png"} '
+          f'({rig.erp.width} x {rig.erp.height}, {rig.orientation})')
+
+
+def _import_kalibr(args):
+    if not args.write_params:
+        raise CliError('--kalibr needs --write-params OUT.yaml')
+    template = load_params_file(args.params) if args.params else {}
+    erp = nest(template).get('erp', {})
+    fovs = [template.get(f'cam{i}.fov_deg', 180.0) for i in (0, 1)]
+    if args.fov_deg is not None:
+        fovs = [args.fov_deg, args.fov_deg]
+    geometry = params_from_camchain(
+        read_camchain(args.kalibr), fov_deg=fovs, orientation=args.orientation,
+        erp_size=(erp.get('width', 640), erp.get('height', 640)),
+        alpha_range_deg=erp.get('alpha_range_deg', (-90.0, 90.0)),
+        beta_range_deg=erp.get('beta_range_deg', (-90.0, 90.0)))
+    rig = rig_from_params(geometry)
+    geometry_keys = set(flatten(geometry)) | {'rig.reference_direction'}
+    extra = nest({k: v for k, v in template.items() if k not in geometry_keys})
+    path = write_params(rig, args.write_params, extra=extra)
+    print(f'wrote {path} ({rig.orientation}, baseline {rig.baseline:.4f} m)')
+    return rig

@@ -1,0 +1,184 @@
+"""The baseline-aligned equirectangular (ERP) grid and the remap maps onto it.
+
+GEOMETRY.md, "ERP grid": for a unit ray ``d`` in the rect frame the baseline
+angle is ``alpha = asin(d . e_axis)`` and the epipolar angle ``beta`` its
+rotation about the baseline. ``left_right`` puts alpha on the columns (u) and
+beta on the rows (v); ``top_bottom`` the other way round. Pixel ``i`` of ``n``
+over ``[a_min, a_max]`` is centred at ``a_min + (i + 0.5) * delta``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .camera_models import project
+
+ORIENTATIONS = ('left_right', 'top_bottom')
+
+
+@dataclass(frozen=True)
+class ErpGrid:
+    """An ERP grid in the rect frame.
+
+    Attributes:
+        orientation: ``left_right`` (disparity along u) or ``top_bottom`` (along v).
+        width, height: size in pixels.
+        alpha_range: ``(min, max)`` baseline angle in radians, within [-pi/2, pi/2].
+        beta_range: ``(min, max)`` epipolar angle in radians, within [-pi, pi].
+    """
+
+    orientation: str
+    width: int
+    height: int
+    alpha_range: tuple = (-math.pi / 2, math.pi / 2)
+    beta_range: tuple = (-math.pi / 2, math.pi / 2)
+
+    @property
+    def disparity_axis(self) -> int:
+        """Image axis of the disparity: 0 for u (columns), 1 for v (rows)."""
+        return 0 if self.orientation == 'left_right' else 1
+
+    @property
+    def _alpha_count(self) -> int:
+        return self.width if self.disparity_axis == 0 else self.height
+
+    @property
+    def _beta_count(self) -> int:
+        return self.height if self.disparity_axis == 0 else self.width
+
+    @property
+    def delta_alpha(self) -> float:
+        """Pixel pitch along the disparity axis, radians per pixel."""
+        return (self.alpha_range[1] - self.alpha_range[0]) / self._alpha_count
+
+    @property
+    def delta_beta(self) -> float:
+        """Pixel pitch across the disparity axis, radians per pixel."""
+        return (self.beta_range[1] - self.beta_range[0]) / self._beta_count
+
+    @property
+    def f_alpha(self) -> float:
+        """Pixels per radian along the disparity axis (``DisparityImage.f``)."""
+        return 1.0 / self.delta_alpha
+
+    def alpha_centres(self) -> np.ndarray:
+        """``(n_alpha,)`` float64 baseline angles of the pixel centres, radians."""
+        return self.alpha_range[0] + (np.arange(self._alpha_count) + 0.5) * self.delta_alpha
+
+    def beta_centres(self) -> np.ndarray:
+        """``(n_beta,)`` float64 epipolar angles of the pixel centres, radians."""
+        return self.beta_range[0] + (np.arange(self._beta_count) + 0.5) * self.delta_beta
+
+    def angle_maps(self):
+        """``(alpha, beta)``, each ``(H, W)`` float64 radians, of every pixel centre."""
+        a, b = self.alpha_centres(), self.beta_centres()
+        if self.disparity_axis == 0:
+            return np.broadcast_to(a[None, :], (self.height, self.width)), \
+                np.broadcast_to(b[:, None], (self.height, self.width))
+        return np.broadcast_to(a[:, None], (self.height, self.width)), \
+            np.broadcast_to(b[None, :], (self.height, self.width))
+
+    def rays_of_angles(self, alpha, beta) -> np.ndarray:
+        """Unit rays ``(..., 3)`` in the rect frame for angles ``alpha``, ``beta`` (radians)."""
+        alpha, beta = np.asarray(alpha, float), np.asarray(beta, float)
+        ca = np.cos(alpha)
+        if self.disparity_axis == 0:  # e_axis = x, beta = atan2(y, z)
+            return np.stack([np.sin(alpha), ca * np.sin(beta), ca * np.cos(beta)], axis=-1)
+        return np.stack([ca * np.sin(beta), np.sin(alpha), ca * np.cos(beta)], axis=-1)
+
+    def rays_in_rect(self) -> np.ndarray:
+        """``(H, W, 3)`` float64 unit rays of the pixel centres in the rect frame."""
+        return self.rays_of_angles(*self.angle_maps())
+
+    def angles_of_rays(self, rays_in_rect):
+        """``(alpha, beta)`` in radians of rays ``(..., 3)`` in the rect frame (any length)."""
+        rays = np.asarray(rays_in_rect, float)
+        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+        if self.disparity_axis == 0:
+            return np.arctan2(x, np.hypot(y, z)), np.arctan2(y, z)
+        return np.arctan2(y, np.hypot(x, z)), np.arctan2(x, z)
+
+    def pixels_of_angles(self, alpha, beta) -> np.ndarray:
+        """Continuous pixel coordinates ``(..., 2)`` ``(u, v)`` of angles in radians."""
+        ia = (np.asarray(alpha, float) - self.alpha_range[0]) / self.delta_alpha - 0.5
+        ib = (np.asarray(beta, float) - self.beta_range[0]) / self.delta_beta - 0.5
+        return np.stack([ia, ib] if self.disparity_axis == 0 else [ib, ia], axis=-1)
+
+
+@dataclass(frozen=True)
+class ErpMaps:
+    """Remap maps from each camera's image to the ERP grid.
+
+    ``map0``/``map1`` are ``(H, W, 2)`` float32 fisheye pixel coordinates
+    ``(u, v)`` for every ERP pixel (``-1`` where invalid), ``valid0``/``valid1``
+    ``(H, W)`` bool where that camera sees the ERP ray, ``valid = valid0 & valid1``.
+    ``wrap0``/``wrap1`` say that the source is a 360 panorama (wrap at the seam).
+    """
+
+    map0: np.ndarray
+    map1: np.ndarray
+    valid0: np.ndarray
+    valid1: np.ndarray
+    wrap0: bool = False
+    wrap1: bool = False
+
+    @property
+    def valid(self) -> np.ndarray:
+        return self.valid0 & self.valid1
+
+    def camera(self, cam: int):
+        """``(map, valid, wrap)`` of camera 0 or 1."""
+        if cam not in (0, 1):
+            raise ValueError(f'cam: expected 0 or 1, got {cam!r}')
+        return (self.map0, self.valid0, self.wrap0) if cam == 0 else \
+            (self.map1, self.valid1, self.wrap1)
+
+
+def build_maps(rig) -> ErpMaps:
+    """Precompute the float32 maps of both cameras of ``rig`` onto ``rig.erp``.
+
+    Built once per rig (about 1 s for 1600 x 1600, docs/benchmarks.md).
+    """
+    rays = rig.erp.rays_in_rect().astype(np.float64)
+    maps, valids = [], []
+    for cam, r_rect in ((rig.cam0, rig.R_rect0), (rig.cam1, rig.R_rect1)):
+        # rays_in_cam = R_rect^T @ rays_in_rect, written as a row-vector product.
+        pixels, valid = project(rays @ r_rect, cam)
+        maps.append(np.where(valid[..., None], pixels, -1.0).astype(np.float32))
+        valids.append(valid)
+    return ErpMaps(map0=maps[0], map1=maps[1], valid0=valids[0], valid1=valids[1],
+                   wrap0=rig.cam0.model == 'equirectangular',
+                   wrap1=rig.cam1.model == 'equirectangular')
+
+
+def remap(image: np.ndarray, maps: ErpMaps, cam: int, *, fixed_point=None) -> np.ndarray:
+    """Resample one camera's image onto the ERP grid with ``cv2.remap`` (bilinear).
+
+    Args:
+        image: ``(h, w)`` or ``(h, w, C)`` array of the camera's image (any dtype
+            ``cv2.remap`` takes: uint8, uint16, float32).
+        maps: from :func:`build_maps`.
+        cam: 0 or 1.
+        fixed_point: optional ``(m1, m2)`` from :func:`fixed_point_maps`, faster.
+
+    Returns:
+        The ERP image, same dtype and channels, ``(H, W[, C])``; 0 where invalid.
+    """
+    map_xy, _, wrap = maps.camera(cam)
+    border = cv2.BORDER_WRAP if wrap else cv2.BORDER_CONSTANT
+    m1, m2 = fixed_point if fixed_point is not None else (map_xy, None)
+    return cv2.remap(image, m1, m2, cv2.INTER_LINEAR, borderMode=border, borderValue=0)
+
+
+def fixed_point_maps(maps: ErpMaps, cam: int):
+    """cv2's fixed-point form ``(CV_16SC2, CV_16UC1)`` of one camera's map.
+
+    Sub-pixel positions are quantised to 1/32 pixel (at most 1/64 px off). The
+    result differs from the float maps by at most one grey level (rounding;
+    test/test_erp_remap.py), and remapping is faster (docs/benchmarks.md).
+    """
+    map_xy, _, _ = maps.camera(cam)
+    return cv2.convertMaps(map_xy, None, cv2.CV_16SC2)

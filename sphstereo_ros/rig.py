@@ -1,0 +1,180 @@
+"""The stereo rig: two cameras, their extrinsics and the rect rotations.
+
+GEOMETRY.md, "Frames and rig" and "Rectified (baseline-aligned) frame":
+``T_cam1_cam0 = (R, t)`` maps cam0 points to cam1 (``X1 = R @ X0 + t``); cam1's
+centre in cam0 is ``c1 = -R.T @ t``; the baseline direction ``e_b = c1 / |c1|``
+becomes the rect x axis (``left_right``) or y axis (``top_bottom``), and the rect
+z axis is cam0's optical axis (or an explicit reference direction) made
+orthogonal to it. ``R_rect0`` maps cam0 rays into the rect frame,
+``R_rect1 = R_rect0 @ R.T`` maps cam1 rays into the same frame.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera_models import CameraParams
+from .erp import ORIENTATIONS, ErpGrid
+
+#: Closest angle (degrees) between the baseline and the rect z reference.
+MIN_REFERENCE_ANGLE_DEG = 25.0
+#: Largest angle (degrees) between the baseline and the axis its orientation names.
+MAX_ORIENTATION_ERROR_DEG = 30.0
+ORTHONORMAL_TOL = 1e-6
+
+
+class ConfigError(ValueError):
+    """A rig or parameter value that cannot be used; the message names the key."""
+
+
+@dataclass(frozen=True, eq=False)
+class Rig:
+    """A calibrated two-camera rig with its ERP grid.
+
+    Attributes:
+        orientation: ``left_right`` or ``top_bottom``.
+        rotation: ``(3, 3)`` float64 ``R`` of ``T_cam1_cam0``.
+        translation: ``(3,)`` float64 ``t`` of ``T_cam1_cam0``, metres.
+        cam0, cam1: intrinsics of the reference (left/top) and the other camera.
+        erp: the ERP grid of the rectified pair.
+        reference_direction: ``(3,)`` direction in cam0 that the rect z axis
+            follows, or ``None`` for cam0's optical axis.
+    """
+
+    orientation: str
+    rotation: np.ndarray
+    translation: np.ndarray
+    cam0: CameraParams
+    cam1: CameraParams
+    erp: ErpGrid
+    reference_direction: np.ndarray = None
+    _rect: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, 'rotation', np.asarray(self.rotation, float).reshape(3, 3))
+        object.__setattr__(self, 'translation', np.asarray(self.translation, float).reshape(3))
+        validate_rig(self)
+        object.__setattr__(self, '_rect', rect_rotation(
+            self.baseline_direction, self.orientation, self.reference_direction))
+
+    @property
+    def cam1_centre(self) -> np.ndarray:
+        """``(3,)`` centre of cam1 in cam0 coordinates, metres (``-R.T @ t``)."""
+        return -self.rotation.T @ self.translation
+
+    @property
+    def baseline(self) -> float:
+        """Baseline length ``B`` in metres (``DisparityImage.t``)."""
+        return float(np.linalg.norm(self.cam1_centre))
+
+    @property
+    def baseline_direction(self) -> np.ndarray:
+        """``(3,)`` unit vector ``e_b`` from cam0 to cam1 in cam0 coordinates."""
+        return self.cam1_centre / self.baseline
+
+    @property
+    def R_rect0(self) -> np.ndarray:  # noqa: N802 (the name of GEOMETRY.md)
+        """``(3, 3)``: ``rays_in_rect = R_rect0 @ rays_in_cam0``."""
+        return self._rect
+
+    @property
+    def R_rect1(self) -> np.ndarray:  # noqa: N802
+        """``(3, 3)``: ``rays_in_rect = R_rect1 @ rays_in_cam1``."""
+        return self._rect @ self.rotation.T
+
+
+def rect_rotation(e_b: np.ndarray, orientation: str, reference=None) -> np.ndarray:
+    """``R_rect0`` (rows: rect x, y, z in cam0 coordinates) for baseline ``e_b``.
+
+    Raises:
+        ConfigError: when the reference direction lies within
+            :data:`MIN_REFERENCE_ANGLE_DEG` of the baseline.
+    """
+    z0 = np.array([0.0, 0.0, 1.0]) if reference is None else np.asarray(reference, float)
+    z0 = z0 / np.linalg.norm(z0)
+    angle = math.degrees(math.acos(min(1.0, abs(float(z0 @ e_b)))))
+    if angle < MIN_REFERENCE_ANGLE_DEG:
+        key = 'rig.reference_direction' if reference is not None else 'rig.translation'
+        raise ConfigError(
+            f'{key}: the rect z reference {np.round(z0, 4).tolist()} lies {angle:.1f} deg from '
+            f'the baseline {np.round(e_b, 4).tolist()}; it must be at least '
+            f'{MIN_REFERENCE_ANGLE_DEG:.0f} deg away. Set rig.reference_direction to a direction '
+            'in cam0 coordinates (roughly where the rig looks) that is not along the baseline.')
+    z = z0 - (z0 @ e_b) * e_b
+    z /= np.linalg.norm(z)
+    if orientation == 'left_right':
+        x = e_b
+        y = np.cross(z, x)
+    else:
+        y = e_b
+        x = np.cross(y, z)
+    return np.stack([x, y, z])
+
+
+def validate_rig(rig: Rig) -> None:
+    """Check extrinsics, orientation and grid; raise :class:`ConfigError` naming the key."""
+    if rig.orientation not in ORIENTATIONS:
+        raise ConfigError(f"rig.orientation: got {rig.orientation!r}, "
+                          f"expected one of {', '.join(ORIENTATIONS)}")
+    r = rig.rotation
+    if not np.all(np.isfinite(r)):
+        raise ConfigError(f'rig.rotation: got {r.ravel().tolist()}, expected finite values')
+    err = float(np.abs(r @ r.T - np.eye(3)).max())
+    if err > ORTHONORMAL_TOL or abs(np.linalg.det(r) - 1.0) > ORTHONORMAL_TOL:
+        raise ConfigError(
+            f'rig.rotation: got {r.ravel().tolist()} (|R R^T - I| = {err:.2e}, det = '
+            f'{np.linalg.det(r):.6f}); expected a rotation matrix, orthonormal with det +1 '
+            f'(tolerance {ORTHONORMAL_TOL:g}), row-major')
+    c1 = rig.cam1_centre
+    if not np.all(np.isfinite(c1)) or np.linalg.norm(c1) <= 1e-9:
+        raise ConfigError(f'rig.translation: got {rig.translation.tolist()}, expected a finite, '
+                          'non-zero baseline (metres)')
+    if rig.reference_direction is not None:
+        ref = np.asarray(rig.reference_direction, float)
+        if ref.shape != (3,) or not np.all(np.isfinite(ref)) or np.linalg.norm(ref) == 0:
+            raise ConfigError(f'rig.reference_direction: got {ref.tolist()}, expected 3 finite '
+                              'numbers, not all zero (or empty for the optical axis)')
+    else:
+        _check_orientation(rig.orientation, c1 / np.linalg.norm(c1))
+    if rig.erp.orientation != rig.orientation:
+        raise ConfigError(f'erp.orientation: got {rig.erp.orientation!r}, expected '
+                          f'{rig.orientation!r} (the rig orientation)')
+    validate_grid(rig.erp)
+
+
+def _check_orientation(orientation: str, e_b: np.ndarray) -> None:
+    axis, words = (np.array([1.0, 0, 0]), 'right of (+x)') if orientation == 'left_right' \
+        else (np.array([0, 1.0, 0]), 'below (+y)')
+    angle = math.degrees(math.acos(float(np.clip(e_b @ axis, -1, 1))))
+    if angle > MAX_ORIENTATION_ERROR_DEG:
+        raise ConfigError(
+            f'rig.translation: the baseline direction {np.round(e_b, 4).tolist()} (cam1 seen from '
+            f'cam0) is {angle:.1f} deg from {orientation}, which expects cam1 {words} cam0 within '
+            f'{MAX_ORIENTATION_ERROR_DEG:.0f} deg. Check the direction of T_cam1_cam0 '
+            '(X1 = R X0 + t), swap the cameras, or choose the other rig.orientation.')
+
+
+def validate_grid(grid: ErpGrid) -> None:
+    """Check the ERP size and angle ranges; raise :class:`ConfigError`."""
+    for name in ('width', 'height'):
+        value = getattr(grid, name)
+        if not isinstance(value, (int, np.integer)) or value <= 0:
+            raise ConfigError(f'erp.{name}: got {value!r}, expected a positive integer')
+    for name, limit in (('alpha_range', 90.0), ('beta_range', 180.0)):
+        lo, hi = (math.degrees(v) for v in getattr(grid, name))
+        if not (-limit - 1e-9 <= lo < hi <= limit + 1e-9):
+            raise ConfigError(f'erp.{name}_deg: got [{lo:g}, {hi:g}], expected '
+                              f'-{limit:g} <= min < max <= {limit:g}')
+
+
+def rotation_from_euler_deg(rx: float, ry: float, rz: float) -> np.ndarray:
+    """``(3, 3)`` rotation ``Rz @ Ry @ Rx`` from angles in degrees (for tests and rigs)."""
+    ax, ay, az = (math.radians(v) for v in (rx, ry, rz))
+    cx, sx, cy, sy, cz, sz = (math.cos(ax), math.sin(ax), math.cos(ay), math.sin(ay),
+                              math.cos(az), math.sin(az))
+    rot_x = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    rot_y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rot_z = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return rot_z @ rot_y @ rot_x

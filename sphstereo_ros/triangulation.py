@@ -1,0 +1,74 @@
+"""Range and 3-D points from an ERP disparity map (spherical triangulation).
+
+GEOMETRY.md, "Depth and points": a pixel at baseline angle ``alpha0`` with
+angular disparity ``delta = d / f_alpha > 0`` was seen from cam1 at
+``alpha1 = alpha0 - delta``; the law of sines in the triangle (cam0, cam1,
+point) gives the range from cam0 ``r0 = B * cos(alpha1) / sin(delta)``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .erp import ErpGrid
+
+
+def range_from_disparity(disparity_px: np.ndarray, grid: ErpGrid, baseline: float, *,
+                         min_disparity_px: float = 0.0) -> np.ndarray:
+    """Range from cam0 in metres for every ERP pixel.
+
+    Args:
+        disparity_px: ``(H, W)`` disparity in ERP pixels (NaN or -1 where invalid).
+        grid: the ERP grid the disparity lives on.
+        baseline: ``B`` in metres.
+        min_disparity_px: disparities at or below this are invalid.
+
+    Returns:
+        ``(H, W)`` float32 range in metres, NaN where the disparity is invalid
+        (non-finite or ``<= min_disparity_px``).
+    """
+    disparity = np.asarray(disparity_px, dtype=np.float64)
+    if disparity.shape != (grid.height, grid.width):
+        raise ValueError(f'disparity_px: expected shape {(grid.height, grid.width)}, '
+                         f'got {disparity.shape}')
+    if not (math.isfinite(baseline) and baseline > 0):
+        raise ValueError(f'baseline: expected a positive number of metres, got {baseline!r}')
+    alpha0, _ = grid.angle_maps()
+    valid = np.isfinite(disparity) & (disparity > max(min_disparity_px, 0.0))
+    delta = np.where(valid, disparity, 1.0) / grid.f_alpha
+    valid &= delta < math.pi
+    rng = range_from_angles(alpha0, np.where(valid, delta, 1.0), baseline)
+    valid &= rng > 0
+    return np.where(valid, rng, np.nan).astype(np.float32)
+
+
+def range_from_angles(alpha0, delta, baseline: float):
+    """``r0 = B cos(alpha0 - delta) / sin(delta)``, metres, for angles in radians.
+
+    Pure formula over arrays; no validity handling (``delta`` must be > 0).
+    """
+    return baseline * np.cos(np.asarray(alpha0) - delta) / np.sin(delta)
+
+
+def max_disparity_px(grid: ErpGrid, baseline: float, min_range: float) -> float:
+    """The largest disparity (pixels) a point at ``min_range`` metres can have.
+
+    ``sin(delta) = B cos(alpha1) / r0 <= B / r0``, so ``delta <= asin(B / r0)``.
+    """
+    if not (min_range > baseline > 0):
+        raise ValueError(f'min_range: expected more than the baseline {baseline} m, '
+                         f'got {min_range!r}')
+    return math.asin(baseline / min_range) * grid.f_alpha
+
+
+def points_in_rect(range_m: np.ndarray, grid: ErpGrid) -> np.ndarray:
+    """``(H, W, 3)`` float32 points in the rect frame (NaN where the range is NaN)."""
+    rays = grid.rays_in_rect()
+    return (np.asarray(range_m, np.float64)[..., None] * rays).astype(np.float32)
+
+
+def points_in_cam0(range_m: np.ndarray, grid: ErpGrid, r_rect0: np.ndarray) -> np.ndarray:
+    """``(H, W, 3)`` float32 points in cam0 coordinates: ``R_rect0.T @ p_rect``."""
+    rays_cam0 = grid.rays_in_rect() @ np.asarray(r_rect0, float)
+    return (np.asarray(range_m, np.float64)[..., None] * rays_cam0).astype(np.float32)
