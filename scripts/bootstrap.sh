@@ -29,9 +29,16 @@ if [ "$want" != "$(cat "$venv/.deps-stamp" 2>/dev/null || true)" ]; then
   rm -f "$venv/.pkg-stamp"
 fi
 want="$(pkg_stamp)"
-if [ "$want" != "$(cat "$venv/.pkg-stamp" 2>/dev/null || true)" ]; then
+marker="$venv/share/ament_index/resource_index/packages/sphstereo_ros"
+if [ "$want" != "$(cat "$venv/.pkg-stamp" 2>/dev/null || true)" ] || [ ! -f "$marker" ]; then
   echo "[bootstrap] installing sphstereo_ros into .venv"
   "$venv/bin/python" -m pip install --quiet --no-deps --no-build-isolation "$root"
   rm -rf "$root/build" "$root"/*.egg-info
+  # pip puts console scripts in bin/; `ros2 run` looks in lib/<package>/ (as
+  # colcon installs them through setup.cfg).
+  mkdir -p "$venv/lib/sphstereo_ros"
+  for exe in disparity_node sphstereo; do
+    ln -sf "../../bin/$exe" "$venv/lib/sphstereo_ros/$exe"
+  done
   echo "$want" > "$venv/.pkg-stamp"
 fi

@@ -137,9 +137,13 @@ def _as_last(array, size: int, name: str) -> np.ndarray:
 
 
 def _inside_fov(rays: np.ndarray, fov_deg: float) -> np.ndarray:
-    """True where the angle from +z is within half the field of view (atan2: > 90 deg ok)."""
-    theta = np.arctan2(np.hypot(rays[..., 0], rays[..., 1]), rays[..., 2])
-    return theta <= math.radians(float(fov_deg)) / 2.0 + 1e-12
+    """True where the angle from +z is within half the field of view.
+
+    Compared through the cosine (``z >= |p| cos(fov / 2)``), which stays right
+    past 90 degrees, where the cosine is negative.
+    """
+    limit = math.cos(min(math.radians(float(fov_deg)) / 2.0, math.pi))
+    return rays[..., 2] >= np.linalg.norm(rays, axis=-1) * limit - 1e-12
 
 
 def _inside_image(pixels: np.ndarray, params: CameraParams) -> np.ndarray:

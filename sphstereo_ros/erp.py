@@ -9,6 +9,7 @@ over ``[a_min, a_max]`` is centred at ``a_min + (i + 0.5) * delta``.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -91,7 +92,17 @@ class ErpGrid:
 
     def rays_in_rect(self) -> np.ndarray:
         """``(H, W, 3)`` float64 unit rays of the pixel centres in the rect frame."""
-        return self.rays_of_angles(*self.angle_maps())
+        # Sines and cosines of the 1-D angle lists, combined by outer products:
+        # the same rays as rays_of_angles(*angle_maps()), several times faster.
+        a, b = self.alpha_centres(), self.beta_centres()
+        sa, ca, sb, cb = np.sin(a), np.cos(a), np.sin(b), np.cos(b)
+        if self.disparity_axis == 0:  # columns alpha, rows beta
+            along = np.broadcast_to(sa[None, :], (self.height, self.width))
+            rays = np.stack([along, np.outer(sb, ca), np.outer(cb, ca)], axis=-1)
+        else:  # columns beta, rows alpha
+            along = np.broadcast_to(sa[:, None], (self.height, self.width))
+            rays = np.stack([np.outer(ca, sb), along, np.outer(ca, cb)], axis=-1)
+        return rays
 
     def angles_of_rays(self, rays_in_rect):
         """``(alpha, beta)`` in radians of rays ``(..., 3)`` in the rect frame (any length)."""
@@ -142,13 +153,18 @@ def build_maps(rig) -> ErpMaps:
 
     Built once per rig (about 1 s for 1600 x 1600, docs/benchmarks.md).
     """
-    rays = rig.erp.rays_in_rect().astype(np.float64)
-    maps, valids = [], []
-    for cam, r_rect in ((rig.cam0, rig.R_rect0), (rig.cam1, rig.R_rect1)):
+    rays = rig.erp.rays_in_rect()
+
+    def one_camera(cam, r_rect):
         # rays_in_cam = R_rect^T @ rays_in_rect, written as a row-vector product.
         pixels, valid = project(rays @ r_rect, cam)
-        maps.append(np.where(valid[..., None], pixels, -1.0).astype(np.float32))
-        valids.append(valid)
+        return np.where(valid[..., None], pixels, -1.0).astype(np.float32), valid
+
+    # numpy releases the GIL in its array loops: one thread per camera.
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        (map0, valid0), (map1, valid1) = pool.map(
+            one_camera, (rig.cam0, rig.cam1), (rig.R_rect0, rig.R_rect1))
+    maps, valids = (map0, map1), (valid0, valid1)
     return ErpMaps(map0=maps[0], map1=maps[1], valid0=valids[0], valid1=valids[1],
                    wrap0=rig.cam0.model == 'equirectangular',
                    wrap1=rig.cam1.model == 'equirectangular')

@@ -149,3 +149,13 @@ def test_ideal_rig_has_identity_rect_rotations(orientation):
     rig = make_rig(orientation=orientation, fisheye_size=64, erp_size=(32, 32))
     np.testing.assert_allclose(rig.R_rect0, np.eye(3), atol=1e-15)
     np.testing.assert_allclose(rig.R_rect1, np.eye(3), atol=1e-15)
+
+
+@pytest.mark.parametrize('orientation', ORIENTATIONS)
+def test_fast_rays_equal_the_formula(orientation):
+    grid = ErpGrid(orientation=orientation, width=37, height=23, alpha_range=(-1.2, 1.4),
+                   beta_range=(-2.0, 0.5))
+    np.testing.assert_allclose(grid.rays_in_rect(), grid.rays_of_angles(*grid.angle_maps()),
+                               atol=1e-15)
+    alpha, beta = grid.angles_of_rays(grid.rays_in_rect())
+    np.testing.assert_allclose(np.stack([alpha, beta]), np.stack(grid.angle_maps()), atol=1e-12)

@@ -1,0 +1,269 @@
+"""sensor_msgs/Image, stereo_msgs/DisparityImage and sensor_msgs/PointCloud2 <-> numpy.
+
+rclpy stores every ``uint8[]`` message field as an ``array.array('B')``, both in messages
+built in Python and in messages it deserialises. Reading goes through ``np.frombuffer``
+on that array, so an image without row padding and in native byte order becomes a
+numpy *view* of the message's own memory: no copy. While such a view is alive, the
+array cannot be resized (``BufferError``); assigning a new ``data`` is still fine.
+
+Writing fills the fresh message's empty array with one ``frombytes`` call: a single
+copy. Assigning ``msg.data = ndarray`` instead would convert element by element in
+Python (about 70 ns per byte), and ``msg.data = ndarray.tobytes()`` copies twice.
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from sensor_msgs.msg import Image, PointCloud2, PointField, RegionOfInterest
+from std_msgs.msg import Header
+from stereo_msgs.msg import DisparityImage
+
+WANTS = ('native', 'rgb', 'gray')
+
+
+class ImageConversionError(ValueError):
+    """A message or array that cannot be converted; the text names the problem."""
+
+
+@dataclass(frozen=True)
+class _Encoding:
+    dtype: str          # numpy kind and item size, byte order left out
+    channels: int
+    to_rgb: int | None  # cv2.cvtColor code from the native layout, None if already RGB
+    to_gray: int | None  # None if already single-channel intensity
+
+
+def _bayer(pattern: str) -> _Encoding:
+    # OpenCV's four-letter codes name the 2x2 tile from its top-left pixel, as ROS does;
+    # its older two-letter codes read it from the second row (COLOR_BayerRGGB2RGB ==
+    # COLOR_BayerBG2RGB). test_bayer_patterns_demosaic_to_the_mosaiced_image checks it.
+    return _Encoding('u1', 1, getattr(cv2, f'COLOR_Bayer{pattern}2RGB'),
+                     getattr(cv2, f'COLOR_Bayer{pattern}2GRAY'))
+
+
+_MONO8 = _Encoding('u1', 1, cv2.COLOR_GRAY2RGB, None)
+_MONO16 = _Encoding('u2', 1, cv2.COLOR_GRAY2RGB, None)
+_BGR8 = _Encoding('u1', 3, cv2.COLOR_BGR2RGB, cv2.COLOR_BGR2GRAY)
+ENCODINGS = {
+    'mono8': _MONO8, '8UC1': _MONO8,
+    'mono16': _MONO16, '16UC1': _MONO16,
+    '32FC1': _Encoding('f4', 1, cv2.COLOR_GRAY2RGB, None),
+    'rgb8': _Encoding('u1', 3, None, cv2.COLOR_RGB2GRAY),
+    'bgr8': _BGR8, '8UC3': _BGR8,  # 8UC3 has no channel order; OpenCV's BGR is assumed
+    'rgba8': _Encoding('u1', 4, cv2.COLOR_RGBA2RGB, cv2.COLOR_RGBA2GRAY),
+    'bgra8': _Encoding('u1', 4, cv2.COLOR_BGRA2RGB, cv2.COLOR_BGRA2GRAY),
+    'bayer_rggb8': _bayer('RGGB'), 'bayer_bggr8': _bayer('BGGR'),
+    'bayer_gbrg8': _bayer('GBRG'), 'bayer_grbg8': _bayer('GRBG'),
+}
+
+
+def _encoding(name: str) -> _Encoding:
+    if name not in ENCODINGS:
+        raise ImageConversionError(
+            f'unsupported encoding {name!r}; supported: {", ".join(sorted(ENCODINGS))}')
+    return ENCODINGS[name]
+
+
+def _bytes_of(data, what: str) -> np.ndarray:
+    """The uint8 view of a message's byte buffer (array.array, bytes, memoryview)."""
+    try:
+        return np.frombuffer(data, dtype=np.uint8)
+    except (TypeError, ValueError) as error:
+        raise ImageConversionError(f'{what}.data is not a byte buffer: {error}') from None
+
+
+def _native_view(msg: Image, enc: _Encoding) -> np.ndarray:
+    """The pixels in the message's own layout; a view where byte order allows."""
+    height, width, step = msg.height, msg.width, msg.step
+    if height == 0 or width == 0:
+        raise ImageConversionError(f'image has zero size: height={height}, width={width}')
+    dtype = np.dtype(enc.dtype).newbyteorder('>' if msg.is_bigendian else '<')
+    row_bytes = width * enc.channels * dtype.itemsize
+    if step < row_bytes:
+        raise ImageConversionError(
+            f'step {step} is smaller than width * bytes per pixel = {row_bytes} '
+            f'({msg.encoding}, width {width})')
+    data = _bytes_of(msg.data, 'Image')
+    if data.size < step * height:
+        raise ImageConversionError(
+            f'data has {data.size} bytes, shorter than step * height = {step * height}')
+    # Padding is skipped by slicing, not copying; numpy re-types a uint8 array whose
+    # last axis is contiguous without a copy.
+    rows = data[:step * height].reshape(height, step)[:, :row_bytes].view(dtype)
+    pixels = rows.reshape((height, width, enc.channels) if enc.channels > 1 else (height, width))
+    return pixels if pixels.dtype.isnative else pixels.astype(pixels.dtype.newbyteorder('='))
+
+
+def image_to_numpy(msg: Image, *, want: str = 'native') -> np.ndarray:
+    """Pixels of a sensor_msgs/Image as a numpy array.
+
+    Args:
+        msg: an Image in one of :data:`ENCODINGS`; ``step`` may include row padding,
+            ``is_bigendian`` is honoured for 16- and 32-bit encodings.
+        want: ``'native'``: the message's own layout, (H, W) for one channel (Bayer
+            mosaics included) or (H, W, C) in the encoding's channel order;
+            ``'rgb'``: (H, W, 3) in RGB order (Bayer demosaiced, alpha dropped, one
+            channel repeated); ``'gray'``: (H, W) intensity.
+    Returns:
+        dtype uint8, uint16 or float32 as the encoding says, native byte order.
+        ``'native'`` (and ``'rgb'`` of rgb8, ``'gray'`` of one-channel encodings) is a
+        view sharing the message's memory when there is no padding and the byte
+        order is native; otherwise a new array.
+    Raises:
+        ImageConversionError: unsupported encoding or ``want``, zero size, step
+            smaller than a row, data shorter than ``step * height``.
+    """
+    if want not in WANTS:
+        raise ImageConversionError(f'want must be one of {WANTS}, got {want!r}')
+    enc = _encoding(msg.encoding)
+    pixels = _native_view(msg, enc)
+    code = {'native': None, 'rgb': enc.to_rgb, 'gray': enc.to_gray}[want]
+    return pixels if code is None else cv2.cvtColor(pixels, code)
+
+
+def _header(header: Header | None, frame_id: str | None) -> Header:
+    header = Header() if header is None else header
+    return header if frame_id is None else Header(stamp=header.stamp, frame_id=frame_id)
+
+
+def _fill(data, array: np.ndarray) -> None:
+    """Append the bytes of a C-contiguous array to an empty message buffer: one copy."""
+    data.frombytes(array.reshape(-1).view(np.uint8))
+
+
+def _is_bigendian(dtype: np.dtype) -> bool:
+    return dtype.byteorder == '>' or (dtype.byteorder == '=' and sys.byteorder == 'big')
+
+
+def numpy_to_image(array: np.ndarray, encoding: str, *, header: Header | None = None,
+                   frame_id: str | None = None) -> Image:
+    """A sensor_msgs/Image holding a copy of ``array``.
+
+    Args:
+        array: (H, W) or (H, W, 1) for one-channel encodings (Bayer: the raw mosaic),
+            (H, W, C) otherwise, channels in the encoding's order; its dtype must be
+            the encoding's (uint8, uint16 or float32) in either byte order, which
+            sets ``is_bigendian``.
+        encoding: one of :data:`ENCODINGS`.
+        header: copied by reference; an empty Header when None.
+        frame_id: replaces the header's frame id when given (the stamp is kept).
+    Returns:
+        an Image with ``step = W * C * itemsize`` (no padding).
+    """
+    enc = _encoding(encoding)
+    array = np.asarray(array)
+    if array.ndim == 3 and enc.channels == 1 and array.shape[2] == 1:
+        array = array[:, :, 0]
+    expected_ndim = 2 if enc.channels == 1 else 3
+    if array.ndim != expected_ndim or (expected_ndim == 3 and array.shape[2] != enc.channels):
+        layout = '(H, W)' if enc.channels == 1 else f'(H, W, {enc.channels})'
+        raise ImageConversionError(f'array for {encoding} must have shape {layout}, '
+                                   f'got {array.shape}')
+    if array.dtype.str[1:] != enc.dtype:
+        raise ImageConversionError(f'array for {encoding} must have dtype '
+                                   f'{np.dtype(enc.dtype)}, got {array.dtype}')
+    if array.size == 0:
+        raise ImageConversionError(f'array has zero size: shape {array.shape}')
+    array = np.ascontiguousarray(array)
+    msg = Image(header=_header(header, frame_id), height=array.shape[0],
+                width=array.shape[1], encoding=encoding,
+                is_bigendian=int(_is_bigendian(array.dtype)),
+                step=array.shape[1] * enc.channels * array.dtype.itemsize)
+    _fill(msg.data, array)
+    return msg
+
+
+def roi_from_mask(mask: np.ndarray) -> RegionOfInterest:
+    """Bounding box of the True pixels of a (H, W) bool mask; all zeros if none is True."""
+    mask = np.asarray(mask, dtype=bool)
+    if mask.ndim != 2:
+        raise ImageConversionError(f'mask must have shape (H, W), got {mask.shape}')
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return RegionOfInterest()
+    return RegionOfInterest(x_offset=int(cols[0]), y_offset=int(rows[0]),
+                            width=int(cols[-1] - cols[0] + 1),
+                            height=int(rows[-1] - rows[0] + 1))
+
+
+def disparity_to_message(disparity: np.ndarray, *, header: Header, f: float, t: float,
+                         min_disparity: float, max_disparity: float, delta_d: float,
+                         valid_window: RegionOfInterest) -> DisparityImage:
+    """A stereo_msgs/DisparityImage from a (H, W) float32 disparity in pixels.
+
+    NaN and infinite values are written as ``min(-1, min_disparity - 1)``, below
+    ``min_disparity`` as the message definition asks for invalid pixels (-1.0 with
+    GEOMETRY.md's ``min_disparity = 0``). ``f`` is in pixels per radian (``f_alpha``),
+    ``t`` the baseline in metres, ``delta_d`` the sub-pixel resolution in pixels;
+    ``valid_window`` must lie inside the image. ``header`` goes on the message and
+    on its image.
+    """
+    disparity = np.asarray(disparity)
+    if disparity.ndim != 2 or disparity.dtype != np.float32:
+        raise ImageConversionError('disparity must be a (H, W) float32 array, got shape '
+                                   f'{disparity.shape} dtype {disparity.dtype}')
+    for name, value in (('f', f), ('t', t), ('delta_d', delta_d)):
+        if not value > 0:
+            raise ImageConversionError(f'{name} must be > 0, got {value}')
+    if not max_disparity > min_disparity:
+        raise ImageConversionError(f'max_disparity must be > min_disparity = {min_disparity}, '
+                                   f'got {max_disparity}')
+    height, width = disparity.shape
+    roi = valid_window
+    if roi.x_offset + roi.width > width or roi.y_offset + roi.height > height:
+        raise ImageConversionError(
+            f'valid_window (x {roi.x_offset}, y {roi.y_offset}, w {roi.width}, '
+            f'h {roi.height}) exceeds the {width}x{height} image')
+    finite = np.isfinite(disparity)
+    if not finite.all():
+        disparity = np.where(finite, disparity, np.float32(min(-1.0, min_disparity - 1.0)))
+    return DisparityImage(header=header, image=numpy_to_image(disparity, '32FC1', header=header),
+                          f=float(f), t=float(t), valid_window=roi,
+                          min_disparity=float(min_disparity),
+                          max_disparity=float(max_disparity), delta_d=float(delta_d))
+
+
+def points_to_cloud(points: np.ndarray, *, header: Header) -> PointCloud2:
+    """A sensor_msgs/PointCloud2 with float32 fields x, y, z (metres).
+
+    ``points`` is (N, 3) (an unorganised cloud, height 1) or (H, W, 3) (organised),
+    dtype float32; NaN marks a missing point and clears ``is_dense``.
+    """
+    points = np.asarray(points)
+    if points.ndim not in (2, 3) or points.shape[-1] != 3 or points.dtype != np.float32:
+        raise ImageConversionError('points must be a (N, 3) or (H, W, 3) float32 array, got '
+                                   f'shape {points.shape} dtype {points.dtype}')
+    grid = np.ascontiguousarray(points.reshape((1,) * (3 - points.ndim) + points.shape))
+    fields = [PointField(name=name, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+              for i, name in enumerate('xyz')]
+    msg = PointCloud2(header=header, height=grid.shape[0], width=grid.shape[1], fields=fields,
+                      is_bigendian=_is_bigendian(grid.dtype), point_step=12,
+                      row_step=12 * grid.shape[1], is_dense=bool(np.isfinite(grid).all()))
+    _fill(msg.data, grid)
+    return msg
+
+
+def cloud_to_points(msg: PointCloud2) -> np.ndarray:
+    """The x, y, z fields (FLOAT32, any offsets and padding) as (height * width, 3) float32."""
+    offsets = {f.name: f.offset for f in msg.fields if f.datatype == PointField.FLOAT32}
+    if not {'x', 'y', 'z'} <= offsets.keys():
+        raise ImageConversionError('cloud needs FLOAT32 fields x, y, z, got '
+                                   f'{[(f.name, f.datatype) for f in msg.fields]}')
+    if max(offsets[n] for n in 'xyz') + 4 > msg.point_step:
+        raise ImageConversionError(f'point_step {msg.point_step} is too small for field '
+                                   f'offsets {offsets}')
+    order = '>' if msg.is_bigendian else '<'
+    record = np.dtype({'names': list('xyz'), 'formats': [order + 'f4'] * 3,
+                       'offsets': [offsets[n] for n in 'xyz'], 'itemsize': msg.point_step})
+    data = _bytes_of(msg.data, 'PointCloud2')
+    row_bytes = msg.width * msg.point_step
+    if msg.row_step < row_bytes or data.size < msg.row_step * msg.height:
+        raise ImageConversionError(
+            f'cloud data of {data.size} bytes does not hold {msg.height} rows of row_step '
+            f'{msg.row_step} >= width * point_step = {row_bytes}')
+    rows = data[:msg.row_step * msg.height].reshape(msg.height, msg.row_step)[:, :row_bytes]
+    xyz = np.stack([rows.view(record)[n] for n in 'xyz'], axis=-1)
+    return xyz.reshape(-1, 3).astype(np.float32, copy=False)  # native byte order

@@ -1,0 +1,165 @@
+"""Tests of sphstereo_ros.ros.diagnostics with an explicit clock (no sleeping)."""
+import threading
+
+import pytest
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.serialization import deserialize_message, serialize_message
+
+from sphstereo_ros.ros.diagnostics import LatencyWindow, Limits, PipelineMonitor, RateWindow
+from sphstereo_ros.ros.sync import SyncStats
+
+START = 100.0
+STEP = 0.125  # 8 Hz, exact in binary so window edges are exact
+
+
+def values_of(status):
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_rate_window_counts_the_sliding_window():
+    window = RateWindow(window_s=1.0, start_s=0.0)
+    for k in range(5):  # 0 .. 0.5 s
+        window.tick(k * STEP)
+    early = window.snapshot(0.5)
+    assert (early.events_in_window, early.duration_s, early.rate_hz) == (5, 0.5, 10.0)
+    for k in range(5, 25):  # up to 3.0 s
+        window.tick(k * STEP)
+    steady = window.snapshot(3.0)
+    assert (steady.events_in_window, steady.events_total, steady.duration_s) == (8, 25, 1.0)
+    assert steady.rate_hz == 8.0
+    assert window.snapshot(10.0).rate_hz == 0.0 and window.snapshot(10.0).events_total == 25
+
+
+def test_rate_window_is_thread_safe():
+    window = RateWindow(window_s=1e9, start_s=0.0)
+    threads = [threading.Thread(target=lambda: [window.tick(1.0) for _ in range(2000)])
+               for _ in range(4)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=30)
+    assert window.snapshot(1.0).events_total == 8000
+
+
+def test_latency_window_keeps_the_last_samples():
+    window = LatencyWindow(size=10)
+    assert window.snapshot() is None
+    for value in range(1, 21):
+        window.add(value)
+    stats = window.snapshot()  # samples 11 .. 20
+    assert (stats.count, stats.last, stats.min, stats.max) == (10, 20, 11, 20)
+    assert stats.mean == 15.5 and stats.p50 == 15.5
+    assert stats.p95 == pytest.approx(11 + 0.95 * 9)  # linear interpolation between ranks
+
+
+@pytest.mark.parametrize('make, words', [
+    (lambda: RateWindow(window_s=0.0, start_s=0.0), 'window_s must be'),
+    (lambda: LatencyWindow(size=0), 'size must be'),
+    (lambda: Limits(stale_s=-1.0), 'stale_s must be'),
+    (lambda: Limits(expected_rate_hz=float('nan')), 'expected_rate_hz must be'),
+])
+def test_bad_arguments_are_refused(make, words):
+    with pytest.raises(ValueError, match=words):
+        make()
+
+
+def running_monitor(*, latency_s=0.05, orthogonal_px=0.2, frame_every=1, **limits):
+    """A monitor fed 8 Hz pairs from START to START + 5 s; every n-th pair published."""
+    monitor = PipelineMonitor(node_name='disparity_node', hardware_id='rig_front',
+                              device='cpu', backend='dis', start_s=START,
+                              limits=Limits(**({'stale_s': 2.0} | limits)))
+    for k in range(1, 41):
+        now = START + k * STEP
+        monitor.pair_received(now_s=now, stamp_s=now - (0.0625 if k % 2 else 0.125))
+        if k % frame_every == 0:
+            monitor.frame_published(now_s=now, stamp_s=now - latency_s,
+                                    stage_times_s={'remap': 0.0025, 'flow': 0.03125},
+                                    orthogonal_median_px=orthogonal_px)
+    return monitor
+
+
+def diagnose(monitor, now_s=START + 5.0, sync=None):
+    array = monitor.to_diagnostics(now_s=now_s, stamp=Time(sec=105), sync=sync)
+    assert isinstance(array, DiagnosticArray) and array.header.stamp.sec == 105
+    return array.status
+
+
+def test_healthy_pipeline_reports_ok_with_frequency_and_timestamp_keys():
+    sync = SyncStats(pairs=40, dropped=(1, 2), backwards=(0, 3), zero_stamps=(4, 0),
+                     queued=(0, 1))
+    monitor = running_monitor(expected_rate_hz=8.0, max_latency_s=0.1, max_orthogonal_px=0.5)
+    monitor.rejected('encoding')
+    monitor.rejected('encoding')
+    monitor.pair_replaced()
+    pairs, output = diagnose(monitor, sync=sync)
+    assert [s.name for s in (pairs, output)] == ['disparity_node: input pairs',
+                                                 'disparity_node: disparity output']
+    assert pairs.hardware_id == output.hardware_id == 'rig_front'
+    assert pairs.level == output.level == DiagnosticStatus.OK
+    got = values_of(pairs)
+    assert {k: got[k] for k in ('Events in window', 'Events since startup',
+                                'Duration of window (s)', 'Actual frequency (Hz)')} == {
+        'Events in window': '40', 'Events since startup': '40',
+        'Duration of window (s)': '5.000000', 'Actual frequency (Hz)': '8.000000'}
+    assert (got['Earliest timestamp delay:'], got['Latest timestamp delay:']) == (
+        '0.062500', '0.125000')
+    assert got['Time since last pair (s)'] == '0.000000'
+    assert (got['Pairs matched'], got['Dropped unpaired cam1'], got['Stamps backwards cam1'],
+            got['Zero stamps cam0'], got['Rejected: encoding']) == ('40', '2', '3', '4', '2')
+    got = values_of(output)
+    assert got['Target frequency (Hz)'] == got['Actual frequency (Hz)'] == '8.000000'
+    assert got['Latency p95 (s)'] == got['Latency max (s)'] == '0.050000'
+    assert got['Stage remap mean (s)'] == '0.002500' and got['Stage flow p95 (s)'] == '0.031250'
+    assert got['Orthogonal residual p50 (px)'] == '0.200000'
+    assert (got['Pairs replaced unprocessed'], got['Device'], got['Backend']) == ('1', 'cpu', 'dis')
+
+
+def test_low_output_rate_warns():
+    _, output = diagnose(running_monitor(frame_every=2, expected_rate_hz=6.0))
+    assert output.level == DiagnosticStatus.WARN
+    assert output.message == 'Rate 4.00 Hz below 6.00 Hz'
+    _, output = diagnose(running_monitor(frame_every=2, expected_rate_hz=4.0))
+    assert output.level == DiagnosticStatus.OK
+
+
+def test_latency_and_orthogonal_residual_warn_together():
+    _, output = diagnose(running_monitor(latency_s=0.25, orthogonal_px=1.5, max_latency_s=0.2,
+                                         max_orthogonal_px=1.0))
+    assert output.level == DiagnosticStatus.WARN
+    assert output.message == ('P95 latency 0.250 s above 0.200 s; '
+                              'Orthogonal residual 1.50 px above 1.00 px (calibration?)')
+
+
+def test_checks_switched_off_by_zero_limits():
+    _, output = diagnose(running_monitor(latency_s=9.0, orthogonal_px=50.0, frame_every=40))
+    assert output.level == DiagnosticStatus.OK and 'Target frequency (Hz)' not in values_of(output)
+
+
+def test_no_pair_for_stale_s_is_an_error():
+    monitor = running_monitor()
+    pairs, _ = diagnose(monitor, now_s=START + 6.5)
+    assert pairs.level == DiagnosticStatus.OK and pairs.message == 'Pairs arriving'
+    pairs, _ = diagnose(monitor, now_s=START + 7.5)
+    assert pairs.level == DiagnosticStatus.ERROR and pairs.message == 'No stereo pair for 2.5 s'
+    # the 5 s window (102.5, 107.5] still holds the pairs of the last 2.5 s
+    assert values_of(pairs)['Events in window'] == '20'
+
+
+def test_no_pair_since_start_up():
+    monitor = PipelineMonitor(node_name='n', hardware_id='h', device='cpu', backend='dis',
+                              start_s=START, limits=Limits(stale_s=2.0))
+    pairs, output = diagnose(monitor, now_s=START + 1.0)
+    assert pairs.level == DiagnosticStatus.OK
+    assert values_of(output)['Latency p95 (s)'] == 'nan'
+    pairs, _ = diagnose(monitor, now_s=START + 3.0)
+    assert pairs.level == DiagnosticStatus.ERROR
+    assert pairs.message == 'No stereo pair for 3.0 s since start-up'
+
+
+def test_diagnostic_array_survives_serialisation():
+    array = running_monitor(expected_rate_hz=10.0).to_diagnostics(now_s=START + 5.0,
+                                                                  stamp=Time(sec=1))
+    back = deserialize_message(serialize_message(array), DiagnosticArray)
+    assert [s.level for s in back.status] == [DiagnosticStatus.OK, DiagnosticStatus.WARN]
+    assert values_of(back.status[1]) == values_of(array.status[1])
