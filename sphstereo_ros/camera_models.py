@@ -6,7 +6,8 @@ Arrays may have any leading batch shape; the last axis holds the coordinates.
 The camera frame is the ROS optical frame (x right, y down, z forward, metres);
 pixel coordinates put integer values at pixel centres (the ``cv2.remap``
 convention). ``valid`` is False where the model has no solution, outside the
-lens's field of view (a cone of ``fov_deg`` about +z) and outside the image.
+lens's field of view (a cone of ``fov_deg`` about +z) and outside the image
+(beyond the outermost pixel centres).
 
 Models (parameter layout in :class:`CameraParams`):
 
@@ -64,11 +65,16 @@ def check_params(params: CameraParams) -> None:
         raise ValueError(f"model: got {params.model!r}, expected one of {', '.join(MODELS)}")
     for name in ('width', 'height'):
         value = getattr(params, name)
-        if not isinstance(value, (int, np.integer)) or value <= 0:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
             raise ValueError(f'{name}: got {value!r}, expected a positive integer')
     for name, table in (('intrinsics', INTRINSIC_TERMS), ('distortion', DISTORTION_TERMS)):
-        values = tuple(getattr(params, name))
-        if not all(isinstance(v, (int, float, np.number)) for v in values):
+        values = getattr(params, name)
+        if not isinstance(values, (tuple, list, np.ndarray)):
+            raise ValueError(f'{name}: got {values!r}, expected a list of '
+                             f'{table.get(params.model, "")} numbers')
+        values = tuple(values)
+        if not all(isinstance(v, (int, float, np.number)) and not isinstance(v, bool)
+                   for v in values):
             raise ValueError(f'{name}: got {list(values)}, expected numbers')
         if len(values) != table[params.model]:
             raise ValueError(f'{name}: got {len(values)} values {list(values)}, model '
@@ -78,7 +84,8 @@ def check_params(params: CameraParams) -> None:
     if params.intrinsics and (params.intrinsics[0] <= 0 or params.intrinsics[1] <= 0):
         raise ValueError(f'intrinsics: got fx, fy = {params.intrinsics[:2]}, expected > 0')
     if params.model != 'equirectangular':
-        if not isinstance(params.fov_deg, (int, float, np.number)) or \
+        if isinstance(params.fov_deg, bool) or \
+                not isinstance(params.fov_deg, (int, float, np.number)) or \
                 not (0.0 < float(params.fov_deg) <= 360.0):
             raise ValueError(f'fov_deg: got {params.fov_deg!r}, expected 0 < fov_deg <= 360')
     _fe.check_model_terms(params.model, tuple(params.distortion))
@@ -147,8 +154,11 @@ def _inside_fov(rays: np.ndarray, fov_deg: float) -> np.ndarray:
 
 
 def _inside_image(pixels: np.ndarray, params: CameraParams) -> np.ndarray:
+    """Within the outermost pixel centres: bilinear sampling there needs no border."""
     u, v = pixels[..., 0], pixels[..., 1]
-    return (u >= -0.5) & (u <= params.width - 0.5) & (v >= -0.5) & (v <= params.height - 0.5)
+    if params.model == 'equirectangular':  # the whole sphere: every ray is in the image
+        return (u >= -0.5) & (u <= params.width - 0.5) & (v >= -0.5) & (v <= params.height - 0.5)
+    return (u >= 0) & (u <= params.width - 1) & (v >= 0) & (v <= params.height - 1)
 
 
 def _project_equirect(points: np.ndarray, params: CameraParams) -> np.ndarray:

@@ -158,6 +158,10 @@ def build_maps(rig) -> ErpMaps:
     def one_camera(cam, r_rect):
         # rays_in_cam = R_rect^T @ rays_in_rect, written as a row-vector product.
         pixels, valid = project(rays @ r_rect, cam)
+        if cam.model == 'equirectangular':
+            # Within half a pixel of a pole: sample the polar row itself, since the
+            # remap's column wrap must not wrap rows onto the other pole.
+            pixels[..., 1] = np.clip(pixels[..., 1], 0.0, cam.height - 1.0)
         return np.where(valid[..., None], pixels, -1.0).astype(np.float32), valid
 
     # numpy releases the GIL in its array loops: one thread per camera.
@@ -192,9 +196,10 @@ def remap(image: np.ndarray, maps: ErpMaps, cam: int, *, fixed_point=None) -> np
 def fixed_point_maps(maps: ErpMaps, cam: int):
     """cv2's fixed-point form ``(CV_16SC2, CV_16UC1)`` of one camera's map.
 
-    Sub-pixel positions are quantised to 1/32 pixel (at most 1/64 px off). The
-    result differs from the float maps by at most one grey level (rounding;
-    test/test_erp_remap.py), and remapping is faster (docs/benchmarks.md).
+    Sub-pixel positions are quantised to 1/32 pixel (at most 1/64 px off), so
+    a sample differs from the float-map one by at most |gradient| / 64 per axis
+    plus rounding: at most one grey level on 8-bit images of smooth content
+    (test/test_erp_remap.py). Remapping is faster (docs/benchmarks.md).
     """
     map_xy, _, _ = maps.camera(cam)
     return cv2.convertMaps(map_xy, None, cv2.CV_16SC2)

@@ -16,6 +16,7 @@ from typing import Mapping
 import numpy as np
 import yaml
 
+from .params import yaml_error
 from .rig import MAX_ORIENTATION_ERROR_DEG, ConfigError
 
 #: (camera_model, distortion_model) -> (our model, number of leading model terms).
@@ -34,7 +35,7 @@ def read_camchain(path) -> dict:
     except OSError as exc:
         raise ConfigError(f'kalibr file {path}: cannot read it ({exc.strerror})') from exc
     except yaml.YAMLError as exc:
-        raise ConfigError(f'kalibr file {path}: not valid YAML ({exc})') from exc
+        raise ConfigError(f'kalibr file {path}: {yaml_error(exc)}') from None
     if not isinstance(document, Mapping) or 'cam0' not in document or 'cam1' not in document:
         raise ConfigError(f'kalibr file {path}: expected top-level keys cam0 and cam1')
     return document
@@ -56,6 +57,9 @@ def params_from_camchain(camchain: Mapping, *, fov_deg: float = 180.0, orientati
     Raises:
         ConfigError: unsupported model, wrong term counts, a bad transform.
     """
+    for name in ('cam0', 'cam1'):
+        if not isinstance(camchain.get(name) if isinstance(camchain, Mapping) else None, Mapping):
+            raise ConfigError(f'{name}: missing from the camchain or not a mapping of Kalibr keys')
     fovs = (fov_deg, fov_deg) if np.isscalar(fov_deg) else tuple(fov_deg)
     cams = [_camera(camchain[f'cam{i}'], f'cam{i}', fovs[i]) for i in (0, 1)]
     transform = _transform(camchain['cam1'])
@@ -91,6 +95,9 @@ def _camera(cam: Mapping, name: str, fov_deg: float) -> dict:
     coeffs = [float(v) for v in cam.get('distortion_coeffs') or []]
     if key not in SUPPORTED and distortion_model == 'radtan' and not any(coeffs):
         key, coeffs = (model, 'none'), []  # radtan with all-zero terms is no distortion
+    if distortion_model == 'none' and any(coeffs):
+        raise ConfigError(f'{name}.distortion_coeffs: got {coeffs} with distortion_model none; '
+                          'expected none or all zero')
     if key not in SUPPORTED:
         allowed = ', '.join(f'{m}/{d}' for m, d in SUPPORTED)
         raise ConfigError(f'{name}.camera_model/distortion_model: got {model}/{distortion_model}, '
@@ -115,7 +122,8 @@ def _transform(cam1: Mapping) -> np.ndarray:
     except KeyError:
         raise ConfigError('cam1.T_cn_cnm1: missing (the transform from cam0 to cam1)') from None
     except (TypeError, ValueError):
-        raise ConfigError('cam1.T_cn_cnm1: expected a 4 x 4 matrix of numbers') from None
+        raise ConfigError(f'cam1.T_cn_cnm1: got {cam1["T_cn_cnm1"]!r}, expected a 4 x 4 matrix '
+                          'of numbers') from None
     if transform.shape != (4, 4) or not np.allclose(transform[3], [0, 0, 0, 1]):
         raise ConfigError(f'cam1.T_cn_cnm1: expected a 4 x 4 homogeneous transform, got '
                           f'{transform.tolist()}')

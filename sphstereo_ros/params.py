@@ -77,7 +77,7 @@ def load_params_file(path, node_name: str = NODE_NAME) -> dict:
     except OSError as exc:
         raise ConfigError(f'params file {path}: cannot read it ({exc.strerror})') from exc
     except yaml.YAMLError as exc:
-        raise ConfigError(f'params file {path}: not valid YAML ({exc})') from exc
+        raise ConfigError(f'params file {path}: {yaml_error(exc)}') from None
     if not isinstance(document, Mapping):
         raise ConfigError(f'params file {path}: expected a mapping of node names, got '
                           f'{type(document).__name__}')
@@ -106,7 +106,11 @@ def rig_from_params(params: Mapping) -> Rig:
     flat = flatten(params) if any(isinstance(v, Mapping) for v in params.values()) else params
     orientation = _get(flat, 'rig.orientation', str)
     cams = [_camera(flat, f'cam{i}') for i in (0, 1)]
-    reference = list(flat.get('rig.reference_direction') or []) or None
+    reference = flat.get('rig.reference_direction')
+    if reference is not None and not (isinstance(reference, (list, tuple)) and not reference):
+        reference = _floats(flat, 'rig.reference_direction', 3)
+    else:
+        reference = None
     return Rig(orientation=orientation,
                rotation=_floats(flat, 'rig.rotation', 9),
                translation=_floats(flat, 'rig.translation', 3),
@@ -128,19 +132,16 @@ def rig_to_params(rig: Rig) -> dict:
     grid = rig.erp
     return {'rig': rig_section, 'cam0': cam(rig.cam0), 'cam1': cam(rig.cam1),
             'erp': {'width': int(grid.width), 'height': int(grid.height),
-                    'alpha_range_deg': [round(math.degrees(v), 9) for v in grid.alpha_range],
-                    'beta_range_deg': [round(math.degrees(v), 9) for v in grid.beta_range]}}
+                    'alpha_range_deg': [math.degrees(v) for v in grid.alpha_range],
+                    'beta_range_deg': [math.degrees(v) for v in grid.beta_range]}}
 
 
 def write_params(rig: Rig, path, extra: Mapping = None, node_name: str = NODE_NAME) -> Path:
-    """Write ``rig`` (and optional extra nested parameters) as a ROS params YAML file."""
-    section = rig_to_params(rig)
-    for key, value in flatten(extra or {}).items():
-        node = section
-        *parents, leaf = key.split('.')
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
+    """Write ``rig`` (and optional extra nested parameters) as a ROS params YAML file.
+
+    The rig's own keys win over ``extra``: the file always describes ``rig``.
+    """
+    section = nest({**flatten(extra or {}), **flatten(rig_to_params(rig))})
     path = Path(path)
     path.write_text(yaml.safe_dump({node_name: {'ros__parameters': section}}, sort_keys=False))
     return path
@@ -187,12 +188,19 @@ def _get(flat: Mapping, key: str, kind):
     return value
 
 
+def yaml_error(exc) -> str:
+    """One line for a YAML parse error: where and what."""
+    mark = getattr(exc, 'problem_mark', None)
+    where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
+    return f'not valid YAML{where}: {getattr(exc, "problem", None) or exc}'
+
+
 def _floats(flat: Mapping, key: str, count: int) -> list:
     value = _get(flat, key, list)
-    try:
-        values = [float(v) for v in value]
-    except (TypeError, ValueError):
-        raise ConfigError(f'{key}: got {value!r}, expected {count} numbers') from None
+    if not isinstance(value, (list, tuple)) or \
+            not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise ConfigError(f'{key}: got {value!r}, expected {count} numbers')
+    values = [float(v) for v in value]
     if len(values) != count or not all(math.isfinite(v) for v in values):
         raise ConfigError(f'{key}: got {value!r}, expected {count} finite numbers')
     return values
@@ -208,11 +216,18 @@ def _camera(flat: Mapping, name: str) -> CameraParams:
     try:
         return CameraParams(
             model=values['model'], width=values['width'], height=values['height'],
-            intrinsics=tuple(values['intrinsics'] or ()),
-            distortion=tuple(values['distortion'] or ()),
+            intrinsics=_as_tuple(values['intrinsics']),
+            distortion=_as_tuple(values['distortion']),
             fov_deg=180.0 if values['fov_deg'] is None else values['fov_deg'])
-    except (ValueError, TypeError) as exc:
+    except ValueError as exc:
         raise ConfigError(f'{name}.{exc}') from None
+
+
+def _as_tuple(value):
+    """Lists become tuples; anything else goes on unchanged, for CameraParams to refuse."""
+    if value is None:
+        return ()
+    return tuple(value) if isinstance(value, (list, tuple)) else value
 
 
 def _grid(flat: Mapping, orientation: str) -> ErpGrid:

@@ -137,7 +137,16 @@ def validate_rig(rig: Rig) -> None:
             raise ConfigError(f'rig.reference_direction: got {ref.tolist()}, expected 3 finite '
                               'numbers, not all zero (or empty for the optical axis)')
     else:
-        _check_orientation(rig.orientation, c1 / np.linalg.norm(c1))
+        e_b = c1 / np.linalg.norm(c1)
+        angle = math.degrees(math.acos(min(1.0, abs(float(e_b[2])))))
+        if angle < MIN_REFERENCE_ANGLE_DEG:
+            raise ConfigError(
+                f'rig.reference_direction: required here: cam0\'s optical axis lies {angle:.1f} '
+                f'deg from the baseline {np.round(e_b, 4).tolist()} (less than '
+                f'{MIN_REFERENCE_ANGLE_DEG:.0f}), so it cannot define the rect z axis; give a '
+                'direction in cam0 coordinates (roughly where the rig looks) that is not along '
+                'the baseline')
+        _check_orientation(rig.orientation, e_b)
     if rig.erp.orientation != rig.orientation:
         raise ConfigError(f'erp.orientation: got {rig.erp.orientation!r}, expected '
                           f'{rig.orientation!r} (the rig orientation)')
@@ -160,7 +169,7 @@ def validate_grid(grid: ErpGrid) -> None:
     """Check the ERP size and angle ranges; raise :class:`ConfigError`."""
     for name in ('width', 'height'):
         value = getattr(grid, name)
-        if not isinstance(value, (int, np.integer)) or value <= 0:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
             raise ConfigError(f'erp.{name}: got {value!r}, expected a positive integer')
     for name, limit in (('alpha_range', 90.0), ('beta_range', 180.0)):
         lo, hi = (math.degrees(v) for v in getattr(grid, name))

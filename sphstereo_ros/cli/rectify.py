@@ -6,6 +6,7 @@ import numpy as np
 from ..erp import build_maps, fixed_point_maps, remap
 from ..kalibr import params_from_camchain, read_camchain
 from ..params import flatten, load_params_file, nest, rig_from_params, write_params
+from ..rig import ConfigError
 from .common import CliError, check_size, out_dir, read_image, rig_from_args, write_image
 
 HELP = 'rectify a fisheye pair to the ERP grid, or import a Kalibr camchain'
@@ -59,6 +60,16 @@ def _rectify(rig, args) -> None:
 def _import_kalibr(args):
     if not args.write_params:
         raise CliError('--kalibr needs --write-params OUT.yaml')
+    try:
+        return _import_kalibr_file(args)
+    except ConfigError as exc:
+        message = str(exc)
+        if not message.startswith(('kalibr file', 'params file')):
+            message = f'kalibr file {args.kalibr}: {message}'
+        raise CliError(message) from None
+
+
+def _import_kalibr_file(args):
     template = load_params_file(args.params) if args.params else {}
     erp = nest(template).get('erp', {})
     fovs = [template.get(f'cam{i}.fov_deg', 180.0) for i in (0, 1)]

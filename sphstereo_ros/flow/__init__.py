@@ -1,0 +1,8 @@
+"""Optical-flow backends behind one small interface (see `base`).
+
+`make_backend('dis' | 'sgbm' | 'raft_small' | 'raft_large', **options)` builds one;
+importing this package does not import torch (the RAFT modules load on demand).
+"""
+from .base import FlowBackend, available_backends, backend_options, make_backend
+
+__all__ = ['FlowBackend', 'available_backends', 'backend_options', 'make_backend']

@@ -1,0 +1,97 @@
+"""Epipolar-aligned channel selection (EACS): optical flow -> disparity.
+
+GEOMETRY.md, "Disparity, sign and EACS": on the rectified ERP pair, flow from
+cam0 to cam1 moves only along the disparity axis, by ``-d``. EACS keeps that
+channel with its sign flipped; the other channel should be zero, and its
+magnitude over valid pixels is the per-frame health figure of the calibration.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class EacsResult:
+    """Disparity and the orthogonal-channel figures of one frame.
+
+    Attributes:
+        disparity: ``(H, W)`` float32 pixels along the disparity axis, NaN where invalid.
+        valid: ``(H, W)`` bool, True where ``disparity`` is a measurement.
+        orthogonal_median, orthogonal_p95: median and 95th percentile of
+            ``|flow across the axis|`` over valid pixels, pixels (NaN if none valid).
+        occluded: ``(H, W)`` bool, pixels rejected by the consistency check.
+    """
+
+    disparity: np.ndarray
+    valid: np.ndarray
+    orthogonal_median: float
+    orthogonal_p95: float
+    occluded: np.ndarray
+
+
+def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
+                     negative_tolerance_px: float = 0.5, backward_flow: np.ndarray = None,
+                     consistency_px: float = 1.0, max_disparity_px: float = np.inf) -> EacsResult:
+    """Disparity ``d = -flow[..., axis]`` with its validity.
+
+    Args:
+        flow: ``(H, W, 2)`` float flow from the cam0 ERP image to the cam1 ERP
+            image, pixels (``u1 - u0, v1 - v0``); NaN where the backend found no match.
+        axis: disparity axis, 0 (u, ``left_right``) or 1 (v, ``top_bottom``).
+        in_view: ``(H, W)`` bool, True where both cameras see the ERP pixel.
+        negative_tolerance_px: disparities in ``[-tol, 0)`` are noise around a
+            point at infinity and become 0; below ``-tol`` they are invalid.
+        backward_flow: optional ``(H, W, 2)`` flow from cam1 back to cam0: a
+            pixel whose round trip misses by more than ``consistency_px`` is
+            marked occluded (invalid).
+        max_disparity_px: disparities above this are invalid (closer than the
+            configured minimum range).
+
+    Returns:
+        An :class:`EacsResult`.
+    """
+    flow = np.asarray(flow)
+    if flow.ndim != 3 or flow.shape[2] != 2:
+        raise ValueError(f'flow: expected shape (H, W, 2), got {flow.shape}')
+    if axis not in (0, 1):
+        raise ValueError(f'axis: expected 0 or 1, got {axis!r}')
+    if in_view.shape != flow.shape[:2]:
+        raise ValueError(f'in_view: expected shape {flow.shape[:2]}, got {in_view.shape}')
+    disparity = -flow[..., axis].astype(np.float32)
+    valid = in_view & np.isfinite(disparity) & np.isfinite(flow[..., 1 - axis])
+    valid &= (disparity >= -negative_tolerance_px) & (disparity <= max_disparity_px)
+    disparity = np.maximum(disparity, 0.0)
+    occluded = np.zeros_like(valid)
+    if backward_flow is not None:
+        occluded = valid & ~consistent(flow, backward_flow, threshold_px=consistency_px)
+        valid &= ~occluded
+    orthogonal = np.abs(flow[..., 1 - axis][valid])
+    median, p95 = (np.percentile(orthogonal, [50, 95]) if orthogonal.size else (np.nan, np.nan))
+    return EacsResult(disparity=np.where(valid, disparity, np.nan).astype(np.float32),
+                      valid=valid, orthogonal_median=float(median), orthogonal_p95=float(p95),
+                      occluded=occluded)
+
+
+def consistent(forward: np.ndarray, backward: np.ndarray, *, threshold_px: float) -> np.ndarray:
+    """Forward-backward check: ``|f(p) + b(p + f(p))| <= threshold_px``.
+
+    Args:
+        forward: ``(H, W, 2)`` flow from image 0 to image 1, pixels.
+        backward: ``(H, W, 2)`` flow from image 1 to image 0, pixels.
+
+    Returns:
+        ``(H, W)`` bool, False where the round trip misses, leaves the image or is NaN.
+    """
+    if backward.shape != forward.shape:
+        raise ValueError(f'backward_flow: expected shape {forward.shape}, got {backward.shape}')
+    h, w = forward.shape[:2]
+    grid = np.stack(np.meshgrid(np.arange(w, dtype=np.float32),
+                                np.arange(h, dtype=np.float32)), axis=-1)
+    target = (grid + np.nan_to_num(forward, nan=-1e6)).astype(np.float32)
+    back = cv2.remap(np.nan_to_num(backward, nan=1e6).astype(np.float32), target, None,
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(1e6, 1e6))
+    miss = np.linalg.norm(forward + back, axis=-1)
+    return np.isfinite(miss) & (miss <= threshold_px)

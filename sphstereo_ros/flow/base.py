@@ -1,0 +1,169 @@
+"""The interface every optical-flow backend offers, and the registry that builds one by name.
+
+A backend turns a pair of images into dense flow from the first image to the second,
+``flow = (u1 - u0, v1 - v0)`` in pixels (GEOMETRY.md, "Disparity, sign and EACS"). It knows
+nothing of rigs or ROS. Adding a backend means writing one module with a `FlowBackend`
+subclass and adding one line to `_BACKENDS` below.
+"""
+from __future__ import annotations
+
+import abc
+import importlib
+import inspect
+
+import cv2
+import numpy as np
+
+# name -> 'module:Class' relative to this package. Modules are imported only when their
+# backend is asked for, so a CPU pipeline never pays for importing torch.
+_BACKENDS = {
+    'dis': '.dis:DisFlow',
+    'sgbm': '.sgbm:SgbmFlow',
+    'raft_large': '.raft:RaftLargeFlow',
+    'raft_small': '.raft:RaftSmallFlow',
+}
+
+
+def check_image_pair(image0, image1) -> None:
+    """Raise ValueError unless image0 and image1 are uint8 arrays of one shape (H, W) or (H, W, 3).
+
+    Colour images are RGB. Both must be non-empty.
+    """
+    for name, image in (('image0', image0), ('image1', image1)):
+        if not isinstance(image, np.ndarray):
+            raise ValueError(f'{name} must be a numpy.ndarray, got {type(image).__name__}')
+        if image.dtype != np.uint8:
+            raise ValueError(f'{name} must have dtype uint8, got {image.dtype}')
+        if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
+            raise ValueError(f'{name} must have shape (H, W) or (H, W, 3), got {image.shape}')
+        if image.shape[0] == 0 or image.shape[1] == 0:
+            raise ValueError(f'{name} must be non-empty, got shape {image.shape}')
+    if image0.shape != image1.shape:
+        raise ValueError(f'image1 must have the shape of image0 {image0.shape}, '
+                         f'got {image1.shape}')
+
+
+def check_option(name: str, value, kind: type, minimum):
+    """value converted to kind (int, float or bool), checked to be >= minimum and finite.
+
+    Raises ValueError naming the option if value has the wrong type or range.
+    """
+    if kind is bool:
+        if not isinstance(value, (bool, np.bool_)):
+            raise ValueError(f'{name} must be a bool, got {value!r}')
+        return bool(value)
+    numeric = (int, np.integer) if kind is int else (int, float, np.integer, np.floating)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numeric):
+        raise ValueError(f'{name} must be {kind.__name__}, got {value!r}')
+    if not (value >= minimum and np.isfinite(value)):
+        raise ValueError(f'{name} must be finite and >= {minimum}, got {value!r}')
+    return kind(value)
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    """uint8 (H, W) grey of a uint8 (H, W) or (H, W, 3) RGB image, C-contiguous for OpenCV."""
+    if image.ndim == 3:
+        return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    return np.ascontiguousarray(image)
+
+
+class FlowBackend(abc.ABC):
+    """Dense optical flow between two images of the same shape.
+
+    Attributes:
+        name: the registry name of the backend ('dis', 'raft_small', ...).
+        device: where it computes: 'cpu' or 'cuda:N'.
+        uses_axis: True if the backend needs the disparity axis hint (see `make_backend`).
+    """
+
+    name: str = ''
+    device: str = 'cpu'
+    uses_axis: bool = False
+
+    def __call__(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+        """Flow from image0 to image1.
+
+        Args:
+            image0, image1: uint8 arrays, both (H, W) or both (H, W, 3) RGB.
+
+        Returns:
+            float32 (H, W, 2): (u1 - u0, v1 - v0) in pixels for each pixel of image0;
+            NaN where the backend found no match.
+        """
+        check_image_pair(image0, image1)
+        return self._flow(image0, image1)
+
+    def backward(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+        """Flow from image1 back to image0, for a forward-backward consistency check.
+
+        Same arguments as `__call__`; returns float32 (H, W, 2), (u0 - u1, v0 - v1) in pixels
+        for each pixel of image1.
+        """
+        check_image_pair(image0, image1)
+        return self._backward(image0, image1)
+
+    def forward_backward(self, image0: np.ndarray,
+                         image1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Both `__call__(image0, image1)` and `backward(image0, image1)`, as a tuple.
+
+        Backends that can do both in one pass (a batch of two on a GPU) override this.
+        """
+        check_image_pair(image0, image1)
+        return self._flow(image0, image1), self._backward(image0, image1)
+
+    @abc.abstractmethod
+    def _flow(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+        """Flow from image0 to image1 on already validated inputs (see `__call__`)."""
+
+    def _backward(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+        # Flow is symmetric in its arguments for most backends; a matcher with a one-sided
+        # search range (sgbm) overrides this.
+        return self._flow(image1, image0)
+
+    def __repr__(self) -> str:
+        return f'{type(self).__name__}(name={self.name!r}, device={self.device!r})'
+
+
+def available_backends() -> tuple[str, ...]:
+    """Names accepted by `make_backend`, sorted."""
+    return tuple(sorted(_BACKENDS))
+
+
+def backend_class(name: str) -> type[FlowBackend]:
+    """The `FlowBackend` subclass registered under name; ValueError for an unknown name."""
+    if name not in _BACKENDS:
+        raise ValueError(f'flow backend must be one of {available_backends()}, got {name!r}')
+    module_name, class_name = _BACKENDS[name].split(':')
+    module = importlib.import_module(module_name, package=__package__)
+    return getattr(module, class_name)
+
+
+def backend_options(name: str) -> tuple[str, ...]:
+    """The keyword options the backend registered under name accepts."""
+    parameters = inspect.signature(backend_class(name).__init__).parameters
+    return tuple(p.name for p in parameters.values() if p.kind is inspect.Parameter.KEYWORD_ONLY)
+
+
+def make_backend(name: str, *, axis: int | None = None, **options) -> FlowBackend:
+    """Build the flow backend registered under name.
+
+    Args:
+        name: one of `available_backends()`.
+        axis: disparity axis hint: 0 = disparity along u (rows are epipolar lines, the
+            left_right rig), 1 = along v (columns, the top_bottom rig). Passed on only to
+            backends that use it (`uses_axis`); the others ignore it. None = backend default.
+        **options: keyword options of that backend (see `backend_options(name)`).
+
+    Raises:
+        ValueError: unknown name, bad axis, or an option the backend does not accept.
+    """
+    cls = backend_class(name)
+    if axis not in (None, 0, 1):
+        raise ValueError(f'axis must be 0, 1 or None, got {axis!r}')
+    allowed = backend_options(name)
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ValueError(f'flow backend {name!r} accepts options {allowed}, got unknown {unknown}')
+    if cls.uses_axis and axis is not None:
+        options = {**options, 'axis': axis}
+    return cls(**options)

@@ -1,0 +1,105 @@
+"""OpenCV's Dense Inverse Search optical flow (Kroeger et al., ECCV 2016): CPU, no weights.
+
+The default backend where no RAFT weights exist. Every parameter of `cv2.DISOpticalFlow`
+is an option so the accuracy / speed trade-off can be tuned from the config; an option
+left at None keeps the value of the chosen preset (`DisFlow.params` shows what is in use);
+finest_scale defaults to 0 (full resolution) whatever the preset.
+
+Preset values in OpenCV 5.1 (finest_scale, patch_size, patch_stride,
+gradient_descent_iterations, variational_refinement_iterations):
+ultrafast (2, 8, 4, 12, 0), fast (2, 8, 4, 16, 5), medium (1, 8, 3, 25, 5); all three use
+coarsest_scale -1 (automatic), alpha 20, gamma 10, delta 5, epsilon 0.01, mean
+normalisation and spatial propagation on.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .base import FlowBackend, check_option, to_gray
+
+PRESETS = {
+    'ultrafast': cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+    'fast': cv2.DISOPTICAL_FLOW_PRESET_FAST,
+    'medium': cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
+}
+
+# option name -> (cv2 setter suffix, python type, smallest allowed value)
+_PARAMETERS = {
+    'finest_scale': ('FinestScale', int, 0),
+    'coarsest_scale': ('CoarsestScale', int, -1),
+    'patch_size': ('PatchSize', int, 1),
+    'patch_stride': ('PatchStride', int, 1),
+    'gradient_descent_iterations': ('GradientDescentIterations', int, 1),
+    'variational_refinement_iterations': ('VariationalRefinementIterations', int, 0),
+    'variational_refinement_alpha': ('VariationalRefinementAlpha', float, 0.0),
+    'variational_refinement_gamma': ('VariationalRefinementGamma', float, 0.0),
+    'variational_refinement_delta': ('VariationalRefinementDelta', float, 0.0),
+    'variational_refinement_epsilon': ('VariationalRefinementEpsilon', float, 0.0),
+    'use_mean_normalization': ('UseMeanNormalization', bool, False),
+    'use_spatial_propagation': ('UseSpatialPropagation', bool, False),
+}
+
+
+class DisFlow(FlowBackend):
+    """Dense Inverse Search flow on the grey images (RGB is converted inside).
+
+    Keyword options (None = keep the preset's value; ranges checked at construction):
+        preset: 'ultrafast' | 'fast' | 'medium' (default 'medium').
+        finest_scale: finest pyramid level used, 0 = full resolution (>= 0). Default 0, not
+            the preset's: stopping at half resolution (medium's 1) costs sub-pixel accuracy,
+            which disparity needs more than speed.
+        coarsest_scale: coarsest pyramid level, -1 = chosen from the image size (>= -1).
+        patch_size: side of the matched patches in pixels (>= 1).
+        patch_stride: distance between patches in pixels (1 .. patch_size).
+        gradient_descent_iterations: inverse-search iterations per patch (>= 1).
+        variational_refinement_iterations: refinement iterations per level, 0 = off (>= 0).
+        variational_refinement_alpha: smoothness weight (>= 0).
+        variational_refinement_gamma: gradient-constancy weight (>= 0).
+        variational_refinement_delta: colour-constancy weight (>= 0).
+        variational_refinement_epsilon: robust-penalty epsilon (>= 0).
+        use_mean_normalization: normalise patch means (robust to brightness changes).
+        use_spatial_propagation: propagate good patch matches to neighbours.
+    """
+
+    name = 'dis'
+
+    def __init__(self, *, preset: str = 'medium', finest_scale: int | None = 0,
+                 coarsest_scale: int | None = None, patch_size: int | None = None,
+                 patch_stride: int | None = None, gradient_descent_iterations: int | None = None,
+                 variational_refinement_iterations: int | None = None,
+                 variational_refinement_alpha: float | None = None,
+                 variational_refinement_gamma: float | None = None,
+                 variational_refinement_delta: float | None = None,
+                 variational_refinement_epsilon: float | None = None,
+                 use_mean_normalization: bool | None = None,
+                 use_spatial_propagation: bool | None = None):
+        if preset not in PRESETS:
+            raise ValueError(f'preset must be one of {tuple(PRESETS)}, got {preset!r}')
+        overrides = {k: v for k, v in locals().items() if k in _PARAMETERS and v is not None}
+        self.preset = preset
+        self._dis = cv2.DISOpticalFlow_create(PRESETS[preset])
+        for option, value in overrides.items():
+            suffix, kind, minimum = _PARAMETERS[option]
+            getattr(self._dis, 'set' + suffix)(check_option(option, value, kind, minimum))
+        params = self.params
+        if params['patch_stride'] > params['patch_size']:
+            raise ValueError(f"patch_stride must be <= patch_size {params['patch_size']}, "
+                             f"got {params['patch_stride']}")
+
+    @property
+    def params(self) -> dict:
+        """The parameter values in use, read back from OpenCV: option name -> value."""
+        return {option: kind(getattr(self._dis, 'get' + suffix)())
+                for option, (suffix, kind, _) in _PARAMETERS.items()}
+
+    def _flow(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+        # OpenCV refuses images too small for its patches with a cryptic error; twice the
+        # patch size per side is a simple bound that always works.
+        smallest = 2 * self._dis.getPatchSize()
+        if min(image0.shape[:2]) < smallest:
+            raise ValueError(f'dis with patch_size {smallest // 2} needs images of at least '
+                             f'{smallest}x{smallest} pixels, got {image0.shape[:2]}')
+        flow = self._dis.calc(to_gray(image0), to_gray(image1), None)
+        return np.asarray(flow, dtype=np.float32)
+

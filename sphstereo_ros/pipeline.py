@@ -1,0 +1,172 @@
+"""The whole path as one object: a fisheye (or 360) pair in, disparity and range out.
+
+fisheye pair -> ERP pair (precomputed maps) -> dense flow -> EACS -> range.
+Maps, the flow model and its buffers are built once, in the constructor; a
+call does only per-frame work. The ROS node and the ``sphstereo`` command line
+both call this object, so they compute the same thing.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import cv2
+import numpy as np
+
+from .eacs import select_disparity
+from .erp import build_maps, fixed_point_maps, remap
+from .flow.base import FlowBackend, make_backend
+from .params import flatten, rig_from_params
+from .rig import ConfigError, Rig
+from .triangulation import max_disparity_px, range_from_disparity
+
+#: Parameter defaults of the pipeline (ROS parameter names, beside the rig's).
+DEFAULTS = {
+    'flow.backend': 'dis',
+    'eacs.consistency_check': True,
+    'eacs.consistency_px': 1.0,
+    'eacs.negative_tolerance_px': 0.5,
+    'depth.min_range_m': 0.0,
+}
+
+
+@dataclass(frozen=True)
+class PipelineResult:
+    """One frame's output.
+
+    Attributes:
+        disparity: ``(H, W)`` float32 ERP pixels along the disparity axis, NaN invalid.
+        valid: ``(H, W)`` bool.
+        range_m: ``(H, W)`` float32 range from cam0 in metres, NaN invalid (and
+            for zero disparity: a point at infinity has no finite range).
+        orthogonal_median, orthogonal_p95: ``|flow across the axis|`` figures, pixels.
+        erp0, erp1: the rectified pair that was matched (uint8).
+        timings: seconds per stage (``rectify``, ``flow``, ``eacs``, ``range``, ``total``).
+    """
+
+    disparity: np.ndarray
+    valid: np.ndarray
+    range_m: np.ndarray
+    orthogonal_median: float
+    orthogonal_p95: float
+    erp0: np.ndarray
+    erp1: np.ndarray
+    occluded: np.ndarray
+    timings: dict = field(default_factory=dict)
+
+
+class StereoPipeline:
+    """Fisheye pair -> disparity on the rig's ERP grid.
+
+    Args:
+        rig: the calibrated rig (its ``erp`` grid is the output grid).
+        backend: a flow backend (:func:`sphstereo_ros.flow.make_backend`).
+        consistency_check: reject pixels failing the forward-backward check
+            (occlusions); costs a second flow computation.
+        consistency_px: round-trip tolerance of that check, pixels.
+        negative_tolerance_px: disparities down to ``-tol`` count as 0 (sky).
+        min_range_m: closer points (larger disparities) are invalid; 0 = no limit.
+    """
+
+    def __init__(self, *, rig: Rig, backend: FlowBackend, consistency_check: bool = True,
+                 consistency_px: float = 1.0, negative_tolerance_px: float = 0.5,
+                 min_range_m: float = 0.0):
+        if not isinstance(backend, FlowBackend):
+            raise ValueError(f'backend: expected a FlowBackend, got {type(backend).__name__}')
+        for name, value in (('consistency_px', consistency_px),
+                            ('negative_tolerance_px', negative_tolerance_px),
+                            ('min_range_m', min_range_m)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f'{name}: expected a finite number >= 0, got {value!r}')
+        self.rig, self.backend = rig, backend
+        self.consistency_check = bool(consistency_check)
+        self.consistency_px = float(consistency_px)
+        self.negative_tolerance_px = float(negative_tolerance_px)
+        self.min_range_m = float(min_range_m)
+        self.max_disparity_px = (max_disparity_px(rig.erp, rig.baseline, min_range_m)
+                                 if min_range_m > rig.baseline else math.inf)
+        self.maps = build_maps(rig)
+        self._fixed = [fixed_point_maps(self.maps, cam) for cam in (0, 1)]
+
+    @classmethod
+    def from_params(cls, params: Mapping, **backend_overrides) -> 'StereoPipeline':
+        """Build rig, backend and pipeline from ROS parameters (flat or nested).
+
+        Backend options are read from ``flow.<family>.<option>``, where the family
+        is ``raft`` for ``raft_small``/``raft_large`` and the backend name otherwise.
+        """
+        flat = {**DEFAULTS, **flatten(params)}
+        rig = rig_from_params(flat)
+        name = str(flat['flow.backend'])
+        family = 'raft' if name.startswith('raft') else name
+        prefix = f'flow.{family}.'
+        options = {k[len(prefix):]: v for k, v in flat.items() if k.startswith(prefix)}
+        options.update(backend_overrides)
+        try:
+            backend = make_backend(name, axis=rig.erp.disparity_axis, **options)
+        except ValueError as exc:
+            raise ConfigError(f'flow.backend {name!r}: {exc}') from None
+        return cls(rig=rig, backend=backend,
+                   consistency_check=bool(flat['eacs.consistency_check']),
+                   consistency_px=float(flat['eacs.consistency_px']),
+                   negative_tolerance_px=float(flat['eacs.negative_tolerance_px']),
+                   min_range_m=float(flat['depth.min_range_m']))
+
+    def check_images(self, image0: np.ndarray, image1: np.ndarray) -> None:
+        """``ValueError`` unless both images are uint8 and of their camera's size."""
+        for name, image, cam in (('image0', image0, self.rig.cam0),
+                                 ('image1', image1, self.rig.cam1)):
+            if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or \
+                    image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+                raise ValueError(f'{name}: expected a uint8 (H, W) or (H, W, 3) RGB array, got '
+                                 f'{getattr(image, "shape", None)} {getattr(image, "dtype", None)}')
+            if image.shape[:2] != (cam.height, cam.width):
+                raise ValueError(f'{name}: expected {cam.width} x {cam.height} pixels (the rig), '
+                                 f'got {image.shape[1]} x {image.shape[0]}')
+        if image0.ndim != image1.ndim:
+            raise ValueError(f'image1: expected as many channels as image0, got shapes '
+                             f'{image0.shape} and {image1.shape}')
+
+    def rectify(self, image0: np.ndarray, image1: np.ndarray):
+        """The ERP pair ``(erp0, erp1)`` of a fisheye pair (same dtype and channels)."""
+        self.check_images(image0, image1)
+        return tuple(remap(img, self.maps, cam, fixed_point=self._fixed[cam])
+                     for cam, img in enumerate((image0, image1)))
+
+    def __call__(self, image0: np.ndarray, image1: np.ndarray) -> PipelineResult:
+        """Disparity of one fisheye pair: uint8 ``(H, W)`` grey or ``(H, W, 3)`` RGB images."""
+        t0 = time.perf_counter()
+        erp0, erp1 = self.rectify(image0, image1)
+        t1 = time.perf_counter()
+        if self.consistency_check:
+            forward, backward = self.backend.forward_backward(erp0, erp1)
+        else:
+            forward, backward = self.backend(erp0, erp1), None
+        t2 = time.perf_counter()
+        eacs = select_disparity(forward, axis=self.rig.erp.disparity_axis,
+                                in_view=self.maps.valid, backward_flow=backward,
+                                consistency_px=self.consistency_px,
+                                negative_tolerance_px=self.negative_tolerance_px,
+                                max_disparity_px=self.max_disparity_px)
+        t3 = time.perf_counter()
+        rng = range_from_disparity(eacs.disparity, self.rig.erp, self.rig.baseline)
+        t4 = time.perf_counter()
+        timings = {'rectify': t1 - t0, 'flow': t2 - t1, 'eacs': t3 - t2, 'range': t4 - t3,
+                   'total': t4 - t0}
+        return PipelineResult(disparity=eacs.disparity, valid=eacs.valid, range_m=rng,
+                              orthogonal_median=eacs.orthogonal_median,
+                              orthogonal_p95=eacs.orthogonal_p95, erp0=erp0, erp1=erp1,
+                              occluded=eacs.occluded, timings=timings)
+
+
+def bgr_to_rgb(image: np.ndarray) -> np.ndarray:
+    """RGB of a cv2 BGR/BGRA image (grey passes through), uint16 scaled to uint8."""
+    if image.dtype == np.uint16:
+        image = (image >> 8).astype(np.uint8)
+    if image.ndim == 3 and image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2RGB)
+    if image.ndim == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return image

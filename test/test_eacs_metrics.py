@@ -1,0 +1,109 @@
+"""EACS (channel, sign, validity, consistency, orthogonal figures) and the metrics."""
+import cv2
+import numpy as np
+import pytest
+
+from sphstereo_ros.eacs import consistent, select_disparity
+from sphstereo_ros.flow.base import make_backend
+from sphstereo_ros.metrics import disparity_metrics, mean_metrics
+
+
+def texture(h, w, seed=0):
+    rng = np.random.default_rng(seed)
+    small = rng.integers(0, 256, (h // 4, w // 4), dtype=np.uint8)
+    return cv2.GaussianBlur(cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC), (0, 0), 1.0)
+
+
+def shifted(image, du, dv):
+    """image1(u, v) = image0(u - du, v - dv): content moves by (+du, +dv)."""
+    h, w = image.shape
+    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    return cv2.remap(image, u - du, v - dv, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+
+
+@pytest.mark.parametrize('axis', [0, 1])
+def test_known_shift_along_the_axis_gives_positive_disparity(axis):
+    """cam1 sees a point at alpha1 = alpha0 - delta: content moves by -d along the axis."""
+    image0 = texture(96, 128)
+    d = 2.25
+    image1 = shifted(image0, -d if axis == 0 else 0.0, -d if axis == 1 else 0.0)
+    flow = make_backend('dis')(image0, image1)
+    inner = np.zeros(image0.shape, bool)
+    inner[12:-12, 12:-12] = True
+    result = select_disparity(flow, axis=axis, in_view=inner)
+    assert np.nanmedian(result.disparity) == pytest.approx(d, abs=0.05)
+    assert result.orthogonal_median < 0.05
+    assert np.isnan(result.disparity[~inner]).all() and not result.valid[~inner].any()
+
+
+@pytest.mark.parametrize('axis', [0, 1])
+def test_shift_across_the_axis_shows_in_the_orthogonal_figures(axis):
+    image0 = texture(96, 128, seed=1)
+    across = 1.5
+    image1 = shifted(image0, across if axis == 1 else 0.0, across if axis == 0 else 0.0)
+    flow = make_backend('dis')(image0, image1)
+    inner = np.zeros(image0.shape, bool)
+    inner[12:-12, 12:-12] = True
+    result = select_disparity(flow, axis=axis, in_view=inner)
+    assert result.orthogonal_median == pytest.approx(across, abs=0.1)
+    assert result.orthogonal_p95 >= result.orthogonal_median
+    assert np.nanmedian(np.abs(result.disparity)) < 0.1
+
+
+def test_validity_rules_on_a_constructed_flow():
+    flow = np.zeros((4, 6, 2), np.float32)
+    flow[..., 0] = -3.0                 # d = 3 everywhere
+    flow[0, 0, 0] = np.nan              # no match
+    flow[0, 1, 0] = 0.3                 # d = -0.3: noise about infinity -> 0
+    flow[0, 2, 0] = 2.0                 # d = -2: invalid
+    flow[0, 3, 1] = np.inf              # non-finite orthogonal channel
+    flow[1, 0, 0] = -50.0               # beyond the maximum disparity
+    in_view = np.ones((4, 6), bool)
+    in_view[3, 5] = False
+    r = select_disparity(flow, axis=0, in_view=in_view, max_disparity_px=10.0)
+    assert r.disparity[0, 1] == 0.0 and r.valid[0, 1]
+    for pixel in [(0, 0), (0, 2), (0, 3), (1, 0), (3, 5)]:
+        assert not r.valid[pixel] and np.isnan(r.disparity[pixel])
+    assert r.disparity[2, 2] == 3.0 and r.disparity.dtype == np.float32
+    with pytest.raises(ValueError, match=r'flow: expected shape \(H, W, 2\)'):
+        select_disparity(flow[..., 0], axis=0, in_view=in_view)
+    with pytest.raises(ValueError, match='axis: expected 0 or 1'):
+        select_disparity(flow, axis=2, in_view=in_view)
+    with pytest.raises(ValueError, match='in_view: expected shape'):
+        select_disparity(flow, axis=0, in_view=in_view[:2])
+
+
+def test_forward_backward_check_marks_inconsistent_pixels():
+    h, w = 20, 30
+    forward = np.zeros((h, w, 2), np.float32)
+    forward[..., 0] = -4.0
+    backward = np.zeros((h, w, 2), np.float32)
+    backward[..., 0] = 4.0
+    backward[:, 10:14, 0] = -1.0        # pixels u0 = 14..17 land here: they fail
+    ok = consistent(forward, backward, threshold_px=1.0)
+    assert not ok[:, 14:18].any() and ok[:, 20:].all()
+    assert not ok[:, :4].any(), 'a round trip leaving the image is not consistent'
+    r = select_disparity(forward, axis=0, in_view=np.ones((h, w), bool), backward_flow=backward)
+    assert r.occluded[:, 14:18].all() and not r.valid[:, 14:18].any()
+
+
+def test_metrics_against_hand_computed_values():
+    gt = np.array([[10.0, 10.0, 10.0, 100.0], [np.nan, 2.0, 2.0, 2.0]])
+    est = np.array([[10.5, 13.5, np.nan, 104.0], [1.0, 2.0, 8.0, 2.0]])
+    m = disparity_metrics(est, gt)
+    errors = np.array([0.5, 3.5, 4.0, 0.0, 6.0, 0.0])
+    assert m['count'] == 6 and m['gt_count'] == 7
+    assert m['MAE'] == pytest.approx(errors.mean())
+    assert m['RMSE'] == pytest.approx(np.sqrt((errors ** 2).mean()))
+    assert m['px1'] == pytest.approx(100 * 3 / 6) and m['px3'] == pytest.approx(100 * 3 / 6)
+    assert m['px5'] == pytest.approx(100 / 6)
+    # D1: > 3 px and > 5 %: 3.5 of 10 yes, 4.0 of 100 no (4 %), 6.0 of 2 yes.
+    assert m['D1_all'] == pytest.approx(100 * 2 / 6)
+    assert m['density'] == pytest.approx(100 * 6 / 7)
+    skip_sky = disparity_metrics(est, gt, gt_valid=np.array([[1, 1, 1, 0], [1, 1, 1, 1]], bool))
+    assert skip_sky['count'] == 5
+    both = mean_metrics([m, skip_sky])
+    assert both['count'] == 11
+    assert both['MAE'] == pytest.approx((errors.sum() + errors[[0, 1, 3, 4, 5]].sum()) / 11)
+    with pytest.raises(ValueError, match='estimate: expected the ground truth shape'):
+        disparity_metrics(est[:1], gt)

@@ -1,0 +1,72 @@
+"""OpenCV DIS backend: sub-pixel accuracy and sign on analytically shifted textures."""
+import numpy as np
+import pytest
+
+from sphstereo_ros.flow.base import make_backend
+from test_flow_texture import shifted_pair
+
+# Border strip left out of the comparisons: there image1 shows content image0 never had.
+MARGIN = 8
+
+
+def interior(flow):
+    return flow[MARGIN:-MARGIN, MARGIN:-MARGIN]
+
+
+@pytest.mark.parametrize('shift', [(2.3, 0.0), (-1.6, 0.0), (0.0, 1.7), (0.0, -2.4), (1.2, -0.7)])
+def test_default_dis_recovers_sub_pixel_shift_with_sign(shift):
+    image0, image1 = shifted_pair((96, 128), shift, seed=3)
+    flow = make_backend('dis')(image0, image1)
+    assert flow.shape == (96, 128, 2) and flow.dtype == np.float32
+    error = interior(flow) - np.asarray(shift, np.float32)
+    # measured with OpenCV 5.1: |mean error| <= 0.012 px, |error| <= 0.034 px everywhere
+    assert np.abs(error.mean(axis=(0, 1))).max() < 0.03
+    assert np.percentile(np.abs(error), 99) < 0.1
+
+
+def test_rgb_input_is_converted_to_grey_inside():
+    image0, image1 = shifted_pair((64, 96), (1.5, 0.0), seed=4, channels=3)
+    flow = make_backend('dis')(image0, image1)
+    assert abs(interior(flow)[..., 0].mean() - 1.5) < 0.05
+    grey0 = np.rint(image0 @ np.array([0.299, 0.587, 0.114])).astype(np.uint8)
+    grey1 = np.rint(image1 @ np.array([0.299, 0.587, 0.114])).astype(np.uint8)
+    same = make_backend('dis')(grey0, grey1)
+    assert np.abs(interior(flow - same)).mean() < 0.01
+
+
+def test_backward_is_the_reverse_flow():
+    image0, image1 = shifted_pair((64, 96), (0.0, 2.2), seed=6)
+    backend = make_backend('dis')
+    forward, backward = backend.forward_backward(image0, image1)
+    np.testing.assert_array_equal(forward, backend(image0, image1))
+    np.testing.assert_array_equal(backward, backend.backward(image0, image1))
+    assert abs(interior(backward)[..., 1].mean() + 2.2) < 0.03
+
+
+def test_options_reach_opencv_and_preset_fills_the_rest():
+    backend = make_backend('dis', preset='fast', patch_size=12, patch_stride=5,
+                           variational_refinement_alpha=15.0, use_spatial_propagation=False)
+    assert backend.params['patch_size'] == 12 and backend.params['patch_stride'] == 5
+    assert backend.params['variational_refinement_alpha'] == 15.0
+    assert backend.params['use_spatial_propagation'] is False
+    assert backend.params['finest_scale'] == 0  # our default, not the preset's 2
+    assert backend.params['gradient_descent_iterations'] == 16  # from 'fast'
+    assert make_backend('dis', finest_scale=None).params['finest_scale'] == 1  # 'medium'
+
+
+@pytest.mark.parametrize('options, message', [
+    ({'preset': 'slow'}, r"preset must be one of \('ultrafast', 'fast', 'medium'\), got 'slow'"),
+    ({'patch_size': 0}, 'patch_size must be finite and >= 1, got 0'),
+    ({'patch_size': 4, 'patch_stride': 5}, 'patch_stride must be <= patch_size 4, got 5'),
+    ({'variational_refinement_alpha': -1.0}, 'variational_refinement_alpha must be finite'),
+    ({'use_mean_normalization': 1}, 'use_mean_normalization must be a bool, got 1'),
+])
+def test_bad_options_are_refused(options, message):
+    with pytest.raises(ValueError, match=message):
+        make_backend('dis', **options)
+
+
+def test_image_too_small_for_patches_is_refused():
+    image = np.zeros((15, 40), np.uint8)
+    with pytest.raises(ValueError, match=r'at least 16x16 pixels, got \(15, 40\)'):
+        make_backend('dis')(image, image)
