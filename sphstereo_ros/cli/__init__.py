@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import rectify
+from . import disparity, evaluate, rectify
 from .common import CliError
 
-SUBCOMMANDS = (rectify,)
+SUBCOMMANDS = (rectify, disparity, evaluate)
 
 
 def build_parser() -> argparse.ArgumentParser:

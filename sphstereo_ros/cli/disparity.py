@@ -1,0 +1,82 @@
+"""``sphstereo disparity``: the whole pipeline on one fisheye pair of image files."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..erp import fixed_point_maps, remap
+from ..flow.base import available_backends
+from ..params import load_params_file
+from ..pipeline import StereoPipeline, bgr_to_rgb
+from ..rig import ConfigError
+from ..visualize import colour_disparity
+from .common import CliError, check_size, out_dir, read_image, write_image
+
+HELP = 'disparity and range of one fisheye pair (writes .npy maps and pictures)'
+
+
+def add_backend_arguments(parser) -> None:
+    """``--backend``, ``--weights``, ``--device``, ``--iterations`` (shared with ``eval``)."""
+    parser.add_argument('--backend', choices=available_backends(),
+                        help="flow backend (default: the params file's flow.backend, else dis)")
+    parser.add_argument('--weights', help='RAFT checkpoint file (original or torchvision format)')
+    parser.add_argument('--device', help="RAFT device: auto, cpu or cuda[:N]")
+    parser.add_argument('--iterations', type=int, help='RAFT refinement iterations')
+
+
+def pipeline_from_args(params: dict, args) -> StereoPipeline:
+    """The pipeline of a params dict with the command line's backend overrides."""
+    params = dict(params)
+    if args.backend:
+        params['flow.backend'] = args.backend
+    name = str(params.get('flow.backend', 'dis'))
+    raft_only = {'weights': 'checkpoint', 'device': 'device', 'iterations': 'iterations'}
+    for arg, option in raft_only.items():
+        value = getattr(args, arg)
+        if value is None:
+            continue
+        if not name.startswith('raft'):
+            raise CliError(f'--{arg} applies to the raft backends, not {name!r}')
+        params[f'flow.raft.{option}'] = value
+    try:
+        return StereoPipeline.from_params(params)
+    except (ConfigError, ValueError, OSError) as exc:
+        raise CliError(str(exc)) from None
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser('disparity', help=HELP, description=HELP + '.')
+    parser.add_argument('--params', required=True, help='parameter YAML of the rig')
+    parser.add_argument('--cam0', required=True, help='cam0 (left/top) image file')
+    parser.add_argument('--cam1', required=True, help='cam1 (right/bottom) image file')
+    parser.add_argument('--out', required=True, help='output folder')
+    add_backend_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    params = load_params_file(args.params)
+    images = [read_image(args.cam0, '--cam0'), read_image(args.cam1, '--cam1')]
+    pipeline = pipeline_from_args(params, args)
+    for image, cam, what, path in zip(images, (pipeline.rig.cam0, pipeline.rig.cam1),
+                                      ('--cam0', '--cam1'), (args.cam0, args.cam1)):
+        check_size(image, cam, what, path)
+    if images[0].ndim != images[1].ndim:
+        raise CliError(f'--cam1 {args.cam1}: has {_channels(images[1])} channels, --cam0 has '
+                       f'{_channels(images[0])}')
+    result = pipeline(*(bgr_to_rgb(image) for image in images))
+    folder = out_dir(args.out)
+    np.save(folder / 'disparity.npy', result.disparity.astype(np.float32))
+    np.save(folder / 'range.npy', result.range_m.astype(np.float32))
+    for cam, image in enumerate(images):  # as `sphstereo rectify` writes them
+        erp = remap(image, pipeline.maps, cam, fixed_point=fixed_point_maps(pipeline.maps, cam))
+        write_image(folder / f'erp{cam}.png', erp)
+    write_image(folder / 'disparity.png', colour_disparity(result.disparity))
+    print(f'{pipeline.backend.name}: {100 * result.valid.mean():.1f} % valid, median disparity '
+          f'{np.nanmedian(result.disparity):.2f} px, orthogonal residual median '
+          f'{result.orthogonal_median:.3f} px, {1e3 * result.timings["total"]:.0f} ms; '
+          f'wrote {folder}')
+    return 0
+
+
+def _channels(image) -> int:
+    return 1 if image.ndim == 2 else image.shape[2]

@@ -1,0 +1,106 @@
+"""``sphstereo eval``: the pipeline over a dataset folder, scored against its ground truth."""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..metrics import KEYS, disparity_metrics, mean_metrics
+from ..params import flatten, load_params_file, rig_to_params
+from ..synthetic.reader import Dataset, DatasetError
+from .common import CliError
+from .disparity import add_backend_arguments, pipeline_from_args
+
+HELP = 'evaluate the pipeline on a dataset folder with ground truth (MAE, D1-all, ...)'
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser('eval', help=HELP, description=HELP + '.')
+    parser.add_argument('--dataset', required=True, help='dataset folder (sphstereo generate)')
+    parser.add_argument('--params', help="parameter YAML for the pipeline settings (flow.*, "
+                        "eacs.*); the rig always comes from the dataset's rig.yaml")
+    parser.add_argument('--json', help='write per-frame and mean figures to this JSON file')
+    parser.add_argument('--frames', type=int, help='evaluate only the first N frames')
+    parser.add_argument('--quiet', action='store_true', help='no progress line')
+    add_backend_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def score_frame(result, frame) -> dict:
+    """Metrics of one frame over ground-truth pixels that are not sky; plus the
+    non-occluded share (``noc``) and the orthogonal residual."""
+    scored = np.isfinite(frame.disparity)
+    if frame.sky is not None:
+        scored &= ~frame.sky
+    metrics = disparity_metrics(result.disparity, frame.disparity, scored)
+    if frame.occluded is not None:
+        noc = disparity_metrics(result.disparity, frame.disparity, scored & ~frame.occluded)
+        metrics.update({f'{k}_noc': noc[k] for k in ('MAE', 'D1_all', 'density')})
+    metrics['orthogonal_median'] = result.orthogonal_median
+    metrics['orthogonal_p95'] = result.orthogonal_p95
+    return metrics
+
+
+def run(args) -> int:
+    try:
+        dataset = Dataset(args.dataset)
+    except DatasetError as exc:
+        raise CliError(f'--dataset {exc}') from None
+    params = _pipeline_params(args, dataset)
+    pipeline = pipeline_from_args(params, args)
+    count = len(dataset) if args.frames is None else max(0, min(args.frames, len(dataset)))
+    per_frame, seconds = [], 0.0
+    for index in range(count):
+        try:
+            frame = dataset.read_frame(index)
+        except DatasetError as exc:
+            raise CliError(f'--dataset {exc}') from None
+        start = time.perf_counter()
+        result = pipeline(frame.image0, frame.image1)
+        seconds += time.perf_counter() - start
+        metrics = score_frame(result, frame)
+        metrics['frame'] = frame.name
+        per_frame.append(metrics)
+        if not args.quiet:
+            _progress(index + 1, count, metrics)
+    if not args.quiet:
+        print(file=sys.stderr)
+    mean = mean_metrics(per_frame)
+    mean['fps'] = count / seconds if seconds > 0 else float('nan')
+    for key in ('MAE_noc', 'D1_all_noc', 'density_noc', 'orthogonal_median'):
+        values = [m[key] for m in per_frame if key in m]
+        if values:
+            mean[key] = float(np.nanmean(values))
+    _print_table(per_frame, mean, pipeline.backend.name, dataset.path)
+    if args.json:
+        summary = {'dataset': str(dataset.path), 'backend': pipeline.backend.name,
+                   'frames': per_frame, 'mean': mean}
+        Path(args.json).write_text(json.dumps(summary, indent=2, allow_nan=True))
+    return 0
+
+
+def _pipeline_params(args, dataset) -> dict:
+    settings = load_params_file(args.params) if args.params else {}
+    geometry = flatten(rig_to_params(dataset.rig))
+    return {**settings, **geometry}
+
+
+def _progress(done: int, total: int, metrics: dict) -> None:
+    width = 24
+    bar = '#' * (width * done // total) + '-' * (width - width * done // total)
+    print(f'\r[{bar}] {done}/{total}  MAE {metrics["MAE"]:.3f} px  D1 {metrics["D1_all"]:.2f} %',
+          end='', file=sys.stderr, flush=True)
+
+
+def _print_table(per_frame, mean, backend, path) -> None:
+    print(f'dataset {path}, backend {backend}')
+    header = ['frame'] + list(KEYS) + ['orth_med']
+    print(' '.join(f'{h:>9}' for h in header))
+    for m in per_frame + [dict(mean, frame='mean')]:
+        cells = [f'{m["frame"]:>9}'] + [f'{m[k]:9.3f}' for k in KEYS]
+        cells.append(f'{m.get("orthogonal_median", float("nan")):9.3f}')
+        print(' '.join(cells))
+    print(f'fps {mean["fps"]:.2f} (whole path, rectification included)')

@@ -1,0 +1,472 @@
+"""disparity_node: synchronized fisheye pairs in, stereo_msgs/DisparityImage out.
+
+ARCHITECTURE.md, "The node at run time": subscription callbacks only convert
+(numpy views or one OpenCV call, no per-pixel Python) and pair by stamp; a pair
+goes into a latest-wins slot; one worker thread owns the pipeline, runs it and
+publishes. Bad input is logged (throttled per reason) and counted on /diagnostics;
+bad parameters stop start-up with a message naming the parameter. Topics, QoS and
+parameters: docs/node.md.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from std_msgs.msg import Header
+from stereo_msgs.msg import DisparityImage
+
+from .. import triangulation
+from ..camera_models import CameraParams
+from ..params import NODE_NAME, rig_from_params
+from ..pipeline import StereoPipeline
+from ..rig import ConfigError
+from . import conversions, node_params
+from .diagnostics import Limits, PipelineMonitor
+from .sync import StereoSync, stamp_to_ns
+from .worker import LatestSlot, Worker
+
+#: Seconds between two log lines of one rejection reason.
+LOG_EVERY_S = 5.0
+OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+_GREY = ('mono8', '8UC1')
+_GREY16 = ('mono16', '16UC1')
+
+
+class Rejected(ValueError):
+    """An input message or pair that is dropped; ``reason`` is its diagnostics key."""
+
+    def __init__(self, reason: str, text: str):
+        super().__init__(text)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One converted image: uint8 (H, W) grey or (H, W, 3) RGB, its header, seconds spent."""
+
+    image: np.ndarray
+    header: Header
+    convert_s: float
+
+
+@dataclass(frozen=True)
+class State:
+    """What the worker computes with; swapped whole when camera_info changes the rig."""
+
+    pipeline: StereoPipeline
+    max_disparity: float
+    valid_window: object  # sensor_msgs/RegionOfInterest
+
+
+def image_for_pipeline(msg: Image, size: tuple[int, int]) -> np.ndarray:
+    """uint8 (H, W) grey or (H, W, 3) RGB pixels of ``msg`` (a view where possible).
+
+    mono16/16UC1 keep their 8 most significant bits (the flow backends take uint8).
+
+    Raises:
+        Rejected: ``encoding`` (unsupported), ``size`` (not ``size = (width, height)``),
+            ``data`` (torn: step or data too short, zero size).
+    """
+    if msg.encoding not in conversions.ENCODINGS or msg.encoding == '32FC1':
+        raise Rejected('encoding', f'encoding {msg.encoding!r} not supported; use mono8, '
+                       'mono16, rgb8, bgr8, rgba8, bgra8 or bayer_*8')
+    if (msg.width, msg.height) != size:
+        raise Rejected('size', f'image is {msg.width} x {msg.height}, the rig expects '
+                       f'{size[0]} x {size[1]}')
+    try:
+        if msg.encoding in _GREY:
+            return conversions.image_to_numpy(msg)
+        if msg.encoding in _GREY16:
+            return (conversions.image_to_numpy(msg) >> 8).astype(np.uint8)
+        return conversions.image_to_numpy(msg, want='rgb')
+    except conversions.ImageConversionError as exc:
+        raise Rejected('data', str(exc)) from None
+
+
+def camera_from_info(msg: CameraInfo, *, fov_deg: float) -> CameraParams:
+    """The equidistant camera of a CameraInfo (K, D = k1..k4, width, height).
+
+    Raises:
+        ValueError: another distortion model, or values the camera model refuses.
+    """
+    if msg.distortion_model != 'equidistant':
+        raise ValueError(f"distortion_model {msg.distortion_model!r}, expected 'equidistant'")
+    k, d = [float(v) for v in msg.k], [float(v) for v in msg.d]
+    return CameraParams(model='equidistant', width=int(msg.width), height=int(msg.height),
+                        intrinsics=(k[0], k[4], k[2], k[5]), distortion=tuple(d),
+                        fov_deg=fov_deg)
+
+
+def max_disparity(rig, min_range_m: float) -> float:
+    """DisparityImage.max_disparity, pixels: the disparity of a point at the minimum range.
+
+    With no minimum range (0) the bound is a point at twice the baseline,
+    ``asin(1/2) * f_alpha``; the pipeline then rejects nothing for being close.
+    """
+    if 0.0 < min_range_m <= rig.baseline:
+        raise ConfigError(f'parameter depth.min_range_m: got {min_range_m!r}, expected 0 '
+                          f'(no limit) or more than the baseline {rig.baseline:.6g} m')
+    return triangulation.max_disparity_px(rig.erp, rig.baseline, min_range_m or 2 * rig.baseline)
+
+
+def colour_view(disparity: np.ndarray, max_disparity_px: float) -> np.ndarray:
+    """(H, W, 3) uint8 BGR turbo colours of 0 .. max_disparity_px; black where invalid."""
+    finite = np.isfinite(disparity)
+    scaled = np.clip(np.where(finite, disparity, 0.0) * (255.0 / max_disparity_px), 0, 255)
+    bgr = cv2.applyColorMap(scaled.astype(np.uint8), cv2.COLORMAP_TURBO)
+    bgr[~finite] = 0
+    return bgr
+
+
+class Throttle:
+    """True for a key at most once per ``period_s`` (monotonic clock)."""
+
+    def __init__(self, period_s: float):
+        self._period_s, self._last, self._lock = period_s, {}, threading.Lock()
+
+    def allow(self, key: str) -> bool:
+        now = time.monotonic()
+        with self._lock:
+            if now - self._last.get(key, -math.inf) < self._period_s:
+                return False
+            self._last[key] = now
+            return True
+
+
+def image_qos(reliability: str) -> QoSProfile:
+    """Sensor-data QoS (keep last 5, volatile) with the given reliability."""
+    sensor = qos_profile_sensor_data
+    return QoSProfile(history=sensor.history, depth=sensor.depth, durability=sensor.durability,
+                      reliability=ReliabilityPolicy.RELIABLE if reliability == 'reliable'
+                      else ReliabilityPolicy.BEST_EFFORT)
+
+
+class DisparityNode(Node):
+    """The node; keyword arguments go to ``rclpy.node.Node`` (``context``, overrides ...).
+
+    Raises:
+        ConfigError: a parameter value that is not allowed (the node is destroyed).
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        try:
+            self._configure()
+        except BaseException:
+            super().destroy_node()
+            raise
+        self._worker.start()
+
+    def _configure(self) -> None:
+        self._values = values = node_params.declare(self)
+        self._flat = node_params.pipeline_params(values)
+        pipeline = StereoPipeline.from_params(self._flat)
+        self._state = self._state_of(pipeline)
+        self._lock, self._publish_lock, self._closed = threading.Lock(), threading.Lock(), False
+        self._throttle = Throttle(LOG_EVERY_S)
+        self._sizes = [(c.width, c.height) for c in (pipeline.rig.cam0, pipeline.rig.cam1)]
+        self._info, self._info_pending, self._rebuilds = [None, None], False, 0
+        self._received, self._info_received = [0, 0], [0, 0]
+        self._last_seen_s, self._last_stamp_ns, self._jumps = [None, None], [None, None], 0
+        self._sync = StereoSync(approximate=values['approximate_sync'],
+                                tolerance_s=values['sync_tolerance_s'],
+                                queue_size=values['queue_size'])
+        self._start_s = self._now_s()
+        self._monitor = PipelineMonitor(
+            node_name=self.get_name(), hardware_id=values['hardware_id'],
+            device=pipeline.backend.device, backend=pipeline.backend.name,
+            limits=Limits(expected_rate_hz=values['expected_rate_hz'],
+                          max_latency_s=values['max_latency_s'],
+                          max_orthogonal_px=values['max_orthogonal_px'],
+                          stale_s=values['stale_s']), start_s=self._start_s)
+        self._slot = LatestSlot()
+        self._worker = Worker(slot=self._slot, process=self._process,
+                              on_error=self._on_worker_error, name='disparity_worker')
+        self._make_publishers()
+        self._make_subscriptions()
+        self.create_timer(1.0, self._publish_diagnostics)
+        rig = pipeline.rig
+        self.get_logger().info(
+            f'{rig.orientation} rig, baseline {rig.baseline:.4f} m, ERP {rig.erp.width} x '
+            f'{rig.erp.height}, backend {pipeline.backend.name} on {pipeline.backend.device}')
+
+    def _state_of(self, pipeline: StereoPipeline) -> State:
+        return State(pipeline=pipeline,
+                     max_disparity=max_disparity(pipeline.rig, pipeline.min_range_m),
+                     valid_window=conversions.roi_from_mask(pipeline.maps.valid))
+
+    def _make_publishers(self) -> None:
+        topics, values, overrides = self._topics, self._values, QoSOverridingOptions
+        self._outputs = {'disparity': self.create_publisher(
+            DisparityImage, topics('disparity'), OUTPUT_QOS,
+            qos_overriding_options=overrides.with_default_policies())}
+        optional = (('depth', Image, 'publish_depth'), ('points', PointCloud2, 'publish_points'),
+                    ('cam0_erp', Image, 'publish_erp'), ('cam1_erp', Image, 'publish_erp'),
+                    ('disparity_image', Image, 'publish_disparity_image'))
+        for key, kind, switch in optional:
+            if values[switch]:
+                self._outputs[key] = self.create_publisher(
+                    kind, topics(key), OUTPUT_QOS,
+                    qos_overriding_options=overrides.with_default_policies())
+        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+
+    def _make_subscriptions(self) -> None:
+        qos = image_qos(self._values['image_reliability'])
+        for cam in (0, 1):
+            self.create_subscription(
+                Image, self._topics(f'cam{cam}_image'), lambda m, c=cam: self._on_image(m, c),
+                qos, qos_overriding_options=QoSOverridingOptions.with_default_policies())
+            if self._values['use_camera_info']:
+                self.create_subscription(
+                    CameraInfo, self._topics(f'cam{cam}_info'),
+                    lambda m, c=cam: self._on_info(m, c), qos,
+                    qos_overriding_options=QoSOverridingOptions.with_default_policies())
+
+    def _topics(self, key: str) -> str:
+        return self._values[f'topics.{key}']
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _reject(self, reason: str, text: str, *, error: bool = False) -> None:
+        self._monitor.rejected(reason)
+        if self._throttle.allow(reason):
+            log = self.get_logger().error if error else self.get_logger().warning
+            log(f'dropped ({reason}): {text}')
+
+    # -- callbacks (executor thread): convert and pair only -----------------------------
+
+    def _on_image(self, msg: Image, cam: int) -> None:
+        self._received[cam] += 1
+        self._last_seen_s[cam] = self._now_s()
+        start = time.perf_counter()
+        try:
+            image = image_for_pipeline(msg, self._sizes[cam])
+        except Rejected as exc:
+            self._reject(exc.reason, f'cam{cam}: {exc}')
+            return
+        frame = Frame(image=image, header=msg.header, convert_s=time.perf_counter() - start)
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        self._check_clock_jump(cam, stamp_ns)
+        before = self._sync.stats
+        pairs = self._sync.add(cam, stamp_ns, frame)
+        after = self._sync.stats
+        self._log_sync(cam, stamp_ns, before, after)
+        for pair in pairs:
+            self._hand_over(pair)
+
+    def _check_clock_jump(self, cam: int, stamp_ns: int) -> None:
+        last, jump_s = self._last_stamp_ns[cam], self._values['clock_jump_s']
+        if jump_s > 0 and last is not None and 0 < stamp_ns < last - jump_s * 1e9:
+            self._jumps += 1
+            self.get_logger().warning(f'cam{cam} stamp jumped back {(last - stamp_ns) * 1e-9:.3f}'
+                                      ' s: pairing restarted')
+            self._sync.reset()
+            self._last_stamp_ns = [None, None]
+
+    def _log_sync(self, cam: int, stamp_ns: int, before, after) -> None:
+        if after.zero_stamps[cam] > before.zero_stamps[cam]:
+            self._log_throttled('zero stamp', f'cam{cam}: image without a stamp (0) ignored')
+        elif after.backwards[cam] > before.backwards[cam]:
+            self._log_throttled('stamp backwards', f'cam{cam}: stamp {stamp_ns} ns not later '
+                                f'than the previous {self._last_stamp_ns[cam]} ns; ignored')
+        else:
+            self._last_stamp_ns[cam] = stamp_ns
+        if sum(after.dropped) > sum(before.dropped):
+            self._log_throttled('unpaired', f'messages without a partner dropped so far: '
+                                f'cam0 {after.dropped[0]}, cam1 {after.dropped[1]}')
+
+    def _log_throttled(self, key: str, text: str) -> None:
+        if self._throttle.allow(key):
+            self.get_logger().warning(text)
+
+    def _hand_over(self, pair) -> None:
+        frame0, frame1 = pair.payload0, pair.payload1
+        self._monitor.pair_received(now_s=self._now_s(), stamp_s=pair.stamp0_ns * 1e-9)
+        if frame0.image.ndim != frame1.image.ndim:
+            self._reject('channels', 'one camera sends grey, the other colour images')
+        elif self._values['use_camera_info'] and None in self._info:
+            self._reject('no camera_info', 'waiting for CameraInfo of both cameras')
+        elif self._slot.put((frame0, frame1)):
+            self._monitor.pair_replaced()
+            self._log_throttled('replaced', 'pairs arrive faster than they are processed; the '
+                                f'newest wins ({self._slot.replaced} replaced so far)')
+
+    def _on_info(self, msg: CameraInfo, cam: int) -> None:
+        self._info_received[cam] += 1
+        yaml_camera = (self._state.pipeline.rig.cam0, self._state.pipeline.rig.cam1)[cam]
+        try:
+            camera = camera_from_info(msg, fov_deg=yaml_camera.fov_deg)
+        except ValueError as exc:
+            self._reject('camera_info', f'cam{cam}/camera_info: {exc}')
+            return
+        with self._lock:
+            if camera != self._info[cam]:
+                self._info[cam], self._info_pending = camera, True
+                self._sizes[cam] = (camera.width, camera.height)
+
+    # -- worker thread: rebuild, compute, publish ----------------------------------------
+
+    def _current_state(self) -> State:
+        with self._lock:
+            cameras = list(self._info) if self._info_pending else None
+            self._info_pending = False
+        old = self._state
+        if cameras is None or (cameras[0], cameras[1]) == (old.pipeline.rig.cam0,
+                                                           old.pipeline.rig.cam1):
+            return old
+        flat = dict(self._flat)
+        for cam, camera in enumerate(cameras):
+            flat.update({f'cam{cam}.{key}': getattr(camera, key) for key in
+                         ('model', 'width', 'height', 'intrinsics', 'distortion', 'fov_deg')})
+        try:
+            pipe = StereoPipeline(rig=rig_from_params(flat), backend=old.pipeline.backend,
+                                  consistency_check=old.pipeline.consistency_check,
+                                  consistency_px=old.pipeline.consistency_px,
+                                  negative_tolerance_px=old.pipeline.negative_tolerance_px,
+                                  min_range_m=old.pipeline.min_range_m)
+        except ValueError as exc:
+            self._reject('camera_info', f'the rig with the CameraInfo intrinsics: {exc}')
+            return old
+        self._state, self._rebuilds = self._state_of(pipe), self._rebuilds + 1
+        self.get_logger().info(f'maps rebuilt from CameraInfo ({self._rebuilds} so far)')
+        return self._state
+
+    def _process(self, job) -> None:
+        frame0, frame1 = job
+        state = self._current_state()
+        try:
+            state.pipeline.check_images(frame0.image, frame1.image)
+        except ValueError as exc:
+            raise Rejected('size', str(exc)) from None
+        result = state.pipeline(frame0.image, frame1.image)
+        start = time.perf_counter()
+        if not self._publish(state, frame0.header, result):
+            return
+        stages = {'convert': frame0.convert_s + frame1.convert_s,
+                  **{k: v for k, v in result.timings.items() if k != 'total'},
+                  'publish': time.perf_counter() - start}
+        residual = result.orthogonal_median
+        self._monitor.frame_published(
+            now_s=self._now_s(), stamp_s=stamp_to_ns(frame0.header.stamp) * 1e-9,
+            stage_times_s=stages,
+            orthogonal_median_px=residual if math.isfinite(residual) else None)
+
+    def _on_worker_error(self, job, exc: BaseException) -> None:
+        if isinstance(exc, Rejected):
+            self._reject(exc.reason, str(exc))
+        else:
+            self._reject('pipeline error', f'{type(exc).__name__}: {exc}', error=True)
+
+    def _messages(self, state: State, header: Header, result) -> list:
+        rig, values, pubs = state.pipeline.rig, self._values, self._outputs
+        out = [(pubs['disparity'], conversions.disparity_to_message(
+            result.disparity, header=header, f=rig.erp.f_alpha, t=rig.baseline,
+            min_disparity=0.0, max_disparity=state.max_disparity, delta_d=values['delta_d'],
+            valid_window=state.valid_window))]
+        if 'depth' in pubs:
+            out.append((pubs['depth'], conversions.numpy_to_image(
+                result.range_m, '32FC1', header=header)))
+        if 'points' in pubs:
+            points = triangulation.points_in_cam0(result.range_m, rig.erp, rig.R_rect0)
+            out.append((pubs['points'], conversions.points_to_cloud(points, header=header)))
+        if 'cam0_erp' in pubs:
+            encoding = 'rgb8' if result.erp0.ndim == 3 else 'mono8'
+            out += [(pubs[f'cam{cam}_erp'], conversions.numpy_to_image(
+                erp, encoding, header=header)) for cam, erp in enumerate((result.erp0,
+                                                                           result.erp1))]
+        if 'disparity_image' in pubs:
+            out.append((pubs['disparity_image'], conversions.numpy_to_image(
+                colour_view(result.disparity, state.max_disparity), 'bgr8', header=header)))
+        return out
+
+    def _publish(self, state: State, header0: Header, result) -> bool:
+        header = Header(stamp=header0.stamp, frame_id=self._values['frame_id'] or header0.frame_id)
+        messages = self._messages(state, header, result)
+        # destroy_node takes the same lock: no publish on a destroyed publisher.
+        with self._publish_lock:
+            if self._closed:
+                return False
+            for publisher, message in messages:
+                publisher.publish(message)
+        return True
+
+    # -- diagnostics (timer, 1 Hz) ---------------------------------------------------------
+
+    def _cameras_status(self, now_s: float) -> DiagnosticStatus:
+        values, silent = [], []
+        for cam in (0, 1):
+            since = now_s - (self._last_seen_s[cam] or self._start_s)
+            values += [KeyValue(key=f'Received cam{cam}', value=str(self._received[cam])),
+                       KeyValue(key=f'Time since last image cam{cam} (s)', value='%f' % since)]
+            if self._values['use_camera_info']:
+                values.append(KeyValue(key=f'CameraInfo received cam{cam}',
+                                       value=str(self._info_received[cam])))
+            if self._values['stale_s'] > 0 and since > self._values['stale_s']:
+                silent.append(f'cam{cam} silent for {since:.1f} s')
+        values += [KeyValue(key='Map rebuilds', value=str(self._rebuilds)),
+                   KeyValue(key='Clock jumps', value=str(self._jumps))]
+        return DiagnosticStatus(
+            name=f'{self.get_name()}: cameras', hardware_id=self._values['hardware_id'],
+            level=DiagnosticStatus.WARN if silent else DiagnosticStatus.OK,
+            message='; '.join(silent) or 'Both cameras sending', values=values)
+
+    def _publish_diagnostics(self) -> None:
+        now = self.get_clock().now()
+        now_s = now.nanoseconds * 1e-9
+        array = self._monitor.to_diagnostics(now_s=now_s, stamp=now.to_msg(),
+                                             sync=self._sync.stats)
+        array.status.append(self._cameras_status(now_s))
+        self._diagnostics.publish(array)
+
+    def destroy_node(self) -> None:
+        """Stop the worker (within a second), then destroy publishers and the node."""
+        if not self._worker.stop(timeout_s=1.0):
+            self.get_logger().warning('the worker is still computing a frame; not waiting')
+        with self._publish_lock:
+            self._closed = True
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    """Console script: run the node until Ctrl-C or ROS shutdown.
+
+    Returns 0 after a clean shutdown, 1 for a parameter that is not allowed, 2 when
+    ROS itself cannot start (e.g. a params file its parser refuses); no traceback.
+    """
+    logger = rclpy.logging.get_logger(NODE_NAME)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # the rcl error text names the file and the line
+        logger.error(f'cannot start: {exc}')
+        return 2
+    node, code = None, 0
+    try:
+        node = DisparityNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:  # ConfigError and the library's checks, at start-up only
+        if node is not None:
+            raise
+        logger.error(str(exc))
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

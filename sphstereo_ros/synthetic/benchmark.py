@@ -1,0 +1,80 @@
+"""The standard benchmark datasets, generated on demand into a cache folder.
+
+Each benchmark is a fixed `generate_dataset` call: a rig with a small,
+realistic misalignment, mild photometric differences and 9 frames (three of
+each scene kind, seeds derived from the benchmark's seed). Folders are not
+part of the repository; `benchmark_dataset` writes them once and rewrites
+them when the generator's source (its stamp) has changed.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import yaml
+
+from .dataset import generate_dataset, generator_stamp
+
+_COMMON = {'frames': 9, 'scene': 'mixed', 'photometric': 'mild', 'baseline': 0.25,
+           'fov_deg': 195.0, 'misalignment_deg': (0.4, -0.7, 0.3), 'supersampling': 2}
+
+#: name -> keyword arguments of `generate_dataset` (out_dir aside).
+BENCHMARKS = {
+    'std512_left_right': {**_COMMON, 'orientation': 'left_right', 'seed': 512,
+                          'erp_size': (512, 512), 'fisheye_size': 640},
+    'std512_top_bottom': {**_COMMON, 'orientation': 'top_bottom', 'seed': 513,
+                          'erp_size': (512, 512), 'fisheye_size': 640},
+    'std1600_left_right': {**_COMMON, 'orientation': 'left_right', 'seed': 1600,
+                           'erp_size': (1600, 1600), 'fisheye_size': 1600},
+    'std1600_top_bottom': {**_COMMON, 'orientation': 'top_bottom', 'seed': 1601,
+                           'erp_size': (1600, 1600), 'fisheye_size': 1600},
+}
+
+
+def default_cache_dir() -> Path:
+    """$SPHSTEREO_CACHE/bench, else $XDG_CACHE_HOME (or ~/.cache)/sphstereo_ros/bench."""
+    if os.environ.get('SPHSTEREO_CACHE'):
+        return Path(os.environ['SPHSTEREO_CACHE']) / 'bench'
+    base = os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache'
+    return Path(base) / 'sphstereo_ros' / 'bench'
+
+
+def _stamp(name: str) -> str:
+    spec = repr(sorted(BENCHMARKS[name].items()))
+    return f'{generator_stamp()} {spec}'
+
+
+def _is_current(folder: Path, name: str) -> bool:
+    stamp_path = folder / 'benchmark.yaml'
+    if not stamp_path.is_file():
+        return False
+    return yaml.safe_load(stamp_path.read_text()).get('stamp') == _stamp(name)
+
+
+def benchmark_dataset(name: str, *, cache_dir=None) -> Path:
+    """Path of benchmark `name` (a key of BENCHMARKS), generated first if missing or stale.
+
+    cache_dir: folder holding the benchmarks (default `default_cache_dir()`).
+    Generation goes to a temporary sibling folder that is renamed when
+    complete, so an interrupted run never leaves a half dataset behind.
+    """
+    if name not in BENCHMARKS:
+        raise ValueError(f'name: expected one of {sorted(BENCHMARKS)}, got {name!r}')
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    folder = root / name
+    if _is_current(folder, name):
+        return folder
+    root.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f'.{name}-', dir=root))
+    try:
+        generate_dataset(staging / 'data', **BENCHMARKS[name])
+        (staging / 'data' / 'benchmark.yaml').write_text(
+            yaml.safe_dump({'name': name, 'stamp': _stamp(name)}))
+        if folder.exists():
+            shutil.rmtree(folder)
+        (staging / 'data').rename(folder)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return folder

@@ -1,0 +1,140 @@
+"""Writing synthetic dataset folders (layout in `reader`).
+
+`generate_dataset` builds a typical equidistant rig (params.make_rig) and
+`write_dataset` renders any rig. Frame i uses scene kind kinds[i % len(kinds)]
+and a scene seed derived from (seed, i), so frames differ and the whole
+folder is a pure function of the arguments: same arguments, same bytes.
+"""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+import yaml
+
+from ..params import make_rig, write_params
+from .groundtruth import compute_ground_truth
+from .reader import ARRAY_FOLDERS, IMAGE_FOLDERS, MASK_FOLDERS
+from .render import Photometric, render_pair
+from .scenes import SCENE_KINDS, make_scene
+
+PHOTOMETRIC_PRESETS = ('none', 'mild', 'strong')
+# (gain spread, offset spread in grey levels, noise sigma in grey levels)
+_PRESET_SPREAD = {'none': (0.0, 0.0, 0.0), 'mild': (0.08, 6.0, 1.0), 'strong': (0.25, 20.0, 3.0)}
+_SOURCES = ('camera_models.py', '_models_fisheye.py', 'erp.py', 'rig.py', 'params.py')
+
+
+def generator_stamp() -> str:
+    """sha256 of the generator's source (this package and the geometry it uses)."""
+    root = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(root.glob('*.py')) + [root.parent / name for name in _SOURCES]:
+        digest.update(path.name.encode() + b'\0' + path.read_bytes())
+    return digest.hexdigest()
+
+
+def scene_kinds(scene) -> tuple[str, ...]:
+    """'mixed' -> every kind in turn; a kind -> (kind,); a sequence -> its kinds."""
+    kinds = SCENE_KINDS if scene == 'mixed' else (scene,) if isinstance(scene, str) \
+        else tuple(scene)
+    if not kinds or any(kind not in SCENE_KINDS for kind in kinds):
+        raise ValueError(f"scene: expected 'mixed', one of {SCENE_KINDS} or a sequence of "
+                         f'them, got {scene!r}')
+    return kinds
+
+
+def frame_seed(seed: int, index: int) -> int:
+    """Scene seed of frame `index` of a dataset generated with `seed`."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+def photometric_pair(preset, seed: int, index: int) -> tuple[Photometric, Photometric]:
+    """Per-camera photometric models of frame `index`; cam0 keeps gain 1, offset 0.
+
+    preset: one of PHOTOMETRIC_PRESETS, or a pair of Photometric used as given.
+    """
+    if isinstance(preset, (tuple, list)) and len(preset) == 2 and \
+            all(isinstance(p, Photometric) for p in preset):
+        return tuple(preset)
+    if preset not in _PRESET_SPREAD:
+        raise ValueError(f'photometric: expected one of {PHOTOMETRIC_PRESETS} or a pair of '
+                         f'Photometric, got {preset!r}')
+    gain, offset, sigma = _PRESET_SPREAD[preset]
+    rng = np.random.default_rng(np.random.SeedSequence([seed, index, 0xF07]))
+    draw = rng.uniform(-1.0, 1.0, size=2)
+    return (Photometric(noise_sigma=sigma),
+            Photometric(gain=1.0 + gain * draw[0], offset=offset * draw[1], noise_sigma=sigma))
+
+
+def _write_mask(path: Path, mask: np.ndarray) -> None:
+    cv2.imwrite(str(path), np.where(mask, 255, 0).astype(np.uint8))
+
+
+def write_frame(out_dir: Path, name: str, images, ground_truth) -> None:
+    """Write one frame's images (RGB uint8) and ground truth into `out_dir`."""
+    for folder, image in zip(IMAGE_FOLDERS, images):
+        cv2.imwrite(str(out_dir / folder / f'{name}.png'), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    np.save(out_dir / 'gt_disparity' / f'{name}.npy', ground_truth.disparity.astype(np.float32))
+    np.save(out_dir / 'gt_range' / f'{name}.npy', ground_truth.range.astype(np.float32))
+    for folder, mask in zip(MASK_FOLDERS, (ground_truth.occluded, ground_truth.in_fov,
+                                           ground_truth.sky)):
+        _write_mask(out_dir / folder / f'{name}.png', mask)
+
+
+def write_dataset(out_dir, rig, *, frames: int, seed: int, scene='mixed',
+                  photometric='none', supersampling: int = 2) -> Path:
+    """Render `frames` frames of `rig` into the folder `out_dir` (created).
+
+    scene: 'mixed' | a kind of SCENE_KINDS | a sequence of kinds (cycled).
+    photometric: one of PHOTOMETRIC_PRESETS or a pair of render.Photometric.
+    Returns the folder. Raises ValueError for bad arguments or a non-empty folder.
+    """
+    if not isinstance(frames, (int, np.integer)) or frames < 1:
+        raise ValueError(f'frames: expected a positive integer, got {frames!r}')
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f'seed: expected a non-negative integer, got {seed!r}')
+    kinds = scene_kinds(scene)
+    photometric_pair(photometric, seed, 0)
+    out_dir = Path(out_dir)
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise ValueError(f'out_dir: expected a new or empty folder, got {out_dir} (not empty)')
+    for folder in IMAGE_FOLDERS + ARRAY_FOLDERS + MASK_FOLDERS:
+        (out_dir / folder).mkdir(parents=True, exist_ok=True)
+    write_params(rig, out_dir / 'rig.yaml')
+    centres = np.stack([np.zeros(3), rig.cam1_centre])
+    records = []
+    for index in range(frames):
+        kind, scene_seed = kinds[index % len(kinds)], frame_seed(seed, index)
+        world = make_scene(kind, scene_seed, camera_centres=centres)
+        pair = photometric_pair(photometric, seed, index)
+        images = render_pair(world, rig, supersampling=supersampling, photometric=pair,
+                             seed=scene_seed)
+        write_frame(out_dir, f'{index:06d}', images, compute_ground_truth(world, rig))
+        records.append({'name': f'{index:06d}', 'scene': kind, 'seed': scene_seed,
+                        'photometric': [{key: float(value) for key, value in vars(p).items()}
+                                        for p in pair]})
+    meta = {'generator': generator_stamp(), 'seed': int(seed), 'supersampling': supersampling,
+            'frames': records}
+    (out_dir / 'dataset.yaml').write_text(yaml.safe_dump(meta, sort_keys=False))
+    return out_dir
+
+
+def generate_dataset(out_dir, *, orientation: str = 'left_right', frames: int = 8,
+                     seed: int = 0, erp_size: Sequence[int] = (512, 512),
+                     fisheye_size: int = 640, baseline: float = 0.25, fov_deg: float = 195.0,
+                     misalignment_deg: Sequence[float] = (0.0, 0.0, 0.0), scene='mixed',
+                     photometric='none', supersampling: int = 2) -> Path:
+    """A dataset of a typical equidistant rig (params.make_rig), see `write_dataset`.
+
+    erp_size: (W, H) ERP pixels; fisheye_size: square fisheye images, pixels;
+    baseline: metres; fov_deg: lens field of view; misalignment_deg: cam1's
+    rotation (Euler x, y, z degrees).
+    """
+    rig = make_rig(orientation=orientation, baseline=baseline, fisheye_size=fisheye_size,
+                   fov_deg=fov_deg, erp_size=tuple(erp_size),
+                   misalignment_deg=tuple(misalignment_deg))
+    return write_dataset(out_dir, rig, frames=frames, seed=seed, scene=scene,
+                         photometric=photometric, supersampling=supersampling)

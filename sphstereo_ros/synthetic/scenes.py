@@ -1,0 +1,190 @@
+"""Scene presets drawn from a seed around a forward-looking rig.
+
+World frame = cam0's optical frame (x right, y down, z forward), cam0 at the
+origin. Kinds:
+
+- 'room': a closed room (a box seen from inside) with textured walls, floor
+  and ceiling, wall panels, and objects from 0.5 m to 9 m;
+- 'outdoor': a ground disc, open sky (range inf, disparity 0), buildings,
+  trees, poles and objects from 0.5 m to 20 m;
+- 'lowtex': a room with nearly uniform surfaces and few, weakly textured
+  objects (a hard case for optical flow).
+
+No surface comes within `objects.CLEARANCE` metres of either camera centre.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .objects import (CLEARANCE, clear_of_cameras, flat_material, log_uniform,
+                      random_material, scatter_objects)
+from .primitives import Box, Cylinder, Plane, Sky, Sphere, rotation_from_euler
+from .tracer import Scene, nearest_hits
+
+SCENE_KINDS = ('room', 'outdoor', 'lowtex')
+
+
+def _inside_box(box: Box, margin: float):
+    """Placement rule: the primitive's bounding sphere lies `margin` inside `box`."""
+    def fits(primitive) -> bool:
+        centre, radius = primitive.bounding_sphere()
+        local = (np.asarray(centre) - np.asarray(box.centre)) @ np.asarray(box.rotation)
+        return bool(np.all(np.abs(local) + radius + margin <= np.asarray(box.half_size)))
+    return fits
+
+
+def _room_shell(rng, camera_centres, *, texture: float) -> tuple[Box, list]:
+    """The room box around the cameras plus floor and ceiling planes."""
+    low, high = camera_centres.min(axis=0), camera_centres.max(axis=0)
+    margin = CLEARANCE + 0.3
+    below, above = rng.uniform(1.0, 1.6), rng.uniform(1.0, 2.5)
+    left, right = rng.uniform(1.5, 6.0), rng.uniform(1.5, 6.0)
+    behind, ahead = rng.uniform(1.0, 4.0), rng.uniform(6.0, 20.0)
+    lo = np.minimum(low - margin, low - np.array([left, above, behind]))
+    hi = np.maximum(high + margin, high + np.array([right, below, ahead]))
+    # Turned about cam0 (the origin), so the cameras keep their wall distances.
+    rotation = np.asarray(rotation_from_euler(0.0, rng.uniform(-0.15, 0.15), 0.0))
+    textured = texture >= 1.0
+    material = random_material(rng) if textured else flat_material(rng, contrast=0.04 * texture)
+    # The box reaches 0.5 m past the floor and ceiling planes, which cover its
+    # top and bottom faces with their own materials (no coincident surfaces).
+    room = Box(centre=tuple(rotation @ ((lo + hi) / 2)),
+               half_size=tuple((hi - lo) / 2 + [0.0, 0.5, 0.0]),
+               rotation=tuple(map(tuple, rotation)), material=material)
+    floor_material = (random_material(rng) if textured
+                      else flat_material(rng, contrast=0.05 * texture))
+    ceiling_material = (random_material(rng, patterns=False) if textured
+                        else flat_material(rng, contrast=0.02 * texture))
+    shell = [Plane(point=(0.0, float(hi[1]), 0.0), normal=(0.0, -1.0, 0.0),
+                   material=floor_material),
+             Plane(point=(0.0, float(lo[1]), 0.0), normal=(0.0, 1.0, 0.0),
+                   material=ceiling_material)]
+    return room, shell
+
+
+def _panels(rng, room: Box, count: int, *, texture: float) -> list[Box]:
+    """Thin boxes 2 cm off the room's side and far walls (posters, doors)."""
+    panels = []
+    half = np.asarray(room.half_size)
+    rotation = np.asarray(room.rotation)
+    for _ in range(count):
+        wall = int(rng.integers(0, 3))  # 0: -x, 1: +x, 2: far wall (+z)
+        width, height = rng.uniform([0.2, 0.2], [1.2, 1.5])
+        local = np.array([rng.uniform(-1, 1) * (half[0] - 1.5),
+                          rng.uniform(-0.4, 0.4) * half[1],
+                          rng.uniform(-1, 1) * (half[2] - 1.5)])
+        across = 0 if wall < 2 else 2
+        local[across] = (-1.0 if wall == 0 else 1.0) * (half[across] - 0.03)
+        size = np.array([width, height, width])
+        size[across] = 0.01
+        material = (random_material(rng) if texture >= 1.0
+                    else flat_material(rng, contrast=0.05 * texture))
+        panels.append(Box(centre=tuple(rotation @ local + np.asarray(room.centre)),
+                          half_size=tuple(size), rotation=room.rotation, material=material))
+    return panels
+
+
+def _free_range(shell: list):
+    """free_range(direction) of `scatter_objects`: distance from cam0 to the shell."""
+    scene = Scene(primitives=tuple(shell))
+
+    def free_range(direction: np.ndarray) -> float:
+        distance, _ = nearest_hits(scene, np.zeros(3), direction[None, :])
+        return float(distance[0])
+    return free_range
+
+
+def room_scene(rng, camera_centres) -> list:
+    """Primitives of a textured room with objects."""
+    room, shell = _room_shell(rng, camera_centres, texture=1.0)
+    panels = _panels(rng, room, int(rng.integers(3, 7)), texture=1.0)
+    objects = scatter_objects(rng, int(rng.integers(12, 20)), camera_centres, ranges=(0.5, 9.0),
+                              free_range=_free_range([room, *shell]),
+                              fits=_inside_box(room, 0.0), material_of=random_material)
+    return [room, *shell, *panels, *objects]
+
+
+def lowtex_scene(rng, camera_centres) -> list:
+    """Primitives of a room of nearly uniform surfaces and weak objects."""
+    room, shell = _room_shell(rng, camera_centres, texture=0.5)
+    panels = _panels(rng, room, 2, texture=0.5)
+    objects = scatter_objects(rng, int(rng.integers(4, 8)), camera_centres, ranges=(0.6, 8.0),
+                              free_range=_free_range([room, *shell]),
+                              fits=_inside_box(room, 0.0),
+                              material_of=lambda r: flat_material(r, contrast=0.06))
+    return [room, *shell, *panels, *objects]
+
+
+def _on_ground(ground_y: float):
+    def fits(primitive) -> bool:
+        centre, radius = primitive.bounding_sphere()
+        return centre[1] + radius < ground_y
+    return fits
+
+
+def _buildings_and_trees(rng, ground_y: float, camera_centres) -> list:
+    """Large boxes (buildings) and trunk + crown trees standing on the ground."""
+    items = []
+    for _ in range(int(rng.integers(3, 7))):
+        heading = rng.uniform(-1.4, 1.4)
+        distance = rng.uniform(9.0, 20.0)
+        half = np.array([rng.uniform(1.5, 5.0), rng.uniform(2.5, 8.0), rng.uniform(1.5, 5.0)])
+        centre = np.array([distance * math.sin(heading), ground_y - half[1],
+                           distance * math.cos(heading)])
+        items.append(Box(centre=tuple(centre), half_size=tuple(half),
+                         rotation=rotation_from_euler(0.0, rng.uniform(-0.6, 0.6), 0.0),
+                         material=random_material(rng)))
+    for _ in range(int(rng.integers(2, 6))):
+        heading = rng.uniform(-1.5, 1.5)
+        distance = log_uniform(rng, 2.5, 18.0)
+        base = np.array([distance * math.sin(heading), ground_y, distance * math.cos(heading)])
+        height = rng.uniform(1.5, 3.5)
+        trunk = Cylinder(centre=tuple(base - [0, height / 2, 0]), axis=(0, 1, 0),
+                         radius=rng.uniform(0.08, 0.25), half_length=height / 2,
+                         material=random_material(rng, patterns=False))
+        crown = Sphere(centre=tuple(base - [0, height + 0.8, 0]), radius=rng.uniform(0.8, 1.8),
+                       material=random_material(rng))
+        items += [p for p in (trunk, crown) if clear_of_cameras(p, camera_centres)]
+    return items
+
+
+def outdoor_scene(rng, camera_centres) -> list:
+    """Primitives of an open scene: ground disc, buildings, trees, poles, objects."""
+    ground_y = float(camera_centres[:, 1].max()) + rng.uniform(1.0, 1.8)
+    ground = Plane(point=(0.0, ground_y, 0.0), normal=(0.0, -1.0, 0.0), radius=60.0,
+                   material=random_material(rng))
+    items = _buildings_and_trees(rng, ground_y, camera_centres)
+    poles = [Cylinder(centre=(float(x), ground_y - 2.5, float(z)), axis=(0, 1, 0),
+                      radius=float(rng.uniform(0.02, 0.07)), half_length=2.5,
+                      material=random_material(rng))
+             for x, z in rng.uniform([-6, 1.5], [6, 15], size=(int(rng.integers(2, 6)), 2))]
+    poles = [p for p in poles if clear_of_cameras(p, camera_centres)]
+    objects = scatter_objects(rng, int(rng.integers(8, 14)), camera_centres, ranges=(0.5, 20.0),
+                              free_range=_free_range([ground]), fits=_on_ground(ground_y),
+                              material_of=random_material)
+    return [ground, *items, *poles, *objects]
+
+
+_BUILDERS = {'room': room_scene, 'outdoor': outdoor_scene, 'lowtex': lowtex_scene}
+
+
+def make_scene(kind: str, seed: int, *, camera_centres) -> Scene:
+    """A scene preset of `kind` (one of SCENE_KINDS) drawn from integer `seed`.
+
+    camera_centres: (2, 3) metres, cam0 (the origin) and cam1 (rig.cam1_centre),
+    kept clear of every surface. Same arguments => identical scene.
+    """
+    if kind not in _BUILDERS:
+        raise ValueError(f'kind: expected one of {SCENE_KINDS}, got {kind!r}')
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f'seed: expected a non-negative integer, got {seed!r}')
+    centres = np.asarray(camera_centres, dtype=np.float64)
+    if centres.shape != (2, 3) or not np.all(np.isfinite(centres)):
+        raise ValueError(f'camera_centres: expected (2, 3) finite metres, got {centres.shape}')
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), SCENE_KINDS.index(kind)]))
+    sky = Sky(zenith=(0.3, 0.5, 0.85), horizon=(0.8, 0.85, 0.92),
+              cloud_contrast=float(rng.uniform(0.2, 0.5))) if kind == 'outdoor' else None
+    return Scene(primitives=tuple(_BUILDERS[kind](rng, centres)), sky=sky, kind=kind,
+                 seed=int(seed))

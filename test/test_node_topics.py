@@ -1,0 +1,229 @@
+"""disparity_node over real DDS: its outputs equal the pipeline's, field by field.
+
+Each test starts a node from a small params YAML (160 px fisheyes, 96 x 96 ERP, DIS)
+in its own rclpy context and compares what arrives with StereoPipeline.from_params
+on the same file and the same images.
+"""
+import math
+
+import cv2
+import numpy as np
+import pytest
+from sensor_msgs.msg import CameraInfo
+
+from sphstereo_ros.ros import conversions
+from sphstereo_ros.synthetic.groundtruth import compute_ground_truth
+from sphstereo_ros.synthetic.scenes import make_scene
+from sphstereo_ros.triangulation import points_in_cam0
+from sphstereo_ros.ros.sync import stamp_to_ns
+from test_node_support import (Harness, disparity_pixels, expected_image, pipeline_of, render,
+                               small_rig, write_small_params)
+
+ORIENTATIONS = ('left_right', 'top_bottom')
+
+
+def float32(value):
+    return float(np.float32(value))
+
+
+@pytest.fixture
+def harness_of(tmp_path):
+    """harness_of(rig, *overrides, outputs=...) -> a Harness closed after the test."""
+    made = []
+
+    def make(rig, *overrides, outputs=('disparity',), **extra):
+        path = write_small_params(tmp_path / f'params{len(made)}.yaml', rig, **extra)
+        made.append(Harness(path, *overrides, outputs=outputs))
+        return made[-1]
+    yield make
+    for harness in made:
+        harness.close()
+
+
+@pytest.mark.parametrize('orientation', ORIENTATIONS)
+def test_disparity_is_the_pipeline_output_bit_for_bit(harness_of, orientation):
+    rig = small_rig(orientation)
+    harness = harness_of(rig)
+    image0, image1 = render(rig)
+    msg = harness.output(harness.send_pair(image0, image1))
+    result = pipeline_of(harness.params_file)(image0, image1)
+    np.testing.assert_array_equal(disparity_pixels(msg), expected_image(result))
+    assert msg.header.frame_id == msg.image.header.frame_id == 'cam0_optical'
+    assert msg.image.header.stamp == msg.header.stamp
+    f_alpha = 96 / math.pi  # 96 pixels over 180 degrees
+    # The message's numbers are float32.
+    assert (msg.f, msg.t) == (float32(f_alpha), 0.25)
+    assert (msg.min_disparity, msg.delta_d) == (0.0, 0.0625)
+    # No minimum range: the bound is a point at twice the baseline, asin(1/2) * f.
+    assert msg.max_disparity == float32(math.pi / 6 * f_alpha)
+    rows, cols = np.nonzero(pipeline_of(harness.params_file).maps.valid)
+    window = msg.valid_window
+    assert (window.x_offset, window.y_offset) == (cols.min(), rows.min())
+    assert (window.width, window.height) == (cols.max() - cols.min() + 1,
+                                             rows.max() - rows.min() + 1)
+    # The values mean something: close to the ray-traced ground truth.
+    scene = make_scene('room', 3, camera_centres=np.stack([np.zeros(3), rig.cam1_centre]))
+    truth = compute_ground_truth(scene, rig)
+    pixels = disparity_pixels(msg)
+    valid = (pixels >= 0) & truth.valid
+    assert valid.mean() > 0.5
+    assert np.abs(pixels[valid] - truth.disparity[valid]).mean() < 1.0
+    assert np.all(pixels[~result.valid] == -1.0)
+
+
+def test_grey_pairs_and_configured_frame_and_min_range(harness_of):
+    rig = small_rig()
+    harness = harness_of(rig, 'frame_id:=rig_frame', depth={'min_range_m': 1.0})
+    image0, image1 = (cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) for image in render(rig, seed=5))
+    msg = harness.output(harness.send_pair(image0, image1, encoding='mono8'))
+    result = pipeline_of(harness.params_file)(image0, image1)
+    np.testing.assert_array_equal(disparity_pixels(msg), expected_image(result))
+    assert msg.header.frame_id == 'rig_frame'
+    bound = math.asin(0.25 / 1.0) * 96 / math.pi
+    assert msg.max_disparity == float32(bound)
+    assert disparity_pixels(msg).max() <= bound
+
+
+def test_optional_outputs(harness_of):
+    rig = small_rig('top_bottom')
+    topics = ('disparity', 'depth', 'points', 'cam0/image_erp', 'cam1/image_erp',
+              'disparity/image')
+    harness = harness_of(rig, 'publish_depth:=true', 'publish_points:=true',
+                         'publish_erp:=true', 'publish_disparity_image:=true',
+                         outputs=topics)
+    image0, image1 = render(rig)
+    stamp = harness.send_pair(image0, image1)
+    got = {topic: harness.output(stamp, topic) for topic in topics}
+    result = pipeline_of(harness.params_file)(image0, image1)
+    assert {m.header.frame_id for m in got.values()} == {'cam0_optical'}
+    depth = conversions.image_to_numpy(got['depth'])
+    assert got['depth'].encoding == '32FC1'
+    np.testing.assert_array_equal(depth, result.range_m)  # NaN where invalid, both
+    assert np.isnan(depth).sum() > 0 and np.isfinite(depth).mean() > 0.5
+    points = conversions.cloud_to_points(got['points']).reshape(96, 96, 3)
+    assert (got['points'].height, got['points'].width) == (96, 96)
+    np.testing.assert_array_equal(points, points_in_cam0(result.range_m, rig.erp, rig.R_rect0))
+    # A point's distance from cam0 is its range.
+    finite = np.isfinite(depth)
+    np.testing.assert_allclose(np.linalg.norm(points[finite], axis=1), depth[finite], rtol=1e-5)
+    for cam, erp in enumerate((result.erp0, result.erp1)):
+        msg = got[f'cam{cam}/image_erp']
+        assert msg.encoding == 'rgb8'
+        np.testing.assert_array_equal(conversions.image_to_numpy(msg), erp)
+    view = conversions.image_to_numpy(got['disparity/image'])
+    assert got['disparity/image'].encoding == 'bgr8' and view.shape == (96, 96, 3)
+    assert np.all(view[~result.valid] == 0)
+    scale = np.clip(np.nan_to_num(result.disparity) * 255 / got['disparity'].max_disparity,
+                    0, 255).astype(np.uint8)
+    colours = cv2.applyColorMap(scale, cv2.COLORMAP_TURBO)
+    np.testing.assert_array_equal(view[result.valid], colours[result.valid])
+
+
+def _camera_info(camera, model='equidistant'):
+    fx, fy, cx, cy = camera.intrinsics
+    return CameraInfo(width=camera.width, height=camera.height, distortion_model=model,
+                      d=[float(v) for v in camera.distortion],
+                      k=[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0])
+
+
+def test_camera_info_replaces_intrinsics_and_rebuilds_only_on_change(harness_of):
+    yaml_rig = small_rig()
+    true_rig = small_rig(fov_deg=185.0, distortion=(0.01, -0.002, 0.0, 0.0))
+    harness = harness_of(yaml_rig, 'use_camera_info:=true')
+    image0, image1 = render(true_rig)
+    waiting = harness.send_pair(image0, image1)
+    harness.diagnostic_values(waiting, until=lambda d: d['disparity_node: input pairs'][2].get(
+        'Rejected: no camera_info') == '1')
+    info = _camera_info(true_rig.cam0)
+    for repeat in range(1, 4):  # the same CameraInfo again and again: one rebuild
+        for cam in (0, 1):
+            info.header.stamp = harness.stamp()
+            harness.infos[cam].publish(info)
+        sent = harness.stamp()
+        if repeat == 1:  # pairs wait for both CameraInfos
+            harness.diagnostic_values(
+                stamp_to_ns(sent), until=lambda d: d['disparity_node: cameras'][2].get(
+                    'CameraInfo received cam1') == '1' and d['disparity_node: cameras'][2].get(
+                    'CameraInfo received cam0') == '1')
+        msg = harness.output(harness.send_pair(image0, image1))
+    intrinsics = {f'cam{c}.{k}': list(getattr(true_rig.cam0, k)) for c in (0, 1)
+                  for k in ('intrinsics', 'distortion')}
+    expected = pipeline_of(harness.params_file, **intrinsics)(image0, image1)
+    np.testing.assert_array_equal(disparity_pixels(msg), expected_image(expected))
+    assert waiting not in harness.received['disparity']
+    harness.infos[1].publish(_camera_info(true_rig.cam0, model='plumb_bob'))
+    stamp = harness.send_pair(image0, image1)
+    harness.output(stamp)
+    status = harness.diagnostic_values(stamp, until=lambda d: 'Rejected: camera_info' in
+                                       d['disparity_node: input pairs'][2])
+    assert status['disparity_node: cameras'][2]['Map rebuilds'] == '1'
+    assert status['disparity_node: cameras'][2]['CameraInfo received cam1'] == '4'
+    assert status['disparity_node: input pairs'][2]['Rejected: camera_info'] == '1'
+
+
+def test_approximate_sync_pairs_close_stamps(harness_of):
+    rig = small_rig()
+    harness = harness_of(rig, 'approximate_sync:=true', 'sync_tolerance_s:=0.02')
+    image0, image1 = render(rig)
+    expected = expected_image(pipeline_of(harness.params_file)(image0, image1))
+    stamps = []
+    for k in range(3):
+        stamp0 = harness.stamp(0.1 * k)
+        harness.send(0, harness.image_message(image0, stamp=stamp0))
+        harness.send(1, harness.image_message(image1, stamp=harness.stamp(0.1 * k + 0.005)))
+        stamps.append(stamp_to_ns(stamp0))
+        # A pair leaves the sync when the earlier camera's next message shows that no
+        # closer partner can come: after group k, pair k - 1 (waited for one by one, so
+        # that the latest-wins slot never replaces one).
+        if k:
+            np.testing.assert_array_equal(disparity_pixels(harness.output(stamps[k - 1])),
+                                          expected)
+    assert stamps[2] not in harness.received['disparity']
+
+
+def _output_status(harness, after):
+    return harness.diagnostic_values(after, until=lambda d: d['disparity_node: disparity output']
+                                     [2]['Events since startup'] == '6')
+
+
+@pytest.mark.parametrize('misalignment, level', [((0.0, 0.0, 0.0), 0), ((2.0, 0.0, 0.0), 1)])
+def test_diagnostics_and_warn_on_a_rotated_camera(harness_of, misalignment, level):
+    """cam1 turned 2 degrees about the baseline from its calibration: WARN (level 1)."""
+    calibrated = small_rig()
+    harness = harness_of(calibrated, 'max_orthogonal_px:=0.5', 'hardware_id:=test_rig')
+    image0, image1 = render(small_rig(misalignment_deg=misalignment))
+    for _ in range(6):
+        stamp = harness.send_pair(image0, image1)
+        harness.output(stamp)
+    status = _output_status(harness, stamp)
+    pairs, output, cameras = (status[f'disparity_node: {name}']
+                              for name in ('input pairs', 'disparity output', 'cameras'))
+    assert output[0] == level and ('Orthogonal residual' in output[1]) == bool(level)
+    values = output[2]
+    residual = float(values['Orthogonal residual p50 (px)'])
+    assert residual > 0.8 if level else residual < 0.3
+    for stage in ('convert', 'rectify', 'flow', 'eacs', 'range', 'publish'):
+        assert 0.0 <= float(values[f'Stage {stage} mean (s)']) < 1.0
+    assert 0.0 < float(values['Latency p95 (s)']) < 2.0
+    assert float(values['Actual frequency (Hz)']) > 0.5
+    assert (values['Device'], values['Backend'], values['Pairs replaced unprocessed']) == \
+        ('cpu', 'dis', '0')
+    assert pairs[0] == 0 and pairs[2]['Pairs matched'] == '6'
+    assert 0.0 <= float(pairs[2]['Latest timestamp delay:']) < 2.0
+    assert cameras[2]['Received cam0'] == cameras[2]['Received cam1'] == '6'
+    assert {s for s in status} == {f'disparity_node: {n}' for n in
+                                   ('input pairs', 'disparity output', 'cameras')}
+    array = harness.diagnostics[-1]
+    assert {s.hardware_id for s in array.status} == {'test_rig'}
+
+
+def test_a_failing_pipeline_is_counted_not_fatal(harness_of):
+    """SGBM with a search range longer than the ERP rows raises on every frame."""
+    harness = harness_of(small_rig(), flow={'backend': 'sgbm', 'sgbm': {'num_disparities': 112}})
+    images = render(small_rig())
+    for count in ('1', '2', '3'):  # one at a time: none is replaced in the slot
+        stamp = harness.send_pair(*images)
+        found = harness.diagnostic_values(stamp, until=lambda d: d['disparity_node: input pairs'][
+            2].get('Rejected: pipeline error') == count)
+    assert found['disparity_node: disparity output'][2]['Events since startup'] == '0'
+    assert not harness.received['disparity']
