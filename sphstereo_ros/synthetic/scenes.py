@@ -24,6 +24,9 @@ from .primitives import Box, Cylinder, Plane, Sky, Sphere, rotation_from_euler
 from .tracer import Scene, nearest_hits
 
 SCENE_KINDS = ('room', 'outdoor', 'lowtex')
+#: Weak-texture level of the 'lowtex' room: its walls get broad noise of contrast
+#: 0.04 * level (floor 0.05, ceiling 0.02 times the level): weak but matchable.
+LOWTEX_LEVEL = 6.0
 
 
 def _inside_box(box: Box, margin: float):
@@ -35,8 +38,12 @@ def _inside_box(box: Box, margin: float):
     return fits
 
 
-def _room_shell(rng, camera_centres, *, texture: float) -> tuple[Box, list]:
-    """The room box around the cameras plus floor and ceiling planes."""
+def _room_shell(rng, camera_centres, *, weak: float | None) -> tuple[Box, list]:
+    """The room box around the cameras plus floor and ceiling planes.
+
+    weak: None for fully textured surfaces, else the level of weak texture
+    (flat materials of noise contrast 0.04 / 0.05 / 0.02 times it).
+    """
     low, high = camera_centres.min(axis=0), camera_centres.max(axis=0)
     margin = CLEARANCE + 0.3
     below, above = rng.uniform(1.0, 1.6), rng.uniform(1.0, 2.5)
@@ -46,17 +53,17 @@ def _room_shell(rng, camera_centres, *, texture: float) -> tuple[Box, list]:
     hi = np.maximum(high + margin, high + np.array([right, below, ahead]))
     # Turned about cam0 (the origin), so the cameras keep their wall distances.
     rotation = np.asarray(rotation_from_euler(0.0, rng.uniform(-0.15, 0.15), 0.0))
-    textured = texture >= 1.0
-    material = random_material(rng) if textured else flat_material(rng, contrast=0.04 * texture)
+    textured = weak is None
+    material = random_material(rng) if textured else flat_material(rng, contrast=0.04 * weak)
     # The box reaches 0.5 m past the floor and ceiling planes, which cover its
     # top and bottom faces with their own materials (no coincident surfaces).
     room = Box(centre=tuple(rotation @ ((lo + hi) / 2)),
                half_size=tuple((hi - lo) / 2 + [0.0, 0.5, 0.0]),
                rotation=tuple(map(tuple, rotation)), material=material)
     floor_material = (random_material(rng) if textured
-                      else flat_material(rng, contrast=0.05 * texture))
+                      else flat_material(rng, contrast=0.05 * weak))
     ceiling_material = (random_material(rng, patterns=False) if textured
-                        else flat_material(rng, contrast=0.02 * texture))
+                        else flat_material(rng, contrast=0.02 * weak))
     shell = [Plane(point=(0.0, float(hi[1]), 0.0), normal=(0.0, -1.0, 0.0),
                    material=floor_material),
              Plane(point=(0.0, float(lo[1]), 0.0), normal=(0.0, 1.0, 0.0),
@@ -64,8 +71,9 @@ def _room_shell(rng, camera_centres, *, texture: float) -> tuple[Box, list]:
     return room, shell
 
 
-def _panels(rng, room: Box, count: int, *, texture: float) -> list[Box]:
-    """Thin boxes 2 cm off the room's side and far walls (posters, doors)."""
+def _panels(rng, room: Box, count: int, *, weak: float | None) -> list[Box]:
+    """Thin boxes 2 cm off the room's side and far walls (posters, doors); `weak` as
+    in `_room_shell`."""
     panels = []
     half = np.asarray(room.half_size)
     rotation = np.asarray(room.rotation)
@@ -79,8 +87,8 @@ def _panels(rng, room: Box, count: int, *, texture: float) -> list[Box]:
         local[across] = (-1.0 if wall == 0 else 1.0) * (half[across] - 0.03)
         size = np.array([width, height, width])
         size[across] = 0.01
-        material = (random_material(rng) if texture >= 1.0
-                    else flat_material(rng, contrast=0.05 * texture))
+        material = (random_material(rng) if weak is None
+                    else flat_material(rng, contrast=0.05 * weak))
         panels.append(Box(centre=tuple(rotation @ local + np.asarray(room.centre)),
                           half_size=tuple(size), rotation=room.rotation, material=material))
     return panels
@@ -98,8 +106,8 @@ def _free_range(shell: list):
 
 def room_scene(rng, camera_centres) -> list:
     """Primitives of a textured room with objects."""
-    room, shell = _room_shell(rng, camera_centres, texture=1.0)
-    panels = _panels(rng, room, int(rng.integers(3, 7)), texture=1.0)
+    room, shell = _room_shell(rng, camera_centres, weak=None)
+    panels = _panels(rng, room, int(rng.integers(3, 7)), weak=None)
     objects = scatter_objects(rng, int(rng.integers(12, 20)), camera_centres, ranges=(0.5, 9.0),
                               free_range=_free_range([room, *shell]),
                               fits=_inside_box(room, 0.0), material_of=random_material)
@@ -108,12 +116,12 @@ def room_scene(rng, camera_centres) -> list:
 
 def lowtex_scene(rng, camera_centres) -> list:
     """Primitives of a room of nearly uniform surfaces and weak objects."""
-    room, shell = _room_shell(rng, camera_centres, texture=0.5)
-    panels = _panels(rng, room, 2, texture=0.5)
+    room, shell = _room_shell(rng, camera_centres, weak=LOWTEX_LEVEL)
+    panels = _panels(rng, room, 2, weak=LOWTEX_LEVEL)
     objects = scatter_objects(rng, int(rng.integers(4, 8)), camera_centres, ranges=(0.6, 8.0),
                               free_range=_free_range([room, *shell]),
                               fits=_inside_box(room, 0.0),
-                              material_of=lambda r: flat_material(r, contrast=0.06))
+                              material_of=lambda r: flat_material(r, contrast=0.3))
     return [room, *shell, *panels, *objects]
 
 
