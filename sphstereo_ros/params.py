@@ -165,7 +165,15 @@ def make_rig(*, orientation: str = 'left_right', baseline: float = 0.25,
     The image circle of ``fov_deg`` fills the image width. ``misalignment_deg``
     rotates cam1 (``R`` of ``T_cam1_cam0`` as Euler angles x, y, z);
     ``baseline_tilt_deg`` tilts the baseline out of the ideal axis (towards z).
+
+    Raises:
+        ConfigError: a baseline, image size or field of view that is not positive.
     """
+    for name, value in (('baseline', baseline), ('fisheye_size', fisheye_size),
+                        ('fov_deg', fov_deg)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value) or value <= 0:
+            raise ConfigError(f'{name}: got {value!r}, expected a positive number')
     f = (fisheye_size / 2.0) / math.radians(fov_deg / 2.0)
     c = (fisheye_size - 1) / 2.0
     cam = CameraParams(model='equidistant', width=fisheye_size, height=fisheye_size,

@@ -80,8 +80,8 @@ def test_smooth_scene_images_match_ground_truth_closely(orientation):
 
 # (mean, p95) grey levels. Measured for seed 7 (left_right / top_bottom):
 # room (1.30, 5.2) / (1.54, 6.1); outdoor (1.79, 7.8) / (1.47, 6.0);
-# lowtex (2.47, 11.2) / (2.72, 13.2): its only texture is the shading step at
-# creases and panel edges, which point-sampled resampling aliases most.
+# lowtex (2.34, 10.6) / (1.47, 7.9): its weak noise leaves the shading steps at
+# creases and panel edges as the strongest texture, which resampling aliases most.
 PRESET_BOUNDS = {'room': (1.85, 7.2), 'outdoor': (2.1, 9.2), 'lowtex': (3.3, 15.8)}
 
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import disparity, evaluate, rectify
+from . import disparity, evaluate, generate, rectify
 from .common import CliError
 
-SUBCOMMANDS = (rectify, disparity, evaluate)
+SUBCOMMANDS = (rectify, generate, disparity, evaluate)
 
 
 def build_parser() -> argparse.ArgumentParser:

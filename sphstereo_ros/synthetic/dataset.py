@@ -18,7 +18,7 @@ import yaml
 from ..params import make_rig, write_params
 from .groundtruth import compute_ground_truth
 from .reader import ARRAY_FOLDERS, IMAGE_FOLDERS, MASK_FOLDERS
-from .render import Photometric, render_pair
+from .render import Photometric, render_pair, sample_offsets
 from .scenes import SCENE_KINDS, make_scene
 
 PHOTOMETRIC_PRESETS = ('none', 'mild', 'strong')
@@ -85,8 +85,10 @@ def write_frame(out_dir: Path, name: str, images, ground_truth) -> None:
 
 
 def write_dataset(out_dir, rig, *, frames: int, seed: int, scene='mixed',
-                  photometric='none', supersampling: int = 2) -> Path:
+                  photometric='none', supersampling: int = 2, progress=None) -> Path:
     """Render `frames` frames of `rig` into the folder `out_dir` (created).
+
+    progress: optional callable(done, total), called after each frame.
 
     scene: 'mixed' | a kind of SCENE_KINDS | a sequence of kinds (cycled).
     photometric: one of PHOTOMETRIC_PRESETS or a pair of render.Photometric.
@@ -98,6 +100,7 @@ def write_dataset(out_dir, rig, *, frames: int, seed: int, scene='mixed',
         raise ValueError(f'seed: expected a non-negative integer, got {seed!r}')
     kinds = scene_kinds(scene)
     photometric_pair(photometric, seed, 0)
+    sample_offsets(supersampling)
     out_dir = Path(out_dir)
     if out_dir.exists() and any(out_dir.iterdir()):
         raise ValueError(f'out_dir: expected a new or empty folder, got {out_dir} (not empty)')
@@ -116,6 +119,8 @@ def write_dataset(out_dir, rig, *, frames: int, seed: int, scene='mixed',
         records.append({'name': f'{index:06d}', 'scene': kind, 'seed': scene_seed,
                         'photometric': [{key: float(value) for key, value in vars(p).items()}
                                         for p in pair]})
+        if progress is not None:
+            progress(index + 1, frames)
     meta = {'generator': generator_stamp(), 'seed': int(seed), 'supersampling': supersampling,
             'frames': records}
     (out_dir / 'dataset.yaml').write_text(yaml.safe_dump(meta, sort_keys=False))
@@ -126,7 +131,7 @@ def generate_dataset(out_dir, *, orientation: str = 'left_right', frames: int = 
                      seed: int = 0, erp_size: Sequence[int] = (512, 512),
                      fisheye_size: int = 640, baseline: float = 0.25, fov_deg: float = 195.0,
                      misalignment_deg: Sequence[float] = (0.0, 0.0, 0.0), scene='mixed',
-                     photometric='none', supersampling: int = 2) -> Path:
+                     photometric='none', supersampling: int = 2, progress=None) -> Path:
     """A dataset of a typical equidistant rig (params.make_rig), see `write_dataset`.
 
     erp_size: (W, H) ERP pixels; fisheye_size: square fisheye images, pixels;
@@ -137,4 +142,5 @@ def generate_dataset(out_dir, *, orientation: str = 'left_right', frames: int = 
                    fov_deg=fov_deg, erp_size=tuple(erp_size),
                    misalignment_deg=tuple(misalignment_deg))
     return write_dataset(out_dir, rig, frames=frames, seed=seed, scene=scene,
-                         photometric=photometric, supersampling=supersampling)
+                         photometric=photometric, supersampling=supersampling,
+                         progress=progress)
