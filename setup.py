@@ -25,6 +25,7 @@ setup(
     entry_points={
         'console_scripts': [
             'disparity_node = sphstereo_ros.ros.disparity_node:main',
+            'sim_node = sphstereo_ros.ros.sim_node:main',
             'sphstereo = sphstereo_ros.cli:main',
         ],
     },

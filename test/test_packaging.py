@@ -16,7 +16,7 @@ import pytest
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 
 PACKAGE = 'sphstereo_ros'
-EXECUTABLES = ('disparity_node', 'sphstereo')
+EXECUTABLES = ('disparity_node', 'sim_node', 'sphstereo')
 ROS_EXEC_DEPENDS = {'rclpy', 'sensor_msgs', 'stereo_msgs', 'diagnostic_msgs'}
 # What setup.py reads from the checkout; config/ is absent in a clone until it holds a file.
 SOURCE_ITEMS = ('setup.py', 'setup.cfg', 'package.xml', 'resource', 'config', PACKAGE)
@@ -97,6 +97,14 @@ def test_venv_install_is_found_through_the_ament_index(repo_root, monkeypatch):
         installed = (share / 'config' / name).read_bytes()
         assert installed == (repo_root / 'config' / name).read_bytes(), (
             f'installed config/{name} is stale; run scripts/bootstrap.sh')
+
+
+def test_venv_offers_every_console_script_where_ros2_run_looks():
+    """bootstrap.sh links pip's <venv>/bin scripts into <venv>/lib/PACKAGE for `ros2 run`."""
+    prefix = Path(sys.prefix)
+    assert _ros2_run_executables(prefix) >= set(EXECUTABLES), 'run scripts/bootstrap.sh'
+    for name in EXECUTABLES:
+        assert (prefix / 'lib' / PACKAGE / name).resolve() == (prefix / 'bin' / name).resolve()
 
 
 def test_fresh_install_puts_executables_where_ros2_run_looks(fresh_prefix, monkeypatch):
