@@ -10,18 +10,8 @@ cd "$root"
 
 bash "$root/scripts/bootstrap.sh"
 
-# ROS 2 tools find packages through the ament index of each prefix listed here;
-# the ROS wheels and sphstereo_ros are installed into the venv's prefix.
-case ":${AMENT_PREFIX_PATH:-}:" in
-  *":$venv:"*) ;;
-  *) export AMENT_PREFIX_PATH="$venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}" ;;
-esac
-# Node tests talk over real DDS: a domain of our own (1..100, from the PID)
-# keeps them apart from other ROS users and parallel runs on this machine, and
-# discovery stays on the loopback interface. ROS_LOCALHOST_ONLY is not set: it
-# is deprecated in Jazzy and would override the discovery range with a warning.
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"
-export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# shellcheck source=ros_env.sh
+source "$root/scripts/ros_env.sh"
 # Node logs of a test run are of no use afterwards; keep them out of ~/.ros.
 log_dir="$(mktemp -d)"
 trap 'rm -rf "$log_dir"' EXIT

@@ -10,6 +10,8 @@ parameters: docs/node.md.
 from __future__ import annotations
 
 import math
+import os
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -433,10 +435,19 @@ class DisparityNode(Node):
         array.status.append(self._cameras_status(now_s))
         self._diagnostics.publish(array)
 
+    @property
+    def worker_busy(self) -> bool:
+        """True while the worker thread is still running (inside a flow computation)."""
+        return self._worker.alive
+
     def destroy_node(self) -> None:
         """Stop the worker (within a second), then destroy publishers and the node."""
         if not self._worker.stop(timeout_s=1.0):
-            self.get_logger().warning('the worker is still computing a frame; not waiting')
+            message = 'the worker is still computing a frame; not waiting'
+            if self.context.ok():
+                self.get_logger().warning(message)
+            else:  # after a SIGINT the context is gone: /rosout cannot take it
+                print(f'[disparity_node] {message}', file=sys.stderr)
         with self._publish_lock:
             self._closed = True
         super().destroy_node()
@@ -447,6 +458,11 @@ def main(args=None) -> int:
 
     Returns 0 after a clean shutdown, 1 for a parameter that is not allowed, 2 when
     ROS itself cannot start (e.g. a params file its parser refuses); no traceback.
+
+    A flow computation cannot be interrupted: when the worker is still inside one a
+    second after the shutdown request (RAFT on a CPU takes seconds), the process ends
+    at once with the exit code, instead of tearing down the interpreter under a running
+    torch thread (which aborts).
     """
     logger = rclpy.logging.get_logger(NODE_NAME)
     try:
@@ -469,4 +485,8 @@ def main(args=None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    if node is not None and node.worker_busy:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
     return code
