@@ -1,0 +1,51 @@
+"""Ctrl-C while the worker is inside a long flow computation (RAFT on the CPU): the
+disparity_node process still exits with 0 within a second or two, without a traceback
+or an abort from tearing down the interpreter under a running torch thread."""
+import time
+
+import numpy as np
+from stereo_msgs.msg import DisparityImage
+
+from sphstereo_ros import params
+from sphstereo_ros.ros import conversions
+from sphstereo_ros.ros.sync import stamp_to_ns
+from test_node_process import START_S, STOP_S, client_of, running  # noqa: F401 (fixture)
+from test_node_support import render, wait_until
+
+
+def test_sigint_during_a_raft_frame_exits_zero(tmp_path, client_of, raft_small_weights):
+    # ERP 320 x 320: RAFT-small forward and backward take about a second on 2 cores, so
+    # a SIGINT 0.2 s after a pair arrives lands inside the computation.
+    rig = params.make_rig(fisheye_size=256, erp_size=(320, 320))
+    params_file = params.write_params(rig, tmp_path / 'raft.yaml', extra={
+        'flow': {'backend': 'raft_small', 'raft': {'checkpoint': str(raft_small_weights)}},
+        'image_reliability': 'reliable'})
+    client = client_of({'disparity': DisparityImage})
+    image0, image1 = render(rig)
+
+    def send():
+        stamp = client.node.get_clock().now().to_msg()
+        for cam, image in enumerate((image0, image1)):
+            msg = conversions.numpy_to_image(image, 'rgb8', frame_id='cam0_optical')
+            msg.header.stamp = stamp
+            client.images[cam].publish(msg)
+        return stamp_to_ns(stamp)
+
+    with running('disparity_node', ['--ros-args', '--params-file', str(params_file)],
+                 tmp_path) as node:
+        wait_until(lambda: all(p.get_subscription_count() > 0 for p in client.images),
+                   START_S, f'discovery; node stderr:\n{node.stderr}')
+        first = send()
+        wait_until(lambda: first in client.messages('disparity'), START_S,
+                   f'the first disparity; node stderr:\n{node.stderr}')
+        assert np.isfinite(np.frombuffer(bytes(client.messages('disparity')[first].image.data),
+                                         np.float32)).any()
+        send()
+        time.sleep(0.2)
+        start = time.monotonic()
+        code = node.interrupt()
+        elapsed = time.monotonic() - start
+        assert code == 0, f'exit code {code}; stderr:\n{node.stderr}'
+        assert elapsed < STOP_S
+        assert 'Traceback' not in node.stderr and 'terminate called' not in node.stderr
+        assert 'still computing a frame' in node.stderr  # the case this test is about
