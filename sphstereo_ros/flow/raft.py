@@ -107,6 +107,15 @@ class RaftFlow(FlowBackend):
         self.random_init = self.weights_source is None
         self._model.eval().requires_grad_(False).to(self.device)
 
+    @property
+    def model(self) -> torch.nn.Module:
+        """The torchvision RAFT module, weights loaded, in eval mode on `device`.
+
+        For callers that run the network themselves (the device path,
+        `sphstereo_ros.device_pipeline`); it must not be trained or moved.
+        """
+        return self._model
+
     def _load(self, checkpoint, weights, download: bool) -> str | None:
         """Load the chosen weights into the model; return where they came from (None: random)."""
         if checkpoint is not None:
