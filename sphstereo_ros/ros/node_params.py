@@ -281,9 +281,17 @@ def _format_default(spec: Spec) -> str:
     return f'`{spec.default!r}`'
 
 
+def _cell(text: str) -> str:
+    """Markdown table cell text: a literal ``|`` must not end the cell."""
+    return text.replace('|', '\\|')
+
+
+_TYPES = {'floats': 'float[]'}
+
+
 def markdown_table(specs=SPECS) -> str:
     """The parameter table of docs/node.md, one row per spec."""
     rows = ['| parameter | type | default | allowed | description |', '|---|---|---|---|---|']
-    rows += [f'| `{s.name}` | {s.kind} | {_format_default(s)} | {s.allowed} | '
-             f'{s.description} |' for s in specs]
+    rows += [f'| `{s.name}` | {_TYPES.get(s.kind, s.kind)} | {_cell(_format_default(s))} | '
+             f'{_cell(s.allowed)} | {_cell(s.description)} |' for s in specs]
     return '\n'.join(rows)
