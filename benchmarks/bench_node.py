@@ -1,0 +1,280 @@
+"""Node throughput: sim_node -> disparity_node over DDS, against the bare pipeline.
+
+Three processes on one machine, all with the Fast DDS profile
+config/fastdds_large_images.xml: sim_node publishing the rig's fisheye pair (1024 x
+1024 rgb8 for config/left_right.yaml) at ``--rate-hz``; disparity_node with the same
+params file; this process, subscribing ``disparity`` (raw, so that only the stamp is
+decoded) and ``/diagnostics``. Before the nodes start and after they stop, the bare
+pipeline (``StereoPipeline.from_params`` on the same file and the same images) is
+timed here for ``--bare-frames`` frames, with no node running.
+
+Reported: the bare pipeline's rate before and after; the node's output rate and
+latency (header stamp to receipt here: p50, p95, max) after ``--warmup-s``; the node's input figures
+from its diagnostics (pairs, drops, received images); CPU use of each process; the
+node's resident memory (VmRSS) 60 s after the first output and at the end; the
+machine's load (other work on it skews every figure); exit codes after SIGINT.
+
+Usage (from the checkout):
+    .venv/bin/python benchmarks/bench_node.py [--duration 120] [--rate-hz 30]
+        [--params config/left_right.yaml] [--set flow.dis.preset=ultrafast ...]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+PROFILE = ROOT / 'config' / 'fastdds_large_images.xml'
+TICK_S = 1.0 / os.sysconf('SC_CLK_TCK')
+
+
+def parse_args():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--params', type=Path, default=ROOT / 'config' / 'left_right.yaml')
+    parser.add_argument('--duration', type=float, default=120.0,
+                        help='seconds of load after the first disparity (default 120)')
+    parser.add_argument('--rate-hz', type=float, default=30.0, help="sim_node's rate")
+    parser.add_argument('--warmup-s', type=float, default=10.0,
+                        help='outputs in the first seconds are left out of rate and latency')
+    parser.add_argument('--bare-frames', type=int, default=20)
+    parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                        help='a parameter for disparity_node and the bare pipeline alike')
+    return parser.parse_args()
+
+
+def ros_env() -> dict:
+    """Environment of every process: the profile, localhost discovery, our ament prefix."""
+    env = dict(os.environ, RMW_IMPLEMENTATION='rmw_fastrtps_cpp',
+               FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE),
+               FASTDDS_DEFAULT_PROFILES_FILE=str(PROFILE))
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 101))
+    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    return env
+
+
+def overrides(items) -> dict:
+    return {key: yaml.safe_load(value) for key, value in (item.split('=', 1) for item in items)}
+
+
+def bare_pipeline(flat: dict, images, frames: int) -> dict:
+    """Frames per second of the pipeline alone (two untimed warm-up frames first)."""
+    from sphstereo_ros.pipeline import StereoPipeline
+    pipeline = StereoPipeline.from_params(flat)
+    for _ in range(2):
+        pipeline(*images)
+    stages, start = [], time.perf_counter()
+    for _ in range(frames):
+        stages.append(pipeline(*images).timings)
+    seconds = time.perf_counter() - start
+    return {'rate_hz': frames / seconds, 'frames': frames,
+            'stage_mean_s': {k: float(np.mean([s[k] for s in stages])) for k in stages[0]}}
+
+
+def start(name: str, args: list, env: dict, log_dir: Path) -> subprocess.Popen:
+    exe = Path(sys.prefix) / 'lib' / 'sphstereo_ros' / name
+    with open(log_dir / f'{name}.log', 'wb') as log:
+        return subprocess.Popen([str(exe), '--ros-args', *args], env=env,
+                                stdin=subprocess.DEVNULL, stdout=log, stderr=log)
+
+
+def proc_status_kb(pid: int, field: str = 'VmRSS') -> int:
+    for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+        if line.startswith(field + ':'):
+            return int(line.split()[1])
+    raise KeyError(field)
+
+
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) * TICK_S
+
+
+class Probe:
+    """Subscribes ``disparity`` raw (stamp decoded from the CDR header) and /diagnostics."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from stereo_msgs.msg import DisparityImage
+        self._rclpy = rclpy
+        rclpy.init()
+        self.node = rclpy.create_node('bench_node_probe')
+        self.outputs, self.diagnostics, self._lock = [], None, threading.Lock()
+        self.node.create_subscription(DisparityImage, 'disparity', self._on_disparity,
+                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+                                      raw=True)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        threading.Thread(target=self.executor.spin, daemon=True).start()
+
+    def _on_disparity(self, data: bytes) -> None:
+        now_ns = time.time_ns()
+        # CDR: 4 bytes of encapsulation (00 01: little endian), then std_msgs/Header.stamp.
+        sec, nanosec = struct.unpack_from('<iI', data, 4)
+        with self._lock:
+            self.outputs.append((now_ns, sec * 1_000_000_000 + nanosec))
+
+    def _on_diagnostics(self, msg) -> None:
+        values = {s.name: {kv.key: kv.value for kv in s.values} for s in msg.status
+                  if s.name.startswith('disparity_node')}
+        if values:
+            with self._lock:
+                self.diagnostics = values
+
+    def snapshot(self):
+        with self._lock:
+            return list(self.outputs), self.diagnostics
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown()
+
+
+def output_figures(outputs, warmup_s: float) -> dict:
+    received = np.array([r for r, _ in outputs], dtype=np.int64)
+    stamps = np.array([s for _, s in outputs], dtype=np.int64)
+    keep = received >= received[0] + int(warmup_s * 1e9)
+    received, stamps = received[keep], stamps[keep]
+    latency = (received - stamps) * 1e-9
+    span = (received[-1] - received[0]) * 1e-9
+    return {'frames': int(keep.sum()), 'window_s': span,
+            'rate_hz': (len(received) - 1) / span if span > 0 else float('nan'),
+            'latency_s': {name: float(f(latency)) for name, f in (
+                ('p50', np.median), ('p95', lambda x: np.percentile(x, 95)), ('max', np.max))}}
+
+
+def interrupt(process: subprocess.Popen) -> int | None:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        return process.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        return None
+
+
+def wait_for_output(probe: Probe, procs: dict, timeout_s: float = 180.0) -> float:
+    deadline = time.monotonic() + timeout_s
+    while not probe.snapshot()[0]:
+        for name, proc in procs.items():
+            if proc.poll() is not None:
+                raise SystemExit(f'{name} exited with {proc.returncode} before any output')
+        if time.monotonic() > deadline:
+            raise SystemExit(f'no disparity within {timeout_s} s')
+        time.sleep(0.1)
+    return time.monotonic()
+
+
+def load(args, env, log_dir: Path, node_args: list) -> dict:
+    """Run both nodes for ``args.duration`` s after the first output; the figures."""
+    probe = Probe()
+    procs = {'disparity_node': start('disparity_node', node_args, env, log_dir)}
+    procs['sim_node'] = start('sim_node', [
+        '-p', f'rig_params_file:={args.params}', '-p', f'rate_hz:={args.rate_hz}',
+        '-p', 'encoding:=rgb8'], env, log_dir)
+    rss, load_1min, cpu0 = [], [], {}
+    try:
+        t0 = wait_for_output(probe, procs)
+        cpu0 = {name: cpu_s(p.pid) for name, p in procs.items()}
+        while (elapsed := time.monotonic() - t0) < args.duration:
+            rss.append((round(elapsed, 1), proc_status_kb(procs['disparity_node'].pid)))
+            load_1min.append(os.getloadavg()[0])
+            time.sleep(min(5.0, max(0.0, args.duration - elapsed)))
+        rss.append((round(time.monotonic() - t0, 1), proc_status_kb(procs['disparity_node'].pid)))
+        elapsed = time.monotonic() - t0
+        cpu = {name: (cpu_s(p.pid) - cpu0[name]) / elapsed for name, p in procs.items()}
+        outputs, diagnostics = probe.snapshot()
+    finally:
+        codes = {name: interrupt(p) for name, p in procs.items()}
+        probe.close()
+    at_60 = min(rss, key=lambda item: abs(item[0] - 60.0))
+    return {'output': output_figures(outputs, args.warmup_s), 'diagnostics': diagnostics,
+            'cpu_share': cpu, 'exit_codes': codes,
+            'load_1min': {'mean': float(np.mean(load_1min)), 'max': float(np.max(load_1min))},
+            'rss_kb': {'samples': rss, 'at_60s': at_60, 'end': rss[-1]}}
+
+
+def main() -> None:
+    args = parse_args()
+    env = ros_env()
+    os.environ.update(env)  # this process's participant uses the profile too
+    from sphstereo_ros.params import load_params_file, rig_from_params
+    from sphstereo_ros.ros.sim_node import render
+    flat = {**load_params_file(args.params), **overrides(args.set)}
+    rig = rig_from_params(flat)
+    rendered = render(rig, scene='room', seed=0, supersampling=1, with_gt=False)
+    images = (rendered.image0, rendered.image1)
+    bare = {'before': bare_pipeline(flat, images, args.bare_frames)}
+    print_bare('before', bare['before'])
+    node_args = ['--params-file', str(args.params)]
+    for key, value in overrides(args.set).items():
+        node_args += ['-p', f'{key}:={json.dumps(value) if not isinstance(value, str) else value}']
+    with tempfile.TemporaryDirectory() as log_dir:
+        figures = load(args, env, Path(log_dir), node_args)
+        logs = {p.name: p.read_text(errors='replace')[-2000:] for p in Path(log_dir).iterdir()}
+    bare['after'] = bare_pipeline(flat, images, args.bare_frames)
+    print_bare('after', bare['after'])
+    report(args, bare, figures, logs)
+
+
+def print_bare(when: str, bare: dict) -> None:
+    print(f"bare pipeline {when} the node run: {bare['rate_hz']:.2f} Hz over {bare['frames']} "
+          'frames, stages ' + ', '.join(f'{k} {v * 1e3:.0f} ms'
+                                        for k, v in bare['stage_mean_s'].items()), flush=True)
+
+
+def report(args, bare: dict, figures: dict, logs: dict) -> None:
+    out, diag = figures['output'], figures['diagnostics'] or {}
+    inputs = diag.get('disparity_node: input pairs', {})
+    output = diag.get('disparity_node: disparity output', {})
+    cameras = diag.get('disparity_node: cameras', {})
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    ratios = [100 * out['rate_hz'] / bare[when]['rate_hz'] for when in ('before', 'after')]
+    print(f"node output: {out['rate_hz']:.2f} Hz ({out['frames']} frames over "
+          f"{out['window_s']:.0f} s after {args.warmup_s:g} s warm-up) = {ratios[0]:.0f} % / "
+          f'{ratios[1]:.0f} % of the bare pipeline before / after')
+    print('latency stamp -> receipt: ' + ', '.join(
+        f'{k} {v * 1e3:.0f} ms' for k, v in out['latency_s'].items()))
+    print(f"node diagnostics: input pairs {inputs.get('Actual frequency (Hz)')} Hz, matched "
+          f"{inputs.get('Pairs matched')}, received cam0 {cameras.get('Received cam0')} "
+          f"cam1 {cameras.get('Received cam1')}, replaced unprocessed "
+          f"{output.get('Pairs replaced unprocessed')}, stage means: " + ', '.join(
+              f"{k[6:-9]} {float(v) * 1e3:.0f} ms" for k, v in output.items()
+              if k.startswith('Stage ') and k.endswith(' mean (s)')))
+    print('CPU (cores busy): ' + ', '.join(f'{k} {v:.2f}' for k, v in
+                                           figures['cpu_share'].items())
+          + f', this process {(usage.ru_utime + usage.ru_stime):.0f} s in all; machine load '
+          f"(1 min) mean {figures['load_1min']['mean']:.1f}, max {figures['load_1min']['max']:.1f}"
+          f' on {os.cpu_count()} cores')
+    rss = figures['rss_kb']
+    change = 100 * (rss['end'][1] - rss['at_60s'][1]) / rss['at_60s'][1]
+    print(f"disparity_node VmRSS: {rss['at_60s'][1] / 1024:.0f} MiB at {rss['at_60s'][0]:.0f} s,"
+          f" {rss['end'][1] / 1024:.0f} MiB at {rss['end'][0]:.0f} s ({change:+.1f} %)")
+    print(f"exit codes after SIGINT: {figures['exit_codes']}")
+    if any(code != 0 for code in figures['exit_codes'].values()):
+        for name, text in logs.items():
+            print(f'--- {name} (tail)\n{text}')
+    print(json.dumps({'bare': bare, **figures}, default=str))
+
+
+if __name__ == '__main__':
+    main()
