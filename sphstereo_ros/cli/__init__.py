@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import disparity, evaluate, generate, rectify
+from . import bench, disparity, evaluate, generate, rectify
 from .common import CliError
 
-SUBCOMMANDS = (rectify, generate, disparity, evaluate)
+SUBCOMMANDS = (rectify, generate, disparity, evaluate, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:
