@@ -7,7 +7,6 @@ from sphstereo_ros.flow.sgbm import SgbmFlow
 from test_flow_texture import shifted_pair
 
 SHAPE = (96, 128)
-# SGBM leaves the first min_disparity + num_disparities pixels of each line unmatched.
 NUM_DISPARITIES = 16
 
 
@@ -38,12 +37,19 @@ def test_sgbm_disparity_along_axis_as_negative_flow(axis, disparity):
 
 
 @pytest.mark.parametrize('axis', [0, 1])
-def test_sgbm_marks_unmatchable_border_invalid(axis):
+def test_sgbm_matches_up_to_the_border_and_refuses_partners_outside(axis):
     image0, image1 = shifted_pair(SHAPE, (-3.0, 0.0) if axis == 0 else (0.0, -3.0), seed=8)
     flow = make_backend('sgbm', axis=axis, num_disparities=NUM_DISPARITIES)(image0, image1)
-    # the first pixels of every line have no partner within the search range
-    border = flow[:, :NUM_DISPARITIES - 1] if axis == 0 else flow[:NUM_DISPARITIES - 1]
-    assert np.isnan(border).all()
+    channel = flow[..., axis] if axis == 0 else flow[..., axis].T
+    # no match kept points outside image1 (pixels 0..2, whose partner u0 - 3 lies outside,
+    # are invalid or matched to a wrong pixel inside: widening cannot recover them)
+    columns = np.arange(channel.shape[1])[None, :]
+    assert not (columns + channel < -0.5).any()
+    # the next ones, inside OpenCV's own unmatched band of num_disparities pixels, are
+    # matched because the images are widened there
+    band = channel[8:-8, 4:NUM_DISPARITIES]
+    assert np.isfinite(band).mean() > 0.9
+    assert np.nanmedian(np.abs(band + 3.0)) < 0.1
 
 
 @pytest.mark.parametrize('axis', [0, 1])

@@ -110,11 +110,20 @@ class SgbmFlow(FlowBackend):
 
     def _disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """float32 disparity of left against right, pixels, NaN where invalid."""
-        raw = self._matcher.compute(np.ascontiguousarray(left), np.ascontiguousarray(right))
+        # OpenCV leaves the first min_disparity + num_disparities columns unmatched (their
+        # whole search range is not inside the image). Both images are widened on that side
+        # with their edge columns, so those columns get a match (disparities that point past
+        # the edge are still refused below) and the output keeps the full width.
+        pad = max(0, self.min_disparity + self.num_disparities)
+        widen = lambda image: cv2.copyMakeBorder(image, 0, 0, pad, 0, cv2.BORDER_REPLICATE)
+        raw = self._matcher.compute(widen(np.ascontiguousarray(left)),
+                                    widen(np.ascontiguousarray(right)))[:, pad:]
         disparity = raw.astype(np.float32) / _DISPARITY_SCALE
         # OpenCV marks unmatched pixels with (min_disparity - 1) * 16.
-        return np.where(raw < self.min_disparity * _DISPARITY_SCALE, np.float32(np.nan),
-                        disparity)
+        columns = np.arange(raw.shape[1], dtype=np.float32)
+        outside = columns[None, :] - disparity < -0.5
+        return np.where((raw < self.min_disparity * _DISPARITY_SCALE) | outside,
+                        np.float32(np.nan), disparity)
 
     def _as_flow(self, along_rows: np.ndarray) -> np.ndarray:
         """float32 (H, W, 2) flow: along_rows (transposed back) on the axis, 0 on the other."""
