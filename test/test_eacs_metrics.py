@@ -107,3 +107,42 @@ def test_metrics_against_hand_computed_values():
     assert both['MAE'] == pytest.approx((errors.sum() + errors[[0, 1, 3, 4, 5]].sum()) / 11)
     with pytest.raises(ValueError, match='estimate: expected the ground truth shape'):
         disparity_metrics(est[:1], gt)
+
+
+@pytest.mark.parametrize('axis', [0, 1])
+@pytest.mark.parametrize('backend', ['dis', 'sgbm'])
+def test_known_shift_with_the_consistency_check_on_every_cpu_backend(axis, backend):
+    """Sign and channel through forward and backward flow; the check keeps a rigid shift."""
+    image0 = texture(96, 128, seed=2)
+    d = 3.5
+    image1 = shifted(image0, -d if axis == 0 else 0.0, -d if axis == 1 else 0.0)
+    flow_backend = make_backend(backend, axis=axis, num_disparities=16) if backend == 'sgbm' \
+        else make_backend(backend)
+    forward, backward = flow_backend.forward_backward(image0, image1)
+    inner = np.zeros(image0.shape, bool)
+    inner[12:-12, 20:-20] = True
+    result = select_disparity(forward, axis=axis, in_view=inner, backward_flow=backward,
+                              consistency_px=1.0)
+    assert result.valid[inner].mean() > 0.95
+    assert np.nanmedian(result.disparity) == pytest.approx(d, abs=0.1)
+    # the other axis' channel would read 0 (and a wrong sign -3.5)
+    assert np.nanmedian(-forward[..., 1 - axis][inner]) == pytest.approx(0.0, abs=0.1)
+
+
+def test_orthogonal_figures_are_median_and_p95_of_valid_pixels():
+    rng = np.random.default_rng(4)
+    flow = np.zeros((30, 40, 2), np.float32)
+    flow[..., 0] = -2.0
+    flow[..., 1] = rng.normal(0.0, 0.7, (30, 40))
+    in_view = np.ones((30, 40), bool)
+    in_view[:, :10] = False
+    flow[5, 20, 0] = 5.0          # negative disparity: invalid, its orthogonal value unused
+    flow[6, 20, 1] = 40.0
+    r = select_disparity(flow, axis=0, in_view=in_view)
+    kept = np.abs(flow[..., 1][in_view])
+    kept = np.delete(kept, np.flatnonzero(~r.valid[in_view]))
+    assert r.orthogonal_median == pytest.approx(np.percentile(kept, 50))
+    assert r.orthogonal_p95 == pytest.approx(np.percentile(kept, 95))
+    assert r.valid[6, 20] and not r.valid[5, 20]
+    none = select_disparity(flow, axis=0, in_view=np.zeros((30, 40), bool))
+    assert np.isnan(none.orthogonal_median) and np.isnan(none.orthogonal_p95)

@@ -156,3 +156,27 @@ def test_named_weights_are_read_from_the_torch_cache(raft_small_weights, tmp_pat
     by_path = make_backend('raft_small', checkpoint=raft_small_weights, iterations=4,
                            device='cpu')
     np.testing.assert_array_equal(named(*pair), by_path(*pair))
+
+
+def test_backend_output_equals_torchvision_raft_small_run_by_hand(raft_small_weights):
+    """The original-format file through the backend gives what torchvision's own raft_small
+    module gives with the same tensors loaded by name, on inputs normalised by hand."""
+    from torchvision.models.optical_flow import raft_small
+
+    original = torch.load(raft_small_weights, map_location='cpu', weights_only=True)
+    model = raft_small(weights=None)
+    names = list(model.state_dict())
+    # paired by position (the file lists the tensors in torchvision's order), not through
+    # the backend's key mapping
+    model.load_state_dict(dict(zip(names, original.values())))
+    model.eval()
+    # 128 x 128 needs no padding (a multiple of 8 and the smallest size the backend pads to)
+    image0, image1 = shifted_pair((128, 128), (2.5, -1.0), seed=12, channels=3)
+    tensors = [torch.from_numpy(i).permute(2, 0, 1)[None].float() / 127.5 - 1.0
+               for i in (image0, image1)]
+    with torch.no_grad():
+        expected = model(*tensors, num_flow_updates=5)[-1][0].permute(1, 2, 0).numpy()
+    backend = make_backend('raft_small', checkpoint=raft_small_weights, iterations=5,
+                           device='cpu')
+    np.testing.assert_allclose(backend(image0, image1), expected, atol=1e-4)
+    assert np.abs(np.median(expected[..., 0]) - 2.5) < 0.5, 'pretrained weights, not random'
