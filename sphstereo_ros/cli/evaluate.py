@@ -24,7 +24,10 @@ def add_parser(subparsers) -> None:
                         "eacs.*); the rig always comes from the dataset's rig.yaml")
     parser.add_argument('--json', help='write per-frame and mean figures to this JSON file')
     parser.add_argument('--frames', type=int, help='evaluate only the first N frames')
-    parser.add_argument('--quiet', action='store_true', help='no progress line')
+    parser.add_argument('--progress', action='store_true',
+                        help='show the progress bar on stderr even when it is not a terminal '
+                        '(by default it is shown only on a terminal)')
+    parser.add_argument('--quiet', action='store_true', help='no progress bar')
     add_backend_arguments(parser)
     parser.set_defaults(func=run)
 
@@ -45,14 +48,17 @@ def score_frame(result, frame) -> dict:
 
 
 def run(args) -> int:
+    if args.frames is not None and args.frames < 1:
+        raise CliError(f'--frames: expected a positive number of frames, got {args.frames}')
     try:
         dataset = Dataset(args.dataset)
     except DatasetError as exc:
         raise CliError(f'--dataset {exc}') from None
     params = _pipeline_params(args, dataset)
     pipeline = pipeline_from_args(params, args)
-    count = len(dataset) if args.frames is None else max(0, min(args.frames, len(dataset)))
+    count = len(dataset) if args.frames is None else min(args.frames, len(dataset))
     per_frame, seconds = [], 0.0
+    show = not args.quiet and (args.progress or sys.stderr.isatty())
     for index in range(count):
         try:
             frame = dataset.read_frame(index)
@@ -64,9 +70,9 @@ def run(args) -> int:
         metrics = score_frame(result, frame)
         metrics['frame'] = frame.name
         per_frame.append(metrics)
-        if not args.quiet:
+        if show:
             _progress(index + 1, count, metrics)
-    if not args.quiet:
+    if show:
         print(file=sys.stderr)
     mean = mean_metrics(per_frame)
     mean['fps'] = count / seconds if seconds > 0 else float('nan')
@@ -78,7 +84,10 @@ def run(args) -> int:
     if args.json:
         summary = {'dataset': str(dataset.path), 'backend': pipeline.backend.name,
                    'frames': per_frame, 'mean': mean}
-        Path(args.json).write_text(json.dumps(summary, indent=2, allow_nan=True))
+        try:
+            Path(args.json).write_text(json.dumps(summary, indent=2, allow_nan=True))
+        except OSError as exc:
+            raise CliError(f'--json {args.json}: cannot write it ({exc.strerror})') from None
     return 0
 
 

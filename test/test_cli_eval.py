@@ -1,0 +1,122 @@
+"""``sphstereo eval``: a generated two-frame dataset end to end, JSON keys, progress, errors."""
+import json
+import shutil
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from sphstereo_ros.cli import main
+from sphstereo_ros.params import flatten, rig_to_params
+from sphstereo_ros.pipeline import StereoPipeline
+from sphstereo_ros.synthetic.dataset import generate_dataset
+from sphstereo_ros.synthetic.reader import Dataset
+
+ERROR_PREFIX = 'sphstereo eval: error: '
+JSON_KEYS = ('MAE', 'MSE', 'RMSE', 'D1_all', 'px1', 'px3', 'px5', 'density', 'fps')
+
+
+@pytest.fixture(scope='module', params=['left_right', 'top_bottom'])
+def dataset(request, tmp_path_factory):
+    folder = tmp_path_factory.mktemp('eval') / request.param
+    return generate_dataset(folder, orientation=request.param, frames=2, seed=5,
+                            erp_size=(96, 96), fisheye_size=160, photometric='mild')
+
+
+def _one_error_line(capsys, *fragments):
+    """stderr holds exactly one line: the error, with every fragment."""
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(ERROR_PREFIX), lines
+    assert all(fragment in lines[0] for fragment in fragments), (fragments, lines[0])
+
+
+def test_eval_writes_the_table_and_json_of_every_frame(dataset, tmp_path, capsys):
+    out = tmp_path / 'eval.json'
+    assert main(['eval', '--dataset', str(dataset), '--json', str(out)]) == 0
+    stdout, stderr = capsys.readouterr()
+    assert stderr == '', 'no progress bar when stderr is not a terminal'
+    lines = stdout.splitlines()
+    assert lines[0].startswith(f'dataset {dataset}, backend dis')
+    assert [line.split()[0] for line in lines[2:5]] == ['000000', '000001', 'mean']
+    assert lines[-1].startswith('fps ')
+    summary = json.loads(out.read_text())
+    assert summary['backend'] == 'dis' and len(summary['frames']) == 2
+    mean = summary['mean']
+    assert set(JSON_KEYS) <= set(mean)
+    assert all(np.isfinite(mean[key]) for key in JSON_KEYS)
+    assert mean['RMSE'] == pytest.approx(np.sqrt(mean['MSE']))
+    assert 0 < mean['density'] <= 100 and mean['fps'] > 0
+    assert mean['px1'] >= mean['px3'] >= mean['px5'] and mean['px3'] >= mean['D1_all']
+
+
+def test_eval_figures_are_those_of_the_pipeline_against_the_ground_truth(dataset, tmp_path):
+    """Recomputed here from the pipeline result and the stored ground truth, by hand."""
+    out = tmp_path / 'eval.json'
+    assert main(['eval', '--dataset', str(dataset), '--json', str(out), '--quiet']) == 0
+    frames = json.loads(out.read_text())['frames']
+    data = Dataset(dataset)
+    pipeline = StereoPipeline.from_params(flatten(rig_to_params(data.rig)))
+    for index, figures in enumerate(frames):
+        frame = data.read_frame(index)
+        estimate = pipeline(frame.image0, frame.image1).disparity
+        truth = np.isfinite(frame.disparity) & ~frame.sky
+        both = truth & np.isfinite(estimate)
+        error = np.abs(estimate[both] - frame.disparity[both])
+        assert figures['MAE'] == pytest.approx(error.mean(), rel=1e-5)
+        assert figures['px1'] == pytest.approx(100 * np.mean(error > 1), rel=1e-5)
+        assert figures['density'] == pytest.approx(100 * both.sum() / truth.sum(), rel=1e-5)
+        d1 = (error > 3) & (error > 0.05 * np.abs(frame.disparity[both]))
+        assert figures['D1_all'] == pytest.approx(100 * d1.mean(), rel=1e-5, abs=1e-9)
+
+
+def test_progress_bar_on_a_terminal_or_when_asked(dataset, capsys, monkeypatch):
+    assert main(['eval', '--dataset', str(dataset), '--progress', '--frames', '1']) == 0
+    err = capsys.readouterr().err
+    assert '[' in err and '] 1/1' in err and 'MAE' in err and err.endswith('\n')
+    monkeypatch.setattr(sys.stderr, 'isatty', lambda: True)
+    assert main(['eval', '--dataset', str(dataset)]) == 0
+    err = capsys.readouterr().err
+    assert '] 1/2' in err and '] 2/2' in err
+    assert main(['eval', '--dataset', str(dataset), '--quiet']) == 0
+    assert capsys.readouterr().err == ''
+
+
+def test_missing_dataset_folder(tmp_path, capsys):
+    assert main(['eval', '--dataset', str(tmp_path / 'none')]) == 2
+    _one_error_line(capsys, f'--dataset path: {tmp_path / "none"} is not a directory')
+
+
+@pytest.mark.parametrize('remove, fragment', [
+    ('rig.yaml', 'missing rig.yaml'),
+    ('gt_disparity', 'missing folder gt_disparity/'),
+    ('cam1/000001.png', "missing 1 frame(s) of cam0, e.g. ['000001.png']"),
+    ('gt_range/000000.npy', "missing 1 frame(s) of cam0, e.g. ['000000.npy']"),
+])
+def test_dataset_folder_missing_pieces(dataset, tmp_path, capsys, remove, fragment):
+    copy = shutil.copytree(dataset, tmp_path / 'copy')
+    target = copy / remove
+    shutil.rmtree(target) if target.is_dir() else target.unlink()
+    assert main(['eval', '--dataset', str(copy)]) == 2
+    _one_error_line(capsys, '--dataset', fragment)
+
+
+def test_unreadable_image_and_image_of_the_wrong_size(dataset, tmp_path, capsys):
+    copy = shutil.copytree(dataset, tmp_path / 'copy')
+    (copy / 'cam0' / '000000.png').write_bytes(b'not a png')
+    assert main(['eval', '--dataset', str(copy)]) == 2
+    _one_error_line(capsys, str(copy / 'cam0' / '000000.png'), 'colour PNG, got None')
+    cv2.imwrite(str(copy / 'cam0' / '000000.png'), np.zeros((100, 120, 3), np.uint8))
+    assert main(['eval', '--dataset', str(copy)]) == 2
+    _one_error_line(capsys, 'expected a (160, 160, 3) colour PNG, got (100, 120, 3)')
+
+
+def test_bad_options(dataset, tmp_path, capsys):
+    assert main(['eval', '--dataset', str(dataset), '--frames', '0']) == 2
+    _one_error_line(capsys, '--frames: expected a positive number of frames, got 0')
+    assert main(['eval', '--dataset', str(dataset), '--backend', 'sgbm', '--weights',
+                 'x.pth']) == 2
+    _one_error_line(capsys, "--weights applies to the raft backends, not 'sgbm'")
+    assert main(['eval', '--dataset', str(dataset), '--quiet', '--json',
+                 str(tmp_path / 'no' / 'such' / 'dir.json')]) == 2
+    _one_error_line(capsys, f'--json {tmp_path / "no" / "such" / "dir.json"}: cannot write it')
