@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Image
 from stereo_msgs.msg import DisparityImage
 
+from sphstereo_ros import params
 from sphstereo_ros.ros import conversions
 from sphstereo_ros.ros.sync import stamp_to_ns
 from test_node_support import (RELIABLE, disparity_pixels, expected_image, pipeline_of,
@@ -159,6 +161,48 @@ def test_disparity_node_process_gives_the_pipeline_output_and_exits_cleanly(tmp_
         np.testing.assert_array_equal(disparity_pixels(msg), expected_image(result))
         assert msg.header.frame_id == 'cam0_optical'
         assert_clean_exit(node)
+
+
+def test_sigint_while_pairs_stream_in_and_frames_go_out_exits_cleanly(tmp_path, client_of):
+    """Ctrl-C lands while callbacks take images and the worker publishes: rclpy shuts the
+    context down under both, which must still end in exit code 0 without a traceback.
+
+    Large (640 px) images keep the executor inside takes much of the time, where a
+    KeyboardInterrupt used to surface as a RuntimeError traceback, and the worker's
+    publish on the dead context was logged as a pipeline error. Where the signal lands
+    is chance: this catches such a race in some runs, not in every one.
+    """
+    rig = params.make_rig(fisheye_size=640, erp_size=(96, 96))
+    params_file = write_small_params(tmp_path / 'params.yaml', rig)
+    client = client_of({'disparity': DisparityImage})
+    messages = [conversions.numpy_to_image(image, 'rgb8', frame_id=f'cam{cam}_optical')
+                for cam, image in enumerate(render(rig))]
+    stop = threading.Event()
+
+    def stream():
+        while not stop.wait(0.002):
+            stamp = client.node.get_clock().now().to_msg()
+            for publisher, msg in zip(client.images, messages):
+                msg.header.stamp = stamp
+                publisher.publish(msg)
+    for _ in range(2):
+        with running('disparity_node', ['--ros-args', '--params-file', str(params_file)],
+                     tmp_path) as node:
+            wait_until(lambda: all(p.get_subscription_count() > 0 for p in client.images),
+                       START_S, f'discovery; node stderr:\n{node.stderr}')
+            stop.clear()
+            sender = threading.Thread(target=stream, daemon=True)
+            sender.start()
+            try:
+                before = len(client.messages('disparity'))
+                wait_until(lambda: len(client.messages('disparity')) >= before + 5, START_S,
+                           f'disparities while streaming; node stderr:\n{node.stderr}')
+                time.sleep(0.3)  # the SIGINT lands at a random point of the stream
+                assert_clean_exit(node)
+                assert 'pipeline error' not in node.stderr, node.stderr
+            finally:
+                stop.set()
+                sender.join(timeout=2.0)
 
 
 def test_a_bad_params_file_stops_the_console_script_with_one_line(tmp_path):

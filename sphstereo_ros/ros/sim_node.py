@@ -181,11 +181,17 @@ def main(args=None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:  # ConfigError and the library's checks, at start-up only
-        if node is not None:
+    except Exception as exc:
+        if not rclpy.ok():
+            # rclpy's SIGINT handler has shut the context down and its KeyboardInterrupt
+            # landed inside a take or publish, where pybind11 turns it into a
+            # RuntimeError: part of shutting down, not an error.
+            pass
+        elif node is None and isinstance(exc, ValueError):  # ConfigError etc., at start-up
+            logger.error(str(exc))
+            code = 1
+        else:
             raise
-        logger.error(str(exc))
-        code = 1
     finally:
         if node is not None:
             node.destroy_node()
