@@ -68,8 +68,10 @@ def synthetic_frames(rig, count: int, *, seed: int = 0, ground_truth: bool = Tru
         scene = make_scene(SCENES[index % len(SCENES)], seed + index, camera_centres=centres)
         image0, image1 = render_pair(scene, rig, supersampling=1, seed=seed + index)
         gt = compute_ground_truth(scene, rig) if ground_truth else None
-        frames.append(Frame(image0, image1, None if gt is None else gt.disparity.astype(np.float32),
-                            None if gt is None else ~gt.sky))
+        if gt is None:
+            frames.append(Frame(image0, image1))
+        else:
+            frames.append(Frame(image0, image1, gt.disparity.astype(np.float32), ~gt.sky))
     return frames
 
 
@@ -96,8 +98,8 @@ def time_path(path, frames: list, *, warmup: int, runs: int,
     if warmup < 0 or runs < 1 or not frames:
         raise ValueError(f'need warmup >= 0, runs >= 1 and frames; got {warmup}, {runs}, '
                          f'{len(frames)} frames')
-    incoming = [None if messages is None else (messages.encode(f.image0), messages.encode(f.image1))
-                for f in frames]
+    incoming = [None if messages is None else (messages.encode(f.image0),
+                                               messages.encode(f.image1)) for f in frames]
     samples, disparities = [], [None] * len(frames)
     for run in range(warmup + runs):
         index = run % len(frames)
@@ -151,7 +153,8 @@ def accuracy(disparities: list, frames: list) -> dict | None:
 
 def agreement_mae(disparities: list, reference: list) -> float:
     """Mean ``|d - d_ref|`` (pixels) over pixels valid in both, pooled over frames."""
-    errors = [np.abs(d - r)[np.isfinite(d) & np.isfinite(r)] for d, r in zip(disparities, reference)]
+    errors = [np.abs(d - r)[np.isfinite(d) & np.isfinite(r)]
+              for d, r in zip(disparities, reference)]
     errors = np.concatenate(errors)
     return float(errors.mean()) if errors.size else float('nan')
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from .eacs import select_disparity
 from .erp import build_maps
+from .pipeline import DEFAULTS
 from .triangulation import max_disparity_px, range_from_disparity
 
 #: Iterations of the published recipe (RAFT's evaluation setting on Sintel/KITTI).
@@ -42,7 +43,8 @@ class PipelinePath:
 class DevicePath:
     """``DevicePipeline``: upload, device work and download timed by the pipeline.
 
-    ``stage``, ``upload`` and ``download`` are reported together as ``transfer``.
+    ``stage``, ``upload`` and ``download`` are reported together as ``transfer``;
+    the range is part of ``eacs`` (one packed device step).
     """
 
     def __init__(self, pipeline):
@@ -52,8 +54,6 @@ class DevicePath:
         result = self.pipeline(image0, image1)
         timings = dict(result.timings)
         timings['transfer'] = sum(timings.pop(k, 0.0) for k in ('stage', 'upload', 'download'))
-        if result.range_m is not None:
-            timings.setdefault('range', 0.0)  # computed inside 'eacs' on the device
         return result.disparity, timings
 
 
@@ -63,12 +63,14 @@ class BaselinePath:
     Args:
         rig: the rig; model: torchvision RAFT (eval, on ``device``); device: torch device.
         consistency_check, consistency_px, negative_tolerance_px, min_range_m: EACS
-            settings, the same as the path it is compared with.
+            settings, the same as the path it is compared with (default: the pipeline's).
     """
 
-    def __init__(self, *, rig, model, device, consistency_check: bool = True,
-                 consistency_px: float = 1.0, negative_tolerance_px: float = 0.5,
-                 min_range_m: float = 0.0):
+    def __init__(self, *, rig, model, device,
+                 consistency_check: bool = DEFAULTS['eacs.consistency_check'],
+                 consistency_px: float = DEFAULTS['eacs.consistency_px'],
+                 negative_tolerance_px: float = DEFAULTS['eacs.negative_tolerance_px'],
+                 min_range_m: float = DEFAULTS['depth.min_range_m']):
         self.rig, self.model, self.device = rig, model, device
         self.maps = build_maps(rig)
         self.consistency_check = consistency_check

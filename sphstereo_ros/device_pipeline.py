@@ -77,7 +77,7 @@ class DevicePipeline:
         raft: a RAFT backend (``make_backend('raft_large' | 'raft_small', ...)``): its
             model, weights, ``iterations``, ``device`` and ``precision`` are used.
         consistency_check, consistency_px, negative_tolerance_px, min_range_m: as
-            for ``StereoPipeline``.
+            for ``StereoPipeline``, with its defaults (``pipeline.DEFAULTS``).
         corr: ``'full'`` (all-pairs pyramid), ``'lowmem'`` (computed per lookup) or
             ``'auto'``: full if its pyramid fits ``corr_budget_mb``, else lowmem.
         corr_chunk_mb: lowmem's bound on the features gathered at once, MiB.
@@ -89,9 +89,12 @@ class DevicePipeline:
         download_extras: also download the ERP pair and the occlusion mask.
     """
 
-    def __init__(self, *, rig: Rig, raft: RaftFlow, consistency_check: bool = True,
-                 consistency_px: float = 1.0, negative_tolerance_px: float = 0.5,
-                 min_range_m: float = 0.0, corr: str = 'auto', corr_budget_mb: float = 6144,
+    def __init__(self, *, rig: Rig, raft: RaftFlow,
+                 consistency_check: bool = PIPELINE_DEFAULTS['eacs.consistency_check'],
+                 consistency_px: float = PIPELINE_DEFAULTS['eacs.consistency_px'],
+                 negative_tolerance_px: float = PIPELINE_DEFAULTS['eacs.negative_tolerance_px'],
+                 min_range_m: float = PIPELINE_DEFAULTS['depth.min_range_m'],
+                 corr: str = 'auto', corr_budget_mb: float = 6144,
                  corr_chunk_mb: float = 256, channels_last: bool = False,
                  cudnn_benchmark: bool = True, compile: bool = False, cuda_graphs: bool = False,
                  compute_range: bool = True, download_extras: bool = False):
@@ -176,7 +179,8 @@ class DevicePipeline:
     def full_pyramid_bytes(self) -> int:
         """Bytes the ``'full'`` pyramid needs at the rig's ERP size and precision."""
         grid = self.rig.erp
-        padded = pad_to_multiple(torch.empty(1, 1, grid.height, grid.width, device='meta'))[0].shape[-2:]
+        shape = (1, 1, grid.height, grid.width)
+        padded = pad_to_multiple(torch.empty(shape, device='meta'))[0].shape[-2:]
         itemsize = 4 if PRECISIONS[self.precision] is None else 2
         return full_pyramid_bytes(*padded, itemsize=itemsize,
                                   both_directions=self.consistency_check)
@@ -188,7 +192,8 @@ class DevicePipeline:
             if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or \
                     image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
                 raise ValueError(f'{name}: expected a uint8 (H, W) or (H, W, 3) RGB array, got '
-                                 f'{getattr(image, "shape", None)} {getattr(image, "dtype", None)}')
+                                 f'{getattr(image, "shape", None)} '
+                                 f'{getattr(image, "dtype", None)}')
             if image.shape[:2] != (cam.height, cam.width):
                 raise ValueError(f'{name}: expected {cam.width} x {cam.height} pixels (the rig), '
                                  f'got {image.shape[1]} x {image.shape[0]}')

@@ -1,4 +1,4 @@
-"""Range from an ERP disparity on a device: :func:`sphstereo_ros.triangulation.range_from_disparity`.
+"""Range from an ERP disparity on a device, as ``triangulation.range_from_disparity``.
 
 GEOMETRY.md, "Depth and points": ``r0 = B cos(alpha0 - delta) / sin(delta)`` with
 ``delta = d / f_alpha``. Fixed-shape tensor operations only (CUDA-graph safe).

@@ -56,16 +56,17 @@ def test_remap_is_within_one_grey_level(rig, random_raft):
     result = pipeline(image0, image1)
     for cam, (image, erp) in enumerate(((image0, result.erp0), (image1, result.erp1))):
         assert erp.shape == (64, 64, 3) and erp.dtype == np.uint8
-        for expected in (remap(image, pipeline.maps, cam),  # float maps
-                         StereoPipeline(rig=rig, backend=random_raft).rectify(image0, image1)[cam]):
+        cpu = StereoPipeline(rig=rig, backend=random_raft).rectify(image0, image1)[cam]
+        for expected in (remap(image, pipeline.maps, cam), cpu):  # float, fixed-point maps
             assert np.abs(erp.astype(int) - expected.astype(int)).max() <= 1
 
 
 @pytest.mark.parametrize('kind', ['room', 'outdoor'])
 def test_disparity_agrees_with_stereo_pipeline(rig, raft, kind):
     image0, image1 = scene_pair(rig, kind)
-    expected = StereoPipeline(rig=rig, backend=raft)(image0, image1)
-    result = DevicePipeline(rig=rig, raft=raft)(image0, image1)
+    eacs = {'consistency_px': 1.0, 'negative_tolerance_px': 0.5}  # what was measured
+    expected = StereoPipeline(rig=rig, backend=raft, **eacs)(image0, image1)
+    result = DevicePipeline(rig=rig, raft=raft, **eacs)(image0, image1)
     assert result.disparity.shape == (64, 64) and result.disparity.dtype == np.float32
     assert (result.valid != expected.valid).mean() < 0.03  # measured: 1.6 %, 1.1 %
     both = result.valid & expected.valid

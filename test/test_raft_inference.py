@@ -1,4 +1,4 @@
-"""RaftInference (flow/raft_inference.py): torchvision RAFT's final flow, both directions at once."""
+"""RaftInference (flow/raft_inference.py): torchvision RAFT's final flow, both directions."""
 import numpy as np
 import pytest
 import torch

@@ -200,7 +200,8 @@ def _image_note(args) -> str:
 def _case_variants(backend: str, variants: list, baseline: bool) -> list:
     if not backend.startswith('raft'):
         return [{'name': 'pipeline', 'kind': 'pipeline', 'options': {}}]
-    return ([{'name': 'baseline', 'kind': 'baseline', 'options': {}}] if baseline else []) + variants
+    first = [{'name': 'baseline', 'kind': 'baseline', 'options': {}}] if baseline else []
+    return first + variants
 
 
 def _case(rig, frames, backend, device, variant, args, messages) -> dict:

@@ -5,7 +5,7 @@ import functools
 
 from ..bench_paths import BASELINE_ITERATIONS, BaselinePath, DevicePath, PipelinePath
 from ..flow.base import make_backend
-from ..pipeline import StereoPipeline
+from ..pipeline import DEFAULTS, StereoPipeline
 
 RANDOM_NOTE = 'random weights (timing only)'
 
@@ -33,14 +33,16 @@ def raft_weights(backend: str, path: str | None) -> tuple[str | None, str]:
 
 def build_path(rig, backend: str, device: str, variant: dict, args):
     """``(path, info)``: the callable to time and the row fields that describe it."""
-    consistency = args.consistency == 'on'
+    # Every path gets the same EACS settings: the pipeline's defaults, check on or off.
+    eacs = {'consistency_check': args.consistency == 'on',
+            'consistency_px': float(DEFAULTS['eacs.consistency_px']),
+            'negative_tolerance_px': float(DEFAULTS['eacs.negative_tolerance_px'])}
     if not backend.startswith('raft'):
         flow = make_backend(backend, axis=rig.erp.disparity_axis)
-        pipeline = StereoPipeline(rig=rig, backend=flow, consistency_check=consistency)
-        return PipelinePath(pipeline), {'weights': 'n/a', 'consistency': consistency}
+        return PipelinePath(StereoPipeline(rig=rig, backend=flow, **eacs)), {
+            'weights': 'n/a', 'eacs': eacs}
     checkpoint, note = raft_weights(backend, args.weights)
-    info = {'weights': RANDOM_NOTE if checkpoint is None else checkpoint,
-            'consistency': consistency}
+    info = {'weights': RANDOM_NOTE if checkpoint is None else checkpoint, 'eacs': eacs}
     if checkpoint is None:
         info['notes'] = [note]
     options = dict(variant['options'])
@@ -52,17 +54,16 @@ def build_path(rig, backend: str, device: str, variant: dict, args):
         info.update(precision='fp32', iterations=BASELINE_ITERATIONS)
         info.setdefault('notes', []).append('published recipe: fp32, 20 iterations, cv2 float '
                                             'maps, no buffer reuse')
-        return BaselinePath(rig=rig, model=raft.model, device=raft.device,
-                            consistency_check=consistency), info
+        return BaselinePath(rig=rig, model=raft.model, device=raft.device, **eacs), info
     raft = make_backend(backend, checkpoint=checkpoint, device=device, iterations=iterations,
                         precision=precision)
     info.update(precision=precision, iterations=iterations)
     if variant['kind'] == 'pipeline':
-        pipeline = StereoPipeline(rig=rig, backend=raft, consistency_check=consistency)
+        pipeline = StereoPipeline(rig=rig, backend=raft, **eacs)
         return PipelinePath(pipeline), info
     from ..device_pipeline import DevicePipeline
 
-    pipeline = DevicePipeline(rig=rig, raft=raft, consistency_check=consistency, **options)
+    pipeline = DevicePipeline(rig=rig, raft=raft, **eacs, **options)
     info['corr'] = pipeline.corr
     info.setdefault('notes', []).append(f'corr {pipeline.corr}')
     return DevicePath(pipeline), info
