@@ -4,6 +4,8 @@ Only the structure is checked: figures are machine-dependent and live in
 docs/benchmarks.md.
 """
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -89,3 +91,13 @@ def test_a_failing_case_is_reported_and_the_run_goes_on(tmp_path, capsys):
     assert 'cuda_graphs needs a CUDA device' in rows[0]['error']
     assert rows[1]['backend'] == 'dis' and 'error' not in rows[1]
     assert 'failed cases:' in capsys.readouterr().out
+
+
+def test_the_command_line_loads_without_torch():
+    # bench builds RAFT paths lazily: `sphstereo --help` and the CPU backends never pay
+    # for importing torch.
+    code = 'import sys, sphstereo_ros.cli; print("torch" in sys.modules)'
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == 'False'
