@@ -22,12 +22,15 @@ from .params import flatten, rig_from_params
 from .rig import ConfigError, Rig
 from .triangulation import max_disparity_px, range_from_disparity
 
-#: Parameter defaults of the pipeline (ROS parameter names, beside the rig's).
+#: Parameter defaults of the pipeline (ROS parameter names, beside the rig's). The EACS
+#: values come with the DIS defaults from benchmarks/tune_dis.py (docs/accuracy.md): a
+#: 3 px round trip keeps most pixels at the poles and on weak texture and still rejects
+#: occlusions and gross mismatches.
 DEFAULTS = {
     'flow.backend': 'dis',
     'eacs.consistency_check': True,
-    'eacs.consistency_px': 1.0,
-    'eacs.negative_tolerance_px': 0.5,
+    'eacs.consistency_px': 3.0,
+    'eacs.negative_tolerance_px': 1.0,
     'depth.min_range_m': 0.0,
 }
 
@@ -70,9 +73,11 @@ class StereoPipeline:
         min_range_m: closer points (larger disparities) are invalid; 0 = no limit.
     """
 
-    def __init__(self, *, rig: Rig, backend: FlowBackend, consistency_check: bool = True,
-                 consistency_px: float = 1.0, negative_tolerance_px: float = 0.5,
-                 min_range_m: float = 0.0):
+    def __init__(self, *, rig: Rig, backend: FlowBackend,
+                 consistency_check: bool = DEFAULTS['eacs.consistency_check'],
+                 consistency_px: float = DEFAULTS['eacs.consistency_px'],
+                 negative_tolerance_px: float = DEFAULTS['eacs.negative_tolerance_px'],
+                 min_range_m: float = DEFAULTS['depth.min_range_m']):
         if not isinstance(backend, FlowBackend):
             raise ValueError(f'backend: expected a FlowBackend, got {type(backend).__name__}')
         for name, value in (('consistency_px', consistency_px),

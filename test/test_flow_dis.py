@@ -19,7 +19,8 @@ def test_default_dis_recovers_sub_pixel_shift_with_sign(shift):
     flow = make_backend('dis')(image0, image1)
     assert flow.shape == (96, 128, 2) and flow.dtype == np.float32
     error = interior(flow) - np.asarray(shift, np.float32)
-    # measured with OpenCV 5.1: |mean error| <= 0.012 px, |error| <= 0.034 px everywhere
+    # measured with OpenCV 5.1 and the default options: |mean error| <= 0.008 px, 99th
+    # percentile of |error| <= 0.030 px, |error| <= 0.052 px everywhere
     assert np.abs(error.mean(axis=(0, 1))).max() < 0.03
     assert np.percentile(np.abs(error), 99) < 0.1
 
@@ -51,7 +52,37 @@ def test_options_reach_opencv_and_preset_fills_the_rest():
     assert backend.params['use_spatial_propagation'] is False
     assert backend.params['finest_scale'] == 0  # our default, not the preset's 2
     assert backend.params['gradient_descent_iterations'] == 16  # from 'fast'
-    assert make_backend('dis', finest_scale=None).params['finest_scale'] == 1  # 'medium'
+    assert make_backend('dis', finest_scale=None).params['finest_scale'] == 2  # 'ultrafast'
+    assert make_backend('dis', patch_stride=None).params['patch_stride'] == 4  # 'ultrafast'
+    default = make_backend('dis')
+    assert default.preset == 'ultrafast' and default.params['patch_stride'] == 3
+    assert default.match_brightness and default.blur_sigma == 0.0
+
+
+def test_matched_brightness_recovers_a_shift_between_cameras_of_different_gain():
+    image0, image1 = shifted_pair((96, 128), (-2.6, 0.0), seed=7)
+    darker = np.clip(0.6 * image1.astype(np.float32) + 30.0, 0, 255).astype(np.uint8)
+    matched = make_backend('dis')(image0, darker)
+    plain = make_backend('dis', match_brightness=False)(image0, darker)
+    error = np.abs(interior(matched)[..., 0] + 2.6)
+    # measured: median error 0.005 px matched, 0.16 px without (mean normalisation alone
+    # removes the offset, not the gain)
+    assert np.median(error) < 0.03
+    assert np.median(error) < np.median(np.abs(interior(plain)[..., 0] + 2.6))
+    grey0, grey1 = make_backend('dis').prepare(image0, darker)
+    assert abs(float(grey1.mean()) - float(grey0.mean())) < 1.0
+    assert abs(float(grey1.std()) - float(grey0.std())) < 1.0
+
+
+def test_blur_smooths_both_images_before_matching():
+    image0, image1 = shifted_pair((64, 96), (1.5, 0.0), seed=5)
+    sharp = make_backend('dis', blur_sigma=0.0).prepare(image0, image1)
+    soft = make_backend('dis', blur_sigma=1.5).prepare(image0, image1)
+    for before, after in zip(sharp, soft):
+        assert np.abs(np.diff(after.astype(int), axis=1)).mean() < \
+            0.7 * np.abs(np.diff(before.astype(int), axis=1)).mean()
+    flow = make_backend('dis', blur_sigma=1.5)(image0, image1)
+    assert abs(interior(flow)[..., 0].mean() - 1.5) < 0.05
 
 
 @pytest.mark.parametrize('options, message', [
@@ -60,6 +91,8 @@ def test_options_reach_opencv_and_preset_fills_the_rest():
     ({'patch_size': 4, 'patch_stride': 5}, 'patch_stride must be <= patch_size 4, got 5'),
     ({'variational_refinement_alpha': -1.0}, 'variational_refinement_alpha must be finite'),
     ({'use_mean_normalization': 1}, 'use_mean_normalization must be a bool, got 1'),
+    ({'match_brightness': 'yes'}, "match_brightness must be a bool, got 'yes'"),
+    ({'blur_sigma': -1.0}, 'blur_sigma must be finite and >= 0.0, got -1.0'),
 ])
 def test_bad_options_are_refused(options, message):
     with pytest.raises(ValueError, match=message):

@@ -2,21 +2,33 @@
 
 The default backend where no RAFT weights exist. Every parameter of `cv2.DISOpticalFlow`
 is an option so the accuracy / speed trade-off can be tuned from the config; an option
-left at None keeps the value of the chosen preset (`DisFlow.params` shows what is in use);
-finest_scale defaults to 0 (full resolution) whatever the preset.
+left at None keeps the value of the chosen preset (`DisFlow.params` shows what is in use).
 
 Preset values in OpenCV 5.1 (finest_scale, patch_size, patch_stride,
 gradient_descent_iterations, variational_refinement_iterations):
 ultrafast (2, 8, 4, 12, 0), fast (2, 8, 4, 16, 5), medium (1, 8, 3, 25, 5); all three use
 coarsest_scale -1 (automatic), alpha 20, gamma 10, delta 5, epsilon 0.01, mean
 normalisation and spatial propagation on.
+
+Two steps before matching are options too: `match_brightness` maps image1's grey levels
+onto image0's mean and standard deviation (the two cameras of a rig rarely share
+exposure and gain; DIS's patch mean normalisation removes an offset, not a gain), and
+`blur_sigma` smooths both grey images (sensor noise against weak texture).
+
+The defaults are the result of `benchmarks/tune_dis.py` on the standard synthetic benchmark
+(docs/accuracy.md): the ultrafast preset at full resolution (finest_scale 0) with patches
+every 3 pixels (patch_stride 3) and matched brightness. Finer settings (the medium preset,
+variational refinement) are about as accurate per pixel there but cost more than the time
+budget of a forward and a backward flow per frame.
 """
 from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
 
-from .base import FlowBackend, check_option, to_gray
+from .base import FlowBackend, check_image_pair, check_option, to_gray
 
 PRESETS = {
     'ultrafast': cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
@@ -45,13 +57,14 @@ class DisFlow(FlowBackend):
     """Dense Inverse Search flow on the grey images (RGB is converted inside).
 
     Keyword options (None = keep the preset's value; ranges checked at construction):
-        preset: 'ultrafast' | 'fast' | 'medium' (default 'medium').
+        preset: 'ultrafast' | 'fast' | 'medium' (default 'ultrafast').
         finest_scale: finest pyramid level used, 0 = full resolution (>= 0). Default 0, not
-            the preset's: stopping at half resolution (medium's 1) costs sub-pixel accuracy,
-            which disparity needs more than speed.
+            the preset's: stopping at a coarser level costs sub-pixel accuracy, which
+            disparity needs more than speed.
         coarsest_scale: coarsest pyramid level, -1 = chosen from the image size (>= -1).
         patch_size: side of the matched patches in pixels (>= 1).
-        patch_stride: distance between patches in pixels (1 .. patch_size).
+        patch_stride: distance between patches in pixels (1 .. patch_size). Default 3, not
+            the preset's (ultrafast's and fast's 4).
         gradient_descent_iterations: inverse-search iterations per patch (>= 1).
         variational_refinement_iterations: refinement iterations per level, 0 = off (>= 0).
         variational_refinement_alpha: smoothness weight (>= 0).
@@ -60,32 +73,48 @@ class DisFlow(FlowBackend):
         variational_refinement_epsilon: robust-penalty epsilon (>= 0).
         use_mean_normalization: normalise patch means (robust to brightness changes).
         use_spatial_propagation: propagate good patch matches to neighbours.
+        match_brightness: before matching, map image1's grey levels linearly onto the mean
+            and standard deviation of image0's (default True).
+        blur_sigma: standard deviation in pixels of a Gaussian applied to both grey images
+            before matching, 0 = none (>= 0, default 0).
     """
 
     name = 'dis'
 
-    def __init__(self, *, preset: str = 'medium', finest_scale: int | None = 0,
+    def __init__(self, *, preset: str = 'ultrafast', finest_scale: int | None = 0,
                  coarsest_scale: int | None = None, patch_size: int | None = None,
-                 patch_stride: int | None = None, gradient_descent_iterations: int | None = None,
+                 patch_stride: int | None = 3, gradient_descent_iterations: int | None = None,
                  variational_refinement_iterations: int | None = None,
                  variational_refinement_alpha: float | None = None,
                  variational_refinement_gamma: float | None = None,
                  variational_refinement_delta: float | None = None,
                  variational_refinement_epsilon: float | None = None,
                  use_mean_normalization: bool | None = None,
-                 use_spatial_propagation: bool | None = None):
+                 use_spatial_propagation: bool | None = None,
+                 match_brightness: bool = True, blur_sigma: float = 0.0):
         if preset not in PRESETS:
             raise ValueError(f'preset must be one of {tuple(PRESETS)}, got {preset!r}')
         overrides = {k: v for k, v in locals().items() if k in _PARAMETERS and v is not None}
         self.preset = preset
-        self._dis = cv2.DISOpticalFlow_create(PRESETS[preset])
-        for option, value in overrides.items():
-            suffix, kind, minimum = _PARAMETERS[option]
-            getattr(self._dis, 'set' + suffix)(check_option(option, value, kind, minimum))
+        self.match_brightness = check_option('match_brightness', match_brightness, bool, False)
+        self.blur_sigma = check_option('blur_sigma', blur_sigma, float, 0.0)
+        self._settings = {option: check_option(option, value, *_PARAMETERS[option][1:])
+                          for option, value in overrides.items()}
+        self._dis = self._create()
+        # The backward flow of forward_backward runs on a second DIS object in a thread of its
+        # own (OpenCV releases the GIL), so that the two directions overlap where DIS alone
+        # leaves a core idle. Made on first use.
+        self._dis_backward, self._executor = None, None
         params = self.params
         if params['patch_stride'] > params['patch_size']:
             raise ValueError(f"patch_stride must be <= patch_size {params['patch_size']}, "
                              f"got {params['patch_stride']}")
+
+    def _create(self):
+        dis = cv2.DISOpticalFlow_create(PRESETS[self.preset])
+        for option, value in self._settings.items():
+            getattr(dis, 'set' + _PARAMETERS[option][0])(value)
+        return dis
 
     @property
     def params(self) -> dict:
@@ -94,12 +123,49 @@ class DisFlow(FlowBackend):
                 for option, (suffix, kind, _) in _PARAMETERS.items()}
 
     def _flow(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+        return self._calc(self._dis, image0, image1)
+
+    def forward_backward(self, image0: np.ndarray,
+                         image1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Both directions at once, the backward one in a second thread (same results as
+        `__call__` and `backward`)."""
+        check_image_pair(image0, image1)
+        if self._executor is None:
+            self._dis_backward = self._create()
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix='dis')
+        backward = self._executor.submit(self._calc, self._dis_backward, image1, image0)
+        forward = self._calc(self._dis, image0, image1)
+        return forward, backward.result()
+
+    def _calc(self, dis, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
         # OpenCV refuses images too small for its patches with a cryptic error; twice the
         # patch size per side is a simple bound that always works.
-        smallest = 2 * self._dis.getPatchSize()
+        smallest = 2 * dis.getPatchSize()
         if min(image0.shape[:2]) < smallest:
             raise ValueError(f'dis with patch_size {smallest // 2} needs images of at least '
                              f'{smallest}x{smallest} pixels, got {image0.shape[:2]}')
-        flow = self._dis.calc(to_gray(image0), to_gray(image1), None)
-        return np.asarray(flow, dtype=np.float32)
+        grey0, grey1 = self.prepare(image0, image1)
+        return np.asarray(dis.calc(grey0, grey1, None), dtype=np.float32)
+
+    def prepare(self, image0: np.ndarray, image1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The uint8 grey pair DIS matches: grey, brightness of image1 matched, blurred."""
+        grey0, grey1 = to_gray(image0), to_gray(image1)
+        if self.match_brightness:
+            grey1 = match_brightness(grey1, grey0)
+        if self.blur_sigma > 0:
+            grey0, grey1 = (cv2.GaussianBlur(g, (0, 0), self.blur_sigma) for g in (grey0, grey1))
+        return grey0, grey1
+
+
+def match_brightness(image: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """uint8 ``image`` mapped linearly so its mean and standard deviation are ``reference``'s.
+
+    Both are uint8 grey arrays; a flat image (standard deviation 0) is only shifted.
+    """
+    mean, std = cv2.meanStdDev(image)
+    ref_mean, ref_std = cv2.meanStdDev(reference)
+    gain = float(ref_std[0, 0] / std[0, 0]) if std[0, 0] > 0 else 1.0
+    offset = float(ref_mean[0, 0]) - gain * float(mean[0, 0])
+    mapped = image.astype(np.float32) * np.float32(gain) + np.float32(offset + 0.5)
+    return np.clip(mapped, 0, 255).astype(np.uint8)
 
