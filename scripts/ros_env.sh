@@ -13,3 +13,7 @@ esac
 # override the discovery range with a warning.
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# OpenMP threads that spin while waiting steal the few cores from the node's
+# callbacks and from each other (RAFT on 2 loaded cores ran up to 50 x slower);
+# passive waiting costs nothing measurable when the machine is idle.
+export OMP_WAIT_POLICY="${OMP_WAIT_POLICY:-PASSIVE}"
