@@ -25,9 +25,11 @@ Speed: configurations whose processor time per frame (rectification + flow, one 
 directions + EACS; the fastest frame, summed over threads) exceeds --max-cpu-seconds are
 ruled out (0: no limit). Processor time is used rather than wall-clock time because it
 hardly changes with other load on the machine, so the search gives the same choice on a
-busy machine; on an idle machine the wall-clock time is at most the processor time (less
-where OpenCV runs threads in parallel). `benchmarks/bench_accuracy.py` reports the
-wall-clock figures of the result. The accuracy figures are deterministic.
+busy machine. OpenCV runs DIS on both cores, so on an idle two-core machine the wall-clock
+time is about half the processor time: the 0.2 s limit is about 0.1 s per frame, and
+still 0.2 s with the other core busy (a robot runs more than this node).
+`benchmarks/bench_accuracy.py --speed` reports the wall-clock figures of the result. The
+accuracy figures are deterministic.
 """
 from __future__ import annotations
 

@@ -23,12 +23,10 @@ budget of a forward and a backward flow per frame.
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import cv2
 import numpy as np
 
-from .base import FlowBackend, check_image_pair, check_option, to_gray
+from .base import FlowBackend, check_option, to_gray
 
 PRESETS = {
     'ultrafast': cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
@@ -98,23 +96,14 @@ class DisFlow(FlowBackend):
         self.preset = preset
         self.match_brightness = check_option('match_brightness', match_brightness, bool, False)
         self.blur_sigma = check_option('blur_sigma', blur_sigma, float, 0.0)
-        self._settings = {option: check_option(option, value, *_PARAMETERS[option][1:])
-                          for option, value in overrides.items()}
-        self._dis = self._create()
-        # The backward flow of forward_backward runs on a second DIS object in a thread of its
-        # own (OpenCV releases the GIL), so that the two directions overlap where DIS alone
-        # leaves a core idle. Made on first use.
-        self._dis_backward, self._executor = None, None
+        self._dis = cv2.DISOpticalFlow_create(PRESETS[preset])
+        for option, value in overrides.items():
+            suffix, kind, minimum = _PARAMETERS[option]
+            getattr(self._dis, 'set' + suffix)(check_option(option, value, kind, minimum))
         params = self.params
         if params['patch_stride'] > params['patch_size']:
             raise ValueError(f"patch_stride must be <= patch_size {params['patch_size']}, "
                              f"got {params['patch_stride']}")
-
-    def _create(self):
-        dis = cv2.DISOpticalFlow_create(PRESETS[self.preset])
-        for option, value in self._settings.items():
-            getattr(dis, 'set' + _PARAMETERS[option][0])(value)
-        return dis
 
     @property
     def params(self) -> dict:
@@ -123,29 +112,14 @@ class DisFlow(FlowBackend):
                 for option, (suffix, kind, _) in _PARAMETERS.items()}
 
     def _flow(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
-        return self._calc(self._dis, image0, image1)
-
-    def forward_backward(self, image0: np.ndarray,
-                         image1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Both directions at once, the backward one in a second thread (same results as
-        `__call__` and `backward`)."""
-        check_image_pair(image0, image1)
-        if self._executor is None:
-            self._dis_backward = self._create()
-            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix='dis')
-        backward = self._executor.submit(self._calc, self._dis_backward, image1, image0)
-        forward = self._calc(self._dis, image0, image1)
-        return forward, backward.result()
-
-    def _calc(self, dis, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
         # OpenCV refuses images too small for its patches with a cryptic error; twice the
         # patch size per side is a simple bound that always works.
-        smallest = 2 * dis.getPatchSize()
+        smallest = 2 * self._dis.getPatchSize()
         if min(image0.shape[:2]) < smallest:
             raise ValueError(f'dis with patch_size {smallest // 2} needs images of at least '
                              f'{smallest}x{smallest} pixels, got {image0.shape[:2]}')
         grey0, grey1 = self.prepare(image0, image1)
-        return np.asarray(dis.calc(grey0, grey1, None), dtype=np.float32)
+        return np.asarray(self._dis.calc(grey0, grey1, None), dtype=np.float32)
 
     def prepare(self, image0: np.ndarray, image1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The uint8 grey pair DIS matches: grey, brightness of image1 matched, blurred."""
