@@ -9,10 +9,12 @@ pipeline (``StereoPipeline.from_params`` on the same file and the same images) i
 timed here for ``--bare-frames`` frames, with no node running.
 
 Reported: the bare pipeline's rate before and after; the node's output rate and
-latency (header stamp to receipt here: p50, p95, max) after ``--warmup-s``; the node's input figures
-from its diagnostics (pairs, drops, received images); CPU use of each process; the
-node's resident memory (VmRSS) 60 s after the first output and at the end; the
-machine's load (other work on it skews every figure); exit codes after SIGINT.
+latency (header stamp to receipt here: p50, p95, max) after ``--warmup-s``; the
+node's input figures from its diagnostics (pairs, drops, received images); CPU use of
+each process, and CPU seconds per frame of the node and of the bare pipeline (less
+sensitive to other work on the machine than rates are); the node's resident memory
+(VmRSS) 60 s after the first output and at the end; the machine's load; exit codes
+after SIGINT.
 
 Usage (from the checkout):
     .venv/bin/python benchmarks/bench_node.py [--duration 120] [--rate-hz 30]
@@ -74,14 +76,32 @@ def bare_pipeline(flat: dict, images, frames: int) -> dict:
     """Frames per second of the pipeline alone (two untimed warm-up frames first)."""
     from sphstereo_ros.pipeline import StereoPipeline
     pipeline = StereoPipeline.from_params(flat)
+    print(f'pipeline: {describe(pipeline)}', flush=True)
     for _ in range(2):
         pipeline(*images)
-    stages, start = [], time.perf_counter()
+    stages, start, cpu_start = [], time.perf_counter(), time.process_time()
     for _ in range(frames):
         stages.append(pipeline(*images).timings)
     seconds = time.perf_counter() - start
     return {'rate_hz': frames / seconds, 'frames': frames,
+            'cpu_s_per_frame': (time.process_time() - cpu_start) / frames,
             'stage_mean_s': {k: float(np.mean([s[k] for s in stages])) for k in stages[0]}}
+
+
+def describe(pipeline) -> str:
+    """What the run measured: the installed package, the backend's options, EACS settings."""
+    import sphstereo_ros
+    options = getattr(pipeline.backend, 'params', {})
+    return (f'{Path(sphstereo_ros.__file__).parent} ({checkout_commit()}), backend '
+            f'{pipeline.backend.name} {options}, consistency_check {pipeline.consistency_check}'
+            f' ({pipeline.consistency_px} px), ERP {pipeline.rig.erp.width} x '
+            f'{pipeline.rig.erp.height}')
+
+
+def checkout_commit() -> str:
+    done = subprocess.run(['git', '-C', str(ROOT), 'describe', '--always', '--dirty'],
+                          capture_output=True, text=True)
+    return f'checkout {done.stdout.strip()}' if done.returncode == 0 else 'checkout unknown'
 
 
 def start(name: str, args: list, env: dict, log_dir: Path) -> subprocess.Popen:
@@ -203,12 +223,13 @@ def load(args, env, log_dir: Path, node_args: list) -> dict:
         elapsed = time.monotonic() - t0
         cpu = {name: (cpu_s(p.pid) - cpu0[name]) / elapsed for name, p in procs.items()}
         outputs, diagnostics = probe.snapshot()
+        cpu_per_frame = cpu['disparity_node'] * elapsed / len(outputs)
     finally:
         codes = {name: interrupt(p) for name, p in procs.items()}
         probe.close()
     at_60 = min(rss, key=lambda item: abs(item[0] - 60.0))
     return {'output': output_figures(outputs, args.warmup_s), 'diagnostics': diagnostics,
-            'cpu_share': cpu, 'exit_codes': codes,
+            'cpu_share': cpu, 'node_cpu_s_per_frame': cpu_per_frame, 'exit_codes': codes,
             'load_1min': {'mean': float(np.mean(load_1min)), 'max': float(np.max(load_1min))},
             'rss_kb': {'samples': rss, 'at_60s': at_60, 'end': rss[-1]}}
 
@@ -238,8 +259,9 @@ def main() -> None:
 
 def print_bare(when: str, bare: dict) -> None:
     print(f"bare pipeline {when} the node run: {bare['rate_hz']:.2f} Hz over {bare['frames']} "
-          'frames, stages ' + ', '.join(f'{k} {v * 1e3:.0f} ms'
-                                        for k, v in bare['stage_mean_s'].items()), flush=True)
+          f"frames, {bare['cpu_s_per_frame'] * 1e3:.0f} ms CPU per frame, stages "
+          + ', '.join(f'{k} {v * 1e3:.0f} ms' for k, v in bare['stage_mean_s'].items()),
+          flush=True)
 
 
 def report(args, bare: dict, figures: dict, logs: dict) -> None:
@@ -260,6 +282,8 @@ def report(args, bare: dict, figures: dict, logs: dict) -> None:
           f"{output.get('Pairs replaced unprocessed')}, stage means: " + ', '.join(
               f"{k[6:-9]} {float(v) * 1e3:.0f} ms" for k, v in output.items()
               if k.startswith('Stage ') and k.endswith(' mean (s)')))
+    print(f"CPU per output frame: disparity_node {figures['node_cpu_s_per_frame'] * 1e3:.0f} ms"
+          ' (callbacks included)')
     print('CPU (cores busy): ' + ', '.join(f'{k} {v:.2f}' for k, v in
                                            figures['cpu_share'].items())
           + f', this process {(usage.ru_utime + usage.ru_stime):.0f} s in all; machine load '
