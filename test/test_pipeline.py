@@ -118,6 +118,12 @@ def test_defaults_are_the_same_in_every_place(repo_root):
     assert pipeline.backend.params == DisFlow().params
     assert (pipeline.backend.match_brightness, pipeline.backend.blur_sigma) == \
         (DisFlow().match_brightness, DisFlow().blur_sigma)
+    # the node declares the same defaults, and leaves every flow.dis.* option to DisFlow
+    from sphstereo_ros.ros.node_params import SPECS
+    declared = {spec.name: spec.default for spec in SPECS}
+    for key, value in DEFAULTS.items():
+        assert declared[key] == value, key
+    assert all(v is None for k, v in declared.items() if k.startswith('flow.dis.'))
     for name in ('left_right.yaml', 'top_bottom.yaml'):
         flat = flatten(yaml.safe_load(Path(repo_root / 'config' / name).read_text()))
         for key, value in flat.items():
