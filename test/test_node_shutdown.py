@@ -14,11 +14,13 @@ from test_node_support import render, wait_until
 
 
 def test_sigint_during_a_raft_frame_exits_zero(tmp_path, client_of, raft_small_weights):
-    # ERP 320 x 320: RAFT-small forward and backward take about a second on 2 cores, so
-    # a SIGINT 0.2 s after a pair arrives lands inside the computation.
-    rig = params.make_rig(fisheye_size=256, erp_size=(320, 320))
+    # ERP 512 x 512 and 32 iterations: RAFT-small forward and backward take several
+    # seconds on 2 cores, so the worker is still inside the frame a second after a SIGINT
+    # sent 0.2 s after the pair.
+    rig = params.make_rig(fisheye_size=384, erp_size=(512, 512))
     params_file = params.write_params(rig, tmp_path / 'raft.yaml', extra={
-        'flow': {'backend': 'raft_small', 'raft': {'checkpoint': str(raft_small_weights)}},
+        'flow': {'backend': 'raft_small', 'raft': {'checkpoint': str(raft_small_weights),
+                                                   'iterations': 32}},
         'image_reliability': 'reliable'})
     client = client_of({'disparity': DisparityImage})
     image0, image1 = render(rig)
