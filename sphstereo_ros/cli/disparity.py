@@ -6,7 +6,8 @@ import numpy as np
 from ..erp import fixed_point_maps, remap
 from ..flow.base import available_backends
 from ..params import load_params_file
-from ..pipeline import StereoPipeline, bgr_to_rgb
+from ..pipeline import bgr_to_rgb
+from ..pipelines import make_pipeline
 from ..rig import ConfigError
 from ..visualize import colour_disparity
 from .common import CliError, check_size, out_dir, read_image, write_image
@@ -23,7 +24,7 @@ def add_backend_arguments(parser) -> None:
     parser.add_argument('--iterations', type=int, help='RAFT refinement iterations')
 
 
-def pipeline_from_args(params: dict, args) -> StereoPipeline:
+def pipeline_from_args(params: dict, args):
     """The pipeline of a params dict with the command line's backend overrides."""
     params = dict(params)
     if args.backend:
@@ -38,7 +39,7 @@ def pipeline_from_args(params: dict, args) -> StereoPipeline:
             raise CliError(f'--{arg} applies to the raft backends, not {name!r}')
         params[f'flow.raft.{option}'] = value
     try:
-        return StereoPipeline.from_params(params)
+        return make_pipeline(params)
     except (ConfigError, ValueError, OSError) as exc:
         raise CliError(str(exc)) from None
 

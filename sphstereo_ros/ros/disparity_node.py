@@ -33,6 +33,7 @@ from .. import triangulation
 from ..camera_models import CameraParams
 from ..params import NODE_NAME, rig_from_params
 from ..pipeline import StereoPipeline
+from ..pipelines import make_pipeline
 from ..rig import ConfigError
 from . import conversions, node_params
 from .diagnostics import Limits, PipelineMonitor
@@ -69,7 +70,7 @@ class Frame:
 class State:
     """What the worker computes with; swapped whole when camera_info changes the rig."""
 
-    pipeline: StereoPipeline
+    pipeline: object  # StereoPipeline or DevicePipeline (pipelines.make_pipeline)
     max_disparity: float
     valid_window: object  # sensor_msgs/RegionOfInterest
 
@@ -176,7 +177,7 @@ class DisparityNode(Node):
     def _configure(self) -> None:
         self._values = values = node_params.declare(self)
         self._flat = node_params.pipeline_params(values)
-        pipeline = StereoPipeline.from_params(self._flat)
+        pipeline = make_pipeline(self._flat, with_erp=values['publish_erp'])
         self._state = self._state_of(pipeline)
         self._lock, self._publish_lock, self._closed = threading.Lock(), threading.Lock(), False
         self._throttle = Throttle(LOG_EVERY_S)
@@ -206,7 +207,7 @@ class DisparityNode(Node):
             f'{rig.orientation} rig, baseline {rig.baseline:.4f} m, ERP {rig.erp.width} x '
             f'{rig.erp.height}, backend {pipeline.backend.name} on {pipeline.backend.device}')
 
-    def _state_of(self, pipeline: StereoPipeline) -> State:
+    def _state_of(self, pipeline) -> State:
         return State(pipeline=pipeline,
                      max_disparity=max_disparity(pipeline.rig, pipeline.min_range_m),
                      valid_window=conversions.roi_from_mask(pipeline.maps.valid))
@@ -336,11 +337,14 @@ class DisparityNode(Node):
             flat.update({f'cam{cam}.{key}': getattr(camera, key) for key in
                          ('model', 'width', 'height', 'intrinsics', 'distortion', 'fov_deg')})
         try:
-            pipe = StereoPipeline(rig=rig_from_params(flat), backend=old.pipeline.backend,
-                                  consistency_check=old.pipeline.consistency_check,
-                                  consistency_px=old.pipeline.consistency_px,
-                                  negative_tolerance_px=old.pipeline.negative_tolerance_px,
-                                  min_range_m=old.pipeline.min_range_m)
+            if isinstance(old.pipeline, StereoPipeline):  # same backend: no model reload
+                pipe = StereoPipeline(rig=rig_from_params(flat), backend=old.pipeline.backend,
+                                      consistency_check=old.pipeline.consistency_check,
+                                      consistency_px=old.pipeline.consistency_px,
+                                      negative_tolerance_px=old.pipeline.negative_tolerance_px,
+                                      min_range_m=old.pipeline.min_range_m)
+            else:  # the device path: its buffers and graphs belong to the old maps
+                pipe = make_pipeline(flat, with_erp=self._values['publish_erp'])
         except ValueError as exc:
             self._reject('camera_info', f'the rig with the CameraInfo intrinsics: {exc}')
             return old

@@ -24,12 +24,15 @@ from rcl_interfaces.msg import ParameterDescriptor
 from ..camera_models import MODELS
 from ..erp import ORIENTATIONS
 from ..flow.base import available_backends
+from ..device_pipeline import DEVICE_DEFAULTS
 from ..pipeline import DEFAULTS
+from ..pipelines import PATH_DEFAULT, PATHS
 from ..rig import ConfigError
 
 KINDS = ('bool', 'int', 'float', 'str', 'floats')
 #: Prefixes of the keys that StereoPipeline.from_params reads.
-PIPELINE_PREFIXES = ('rig.', 'cam0.', 'cam1.', 'erp.', 'flow.', 'eacs.', 'depth.')
+PIPELINE_PREFIXES = ('rig.', 'cam0.', 'cam1.', 'erp.', 'flow.', 'eacs.', 'depth.', 'pipeline.',
+                     'device.')
 
 
 @dataclass(frozen=True)
@@ -116,6 +119,29 @@ PIPELINE_SPECS = [
     _s('depth.min_range_m', 'float', DEFAULTS['depth.min_range_m'],
        'closer points are invalid; sets max_disparity; 0: no limit, else more than the '
        'baseline', low=0.0),
+]
+
+DEVICE_SPECS = [
+    _s('pipeline.path', 'str', PATH_DEFAULT, 'per-frame path: host (OpenCV remap, any backend), '
+       'device (upload, remap, RAFT, EACS on the RAFT device; docs/gpu.md), auto (device for '
+       'a RAFT backend when CUDA is present)', choices=PATHS),
+    _s('device.corr', 'str', DEVICE_DEFAULTS['device.corr'], 'device path: RAFT correlation, '
+       'full (all-pairs pyramid), lowmem (per lookup) or auto (full if it fits the budget)',
+       choices=('auto', 'full', 'lowmem')),
+    _s('device.corr_budget_mb', 'float', float(DEVICE_DEFAULTS['device.corr_budget_mb']),
+       'device path: largest full correlation pyramid for corr auto, MiB', low=0.0),
+    _s('device.corr_chunk_mb', 'float', float(DEVICE_DEFAULTS['device.corr_chunk_mb']),
+       'device path: lowmem features gathered at once, MiB', low=0.0, low_open=True),
+    _s('device.channels_last', 'bool', DEVICE_DEFAULTS['device.channels_last'],
+       'device path: run RAFT on NHWC tensors'),
+    _s('device.cudnn_benchmark', 'bool', DEVICE_DEFAULTS['device.cudnn_benchmark'],
+       'device path: let cuDNN pick the fastest kernels (CUDA only)'),
+    _s('device.compile', 'bool', DEVICE_DEFAULTS['device.compile'],
+       'device path: torch.compile RAFT for the fixed ERP size (slow first frame)'),
+    _s('device.cuda_graphs', 'bool', DEVICE_DEFAULTS['device.cuda_graphs'],
+       'device path: capture a frame as a CUDA graph and replay it (CUDA only)'),
+    _s('device.compute_range', 'bool', DEVICE_DEFAULTS['device.compute_range'],
+       'device path: compute and download the range too'),
 ]
 
 _UNSET = 'unset: the backend default'
@@ -208,7 +234,7 @@ NODE_SPECS = [
         ('disparity_image', 'disparity/image', 'the colour disparity view'))),
 ]
 
-SPECS = [*RIG_SPECS, *PIPELINE_SPECS, *FLOW_SPECS, *NODE_SPECS]
+SPECS = [*RIG_SPECS, *PIPELINE_SPECS, *DEVICE_SPECS, *FLOW_SPECS, *NODE_SPECS]
 
 
 def descriptor(spec: Spec) -> ParameterDescriptor:

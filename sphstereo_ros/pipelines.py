@@ -1,0 +1,64 @@
+"""Choosing the per-frame path: the host pipeline or the device pipeline.
+
+``pipeline.path`` (a parameter beside the rig's, flow and EACS keys):
+
+- ``host``: :class:`~sphstereo_ros.pipeline.StereoPipeline` (OpenCV remap on the CPU,
+  any flow backend, RAFT on its configured device);
+- ``device``: :class:`~sphstereo_ros.device_pipeline.DevicePipeline` (upload, remap,
+  RAFT, EACS and range all on the RAFT device; RAFT backends only; docs/gpu.md);
+- ``auto`` (default): ``device`` when the backend is a RAFT one and a CUDA device is
+  present, ``host`` otherwise.
+
+The ROS node and the ``sphstereo`` command line both build their pipeline here.
+"""
+from __future__ import annotations
+
+from typing import Mapping
+
+from .params import flatten
+from .pipeline import DEFAULTS, StereoPipeline
+from .rig import ConfigError
+
+PATHS = ('auto', 'host', 'device')
+PATH_DEFAULT = 'auto'
+
+
+def _cuda_present() -> bool:
+    import torch  # the flow backends need torch anyway; this never initialises CUDA on a
+    return bool(torch.cuda.is_available())  # machine without it
+
+
+def choose_path(params: Mapping) -> str:
+    """``'host'`` or ``'device'`` for flat or nested ``params``.
+
+    Raises:
+        ConfigError: an unknown ``pipeline.path``, or ``device`` with a non-RAFT backend.
+    """
+    flat = flatten(params)
+    path = flat.get('pipeline.path', PATH_DEFAULT)
+    if path not in PATHS:
+        raise ConfigError(f"pipeline.path: got {path!r}, expected {' | '.join(PATHS)}")
+    raft = str(flat.get('flow.backend', DEFAULTS['flow.backend'])).startswith('raft')
+    if path == 'device' and not raft:
+        raise ConfigError(f"pipeline.path: 'device' runs RAFT, but flow.backend is "
+                          f"{flat.get('flow.backend', DEFAULTS['flow.backend'])!r}; use "
+                          "raft_small or raft_large, or pipeline.path host")
+    if path == 'auto':
+        return 'device' if raft and _cuda_present() else 'host'
+    return path
+
+
+def make_pipeline(params: Mapping, *, with_erp: bool = False):
+    """The pipeline of ``params`` on the path :func:`choose_path` picks.
+
+    ``with_erp``: the caller needs the rectified pair in every result (the device path
+    then downloads it too). ``pipeline.path`` itself is not passed on.
+    """
+    flat = {k: v for k, v in flatten(params).items() if k != 'pipeline.path'}
+    if choose_path(params) == 'device':
+        from .device_pipeline import DevicePipeline
+        if with_erp:
+            flat['device.download_extras'] = True
+        return DevicePipeline.from_params(flat)
+    flat = {k: v for k, v in flat.items() if not k.startswith('device.')}
+    return StereoPipeline.from_params(flat)

@@ -1,0 +1,62 @@
+"""pipeline.path: the host or the device pipeline, for the node and the command line."""
+import numpy as np
+import pytest
+
+from sphstereo_ros import params, pipelines
+from sphstereo_ros.device_pipeline import DevicePipeline
+from sphstereo_ros.pipeline import StereoPipeline
+from sphstereo_ros.rig import ConfigError
+from test_node_support import (Harness, disparity_pixels, expected_image, render, small_rig,
+                               write_small_params)
+
+
+def flat_params(**extra):
+    rig = params.make_rig(fisheye_size=160, erp_size=(64, 64))
+    return {**params.rig_to_params(rig), **extra}
+
+
+@pytest.mark.parametrize('path, backend, cuda, expected', [
+    ('host', 'raft_small', True, 'host'),
+    ('device', 'raft_large', False, 'device'),
+    ('auto', 'raft_small', True, 'device'),
+    ('auto', 'raft_small', False, 'host'),
+    ('auto', 'dis', True, 'host'),
+])
+def test_choose_path(monkeypatch, path, backend, cuda, expected):
+    monkeypatch.setattr(pipelines, '_cuda_present', lambda: cuda)
+    chosen = pipelines.choose_path({'pipeline.path': path, 'flow.backend': backend})
+    assert chosen == expected
+
+
+def test_choose_path_errors():
+    with pytest.raises(ConfigError, match=r"pipeline.path: got 'gpu', expected auto \| host"):
+        pipelines.choose_path({'pipeline.path': 'gpu'})
+    with pytest.raises(ConfigError, match="'device' runs RAFT, but flow.backend is 'dis'"):
+        pipelines.choose_path({'pipeline.path': 'device', 'flow.backend': 'dis'})
+
+
+def test_make_pipeline_builds_the_chosen_one(raft_small_weights):
+    host = pipelines.make_pipeline(flat_params(**{'device.compile': True}))
+    assert isinstance(host, StereoPipeline)  # device.* keys are ignored on the host path
+    device = pipelines.make_pipeline(flat_params(**{
+        'pipeline.path': 'device', 'flow.backend': 'raft_small',
+        'flow.raft.checkpoint': str(raft_small_weights), 'flow.raft.iterations': 4}),
+        with_erp=True)
+    assert isinstance(device, DevicePipeline) and device.download_extras
+
+
+def test_the_node_runs_the_device_path_on_request(tmp_path, raft_small_weights):
+    rig = small_rig()
+    path = write_small_params(tmp_path / 'device.yaml', rig, pipeline={'path': 'device'},
+                              flow={'backend': 'raft_small',
+                                    'raft': {'checkpoint': str(raft_small_weights),
+                                             'iterations': 4}})
+    harness = Harness(path)
+    try:
+        image0, image1 = render(rig)
+        msg = harness.output(harness.send_pair(image0, image1), timeout_s=60.0)
+        expected = DevicePipeline.from_params(params.load_params_file(path))(image0, image1)
+        np.testing.assert_array_equal(disparity_pixels(msg), expected_image(expected))
+        assert isinstance(harness.node._state.pipeline, DevicePipeline)
+    finally:
+        harness.close()
