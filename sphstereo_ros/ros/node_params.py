@@ -170,7 +170,11 @@ FLOW_SPECS = [
         ('epsilon', 'DIS refinement robust-penalty epsilon', 0.0))),
     *_options('flow.dis.', 'bool', (
         ('use_mean_normalization', 'DIS patch mean normalisation', None),
-        ('use_spatial_propagation', 'DIS spatial propagation', None))),
+        ('use_spatial_propagation', 'DIS spatial propagation', None),
+        ('match_brightness', "DIS: map cam1's grey levels onto cam0's mean and spread first",
+         None))),
+    *_options('flow.dis.', 'float', (
+        ('blur_sigma', 'DIS: Gaussian pre-blur of both grey images, pixels, 0 = off', 0.0),)),
     *_options('flow.sgbm.', 'int', (
         ('num_disparities', 'SGBM search range, pixels, a multiple of 16', 16),
         ('min_disparity', 'SGBM smallest disparity searched, pixels', None),
