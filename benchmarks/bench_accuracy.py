@@ -9,6 +9,10 @@ figure can be reproduced alone. Rows (ROWS below):
 
 - default: the pipeline with no options at all (what the node and the command line run);
 - default_strict: the same with the consistency check at 1 px (fewer, better pixels);
+- speckle: the default flow, check at 4 px and the speckle filter (regions of at most
+  1000 pixels, steps of at most 0.5 px): about the default's density, fewer errors;
+- speckle_strict: check at 2 px, speckle filter 2000 pixels / 0.25 px: against
+  default_strict;
 - dis_medium: OpenCV's medium DIS preset as OpenCV defines it, with the check at 1 px: the
   untuned reference;
 - sgbm: OpenCV semi-global matching along the epipolar lines, search range 96 px (the
@@ -72,6 +76,10 @@ DIS_MEDIUM = {'flow.dis.preset': 'medium', 'flow.dis.finest_scale': 1,
 ROWS = {
     'default': ({}, []),
     'default_strict': ({'eacs.consistency_check': True, 'eacs.consistency_px': 1.0}, []),
+    'speckle': ({'eacs.consistency_px': 4.0, 'eacs.speckle_size': 1000,
+                 'eacs.speckle_range_px': 0.5}, []),
+    'speckle_strict': ({'eacs.consistency_px': 2.0, 'eacs.speckle_size': 2000,
+                        'eacs.speckle_range_px': 0.25}, []),
     'dis_medium': (DIS_MEDIUM, []),
     'sgbm': ({'flow.sgbm.num_disparities': 96}, ['--backend', 'sgbm']),
     'raft_small': ({}, ['--backend', 'raft_small', '--weights', str(WEIGHTS),

@@ -29,22 +29,11 @@ from .flow.raft import PRECISIONS, RaftFlow, pad_to_multiple, unpad
 from .flow.raft_inference import RaftInference, full_pyramid_bytes
 from .params import flatten, rig_from_params
 from .pipeline import DEFAULTS as PIPELINE_DEFAULTS
+from .pipelines import DEVICE_DEFAULTS
 from .rig import ConfigError, Rig
 from .triangulation import max_disparity_px
 from .triangulation_torch import alpha0_tensor, range_from_disparity_torch
 
-#: ``device.*`` parameters and their defaults (docs/gpu.md, "Parameters").
-DEVICE_DEFAULTS = {
-    'device.corr': 'auto',
-    'device.corr_budget_mb': 6144,
-    'device.corr_chunk_mb': 256,
-    'device.channels_last': False,
-    'device.cudnn_benchmark': True,
-    'device.compile': False,
-    'device.cuda_graphs': False,
-    'device.compute_range': True,
-    'device.download_extras': False,
-}
 
 
 @dataclass(frozen=True)
@@ -159,6 +148,10 @@ class DevicePipeline:
         if unknown:
             raise ConfigError(f'{unknown[0]}: unknown parameter; the device path reads '
                               f'{sorted(DEVICE_DEFAULTS)}')
+        if flat.get('eacs.speckle_size', 0):
+            raise ConfigError(f"eacs.speckle_size: the device path has no speckle filter: "
+                              f"expected 0, got {flat['eacs.speckle_size']!r} (set "
+                              f"pipeline.path host to use it)")
         keywords = {k[len('device.'):]: flat[k] for k in DEVICE_DEFAULTS}
         keywords.update(consistency_check=flat['eacs.consistency_check'],
                         consistency_px=flat['eacs.consistency_px'],

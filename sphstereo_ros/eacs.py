@@ -23,6 +23,8 @@ class EacsResult:
         orthogonal_median, orthogonal_p95: median and 95th percentile of
             ``|flow across the axis|`` over valid pixels, pixels (NaN if none valid).
         occluded: ``(H, W)`` bool, pixels rejected by the consistency check.
+        speckles: ``(H, W)`` bool, pixels removed by the speckle filter (all False when
+            it is off).
     """
 
     disparity: np.ndarray
@@ -30,11 +32,13 @@ class EacsResult:
     orthogonal_median: float
     orthogonal_p95: float
     occluded: np.ndarray
+    speckles: np.ndarray
 
 
 def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
                      negative_tolerance_px: float = 0.5, backward_flow: np.ndarray = None,
-                     consistency_px: float = 1.0, max_disparity_px: float = np.inf) -> EacsResult:
+                     consistency_px: float = 1.0, max_disparity_px: float = np.inf,
+                     speckle_size: int = 0, speckle_range_px: float = 0.5) -> EacsResult:
     """Disparity ``d = -flow[..., axis]`` with its validity.
 
     Args:
@@ -49,6 +53,9 @@ def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
             marked occluded (invalid).
         max_disparity_px: disparities above this are invalid (closer than the
             configured minimum range).
+        speckle_size, speckle_range_px: after the other rules, valid regions of at most
+            ``speckle_size`` pixels that are connected by steps of at most
+            ``speckle_range_px`` are marked invalid (:func:`remove_speckles`); 0 = off.
 
     Returns:
         An :class:`EacsResult`.
@@ -68,11 +75,45 @@ def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
     if backward_flow is not None:
         occluded = valid & ~consistent(flow, backward_flow, threshold_px=consistency_px)
         valid &= ~occluded
+    speckles = np.zeros_like(valid)
+    if speckle_size > 0:
+        speckles = valid & ~remove_speckles(disparity, valid, max_size=speckle_size,
+                                            max_diff_px=speckle_range_px)
+        valid &= ~speckles
     orthogonal = np.abs(flow[..., 1 - axis][valid])
     median, p95 = (np.percentile(orthogonal, [50, 95]) if orthogonal.size else (np.nan, np.nan))
     return EacsResult(disparity=np.where(valid, disparity, np.nan).astype(np.float32),
                       valid=valid, orthogonal_median=float(median), orthogonal_p95=float(p95),
-                      occluded=occluded)
+                      occluded=occluded, speckles=speckles)
+
+
+def remove_speckles(disparity: np.ndarray, valid: np.ndarray, *, max_size: int,
+                    max_diff_px: float) -> np.ndarray:
+    """``valid`` without its small isolated regions (``cv2.filterSpeckles``).
+
+    Valid pixels are grouped into regions by 4-neighbour steps of at most
+    ``max_diff_px``; regions of at most ``max_size`` pixels are dropped. The disparity
+    is rounded to 1/16 px for OpenCV (16-bit fixed point, as its stereo matchers
+    write), so ``max_diff_px`` counts in steps of 1/16 px.
+
+    Args:
+        disparity: ``(H, W)`` float disparity, pixels (read only where ``valid``).
+        valid: ``(H, W)`` bool.
+        max_size: largest region removed, pixels (0: nothing is removed).
+        max_diff_px: largest disparity step inside a region, pixels (>= 0).
+
+    Returns:
+        ``(H, W)`` bool, the new validity.
+    """
+    if disparity.shape != valid.shape:
+        raise ValueError(f'valid: expected shape {disparity.shape}, got {valid.shape}')
+    if max_size <= 0:
+        return valid.copy()
+    invalid = -16  # below every valid value (disparities are >= 0 here or clipped)
+    fixed = np.clip(np.round(np.nan_to_num(disparity, nan=0.0) * 16.0), -15, 32767)
+    fixed = np.where(valid, fixed, invalid).astype(np.int16)
+    cv2.filterSpeckles(fixed, invalid, int(max_size), int(round(max_diff_px * 16.0)))
+    return valid & (fixed != invalid)
 
 
 def consistent(forward: np.ndarray, backward: np.ndarray, *, threshold_px: float) -> np.ndarray:

@@ -25,12 +25,16 @@ from .triangulation import max_disparity_px, range_from_disparity
 #: Parameter defaults of the pipeline (ROS parameter names, beside the rig's). The EACS
 #: values come with the DIS defaults from benchmarks/tune_dis.py (docs/accuracy.md): a
 #: 3 px round trip keeps most pixels at the poles and on weak texture and still rejects
-#: occlusions and gross mismatches.
+#: occlusions and gross mismatches. The speckle filter is off: at equal density it lowers
+#: the errors by about 10 %, not enough to be worth the pixels it costs elsewhere
+#: (docs/accuracy.md, "Post-processing tried").
 DEFAULTS = {
     'flow.backend': 'dis',
     'eacs.consistency_check': True,
     'eacs.consistency_px': 3.0,
     'eacs.negative_tolerance_px': 1.0,
+    'eacs.speckle_size': 0,
+    'eacs.speckle_range_px': 0.5,
     'depth.min_range_m': 0.0,
 }
 
@@ -70,6 +74,10 @@ class StereoPipeline:
             (occlusions); costs a second flow computation.
         consistency_px: round-trip tolerance of that check, pixels.
         negative_tolerance_px: disparities down to ``-tol`` count as 0 (sky).
+        speckle_size: after the check, valid regions of at most this many pixels whose
+            disparity steps by at most ``speckle_range_px`` between neighbours are marked
+            invalid (``eacs.remove_speckles``); 0 = off.
+        speckle_range_px: the largest step inside such a region, pixels.
         min_range_m: closer points (larger disparities) are invalid; 0 = no limit.
     """
 
@@ -77,19 +85,26 @@ class StereoPipeline:
                  consistency_check: bool = DEFAULTS['eacs.consistency_check'],
                  consistency_px: float = DEFAULTS['eacs.consistency_px'],
                  negative_tolerance_px: float = DEFAULTS['eacs.negative_tolerance_px'],
-                 min_range_m: float = DEFAULTS['depth.min_range_m']):
+                 min_range_m: float = DEFAULTS['depth.min_range_m'],
+                 speckle_size: int = DEFAULTS['eacs.speckle_size'],
+                 speckle_range_px: float = DEFAULTS['eacs.speckle_range_px']):
         if not isinstance(backend, FlowBackend):
             raise ValueError(f'backend: expected a FlowBackend, got {type(backend).__name__}')
         for name, value in (('consistency_px', consistency_px),
                             ('negative_tolerance_px', negative_tolerance_px),
-                            ('min_range_m', min_range_m)):
+                            ('min_range_m', min_range_m),
+                            ('speckle_range_px', speckle_range_px)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f'{name}: expected a finite number >= 0, got {value!r}')
+        if isinstance(speckle_size, bool) or not isinstance(speckle_size, (int, np.integer)) \
+                or speckle_size < 0:
+            raise ValueError(f'speckle_size: expected an integer >= 0, got {speckle_size!r}')
         self.rig, self.backend = rig, backend
         self.consistency_check = bool(consistency_check)
         self.consistency_px = float(consistency_px)
         self.negative_tolerance_px = float(negative_tolerance_px)
         self.min_range_m = float(min_range_m)
+        self.speckle_size, self.speckle_range_px = int(speckle_size), float(speckle_range_px)
         self.max_disparity_px = (max_disparity_px(rig.erp, rig.baseline, min_range_m)
                                  if min_range_m > rig.baseline else math.inf)
         self.maps = build_maps(rig)
@@ -117,7 +132,9 @@ class StereoPipeline:
                    consistency_check=bool(flat['eacs.consistency_check']),
                    consistency_px=float(flat['eacs.consistency_px']),
                    negative_tolerance_px=float(flat['eacs.negative_tolerance_px']),
-                   min_range_m=float(flat['depth.min_range_m']))
+                   min_range_m=float(flat['depth.min_range_m']),
+                   speckle_size=flat['eacs.speckle_size'],
+                   speckle_range_px=flat['eacs.speckle_range_px'])
 
     def check_images(self, image0: np.ndarray, image1: np.ndarray) -> None:
         """``ValueError`` unless both images are uint8 and of their camera's size."""
@@ -154,7 +171,9 @@ class StereoPipeline:
                                 in_view=self.maps.valid, backward_flow=backward,
                                 consistency_px=self.consistency_px,
                                 negative_tolerance_px=self.negative_tolerance_px,
-                                max_disparity_px=self.max_disparity_px)
+                                max_disparity_px=self.max_disparity_px,
+                                speckle_size=self.speckle_size,
+                                speckle_range_px=self.speckle_range_px)
         t3 = time.perf_counter()
         rng = range_from_disparity(eacs.disparity, self.rig.erp, self.rig.baseline)
         t4 = time.perf_counter()

@@ -154,6 +154,7 @@ def test_from_params_reads_flow_raft_and_device_keys(rig, raft_small_weights):
 @pytest.mark.parametrize('change, message', [
     ({'flow': {'backend': 'dis'}}, "flow.backend: the device path runs RAFT"),
     ({'device': {'graphs': True}}, 'device.graphs: unknown parameter'),
+    ({'eacs': {'speckle_size': 100}}, 'eacs.speckle_size: the device path has no speckle'),
     ({'device': {'cuda_graphs': True}}, 'cuda_graphs needs a CUDA device'),
     ({'device': {'channels_last': 'yes'}}, 'channels_last must be a bool'),
     ({'device': {'corr': 'sparse'}}, "corr must be 'auto', 'full' or 'lowmem'"),

@@ -3,7 +3,7 @@ import cv2
 import numpy as np
 import pytest
 
-from sphstereo_ros.eacs import consistent, select_disparity
+from sphstereo_ros.eacs import consistent, remove_speckles, select_disparity
 from sphstereo_ros.flow.base import make_backend
 from sphstereo_ros.metrics import disparity_metrics, mean_metrics
 
@@ -85,6 +85,48 @@ def test_forward_backward_check_marks_inconsistent_pixels():
     assert not ok[:, :4].any(), 'a round trip leaving the image is not consistent'
     r = select_disparity(forward, axis=0, in_view=np.ones((h, w), bool), backward_flow=backward)
     assert r.occluded[:, 14:18].all() and not r.valid[:, 14:18].any()
+
+
+def _plane_with_speckle():
+    """A tilted plane (d = 5 + 0.02 u) with a planted 3 x 3 speckle at d = 9 and a
+    20 x 20 block at d = 12: one step of 4 px or more from the plane around each."""
+    h, w = 60, 80
+    disparity = (5.0 + 0.02 * np.arange(w, dtype=np.float32))[None].repeat(h, 0)
+    disparity[10:13, 10:13] = 9.0
+    disparity[30:50, 40:60] = 12.0
+    return disparity, np.ones((h, w), bool)
+
+
+def test_speckle_filter_removes_small_isolated_regions_only():
+    disparity, valid = _plane_with_speckle()
+    kept = remove_speckles(disparity, valid, max_size=100, max_diff_px=0.5)
+    assert not kept[10:13, 10:13].any(), 'the 9-pixel speckle is removed'
+    assert kept[30:50, 40:60].all(), 'a 400-pixel region is larger than max_size: kept'
+    assert kept.sum() == valid.sum() - 9, 'the smooth plane (0.02 px steps) is one region'
+    # a region larger than max_size, or steps within max_diff_px, are not speckles
+    assert remove_speckles(disparity, valid, max_size=8, max_diff_px=0.5).all()
+    assert remove_speckles(disparity, valid, max_size=100, max_diff_px=5.0).all()
+    assert not remove_speckles(disparity, valid, max_size=400, max_diff_px=0.5)[30:50, 40:60].any()
+    # invalid pixels separate regions and are never made valid
+    valid[:, 20] = False
+    kept = remove_speckles(disparity, valid, max_size=100, max_diff_px=0.5)
+    assert not kept[:, 20].any() and kept[:, :10].all()
+
+
+def test_speckle_filter_in_select_disparity():
+    disparity, in_view = _plane_with_speckle()
+    flow = np.stack([-disparity, np.zeros_like(disparity)], axis=-1)
+    off = select_disparity(flow, axis=0, in_view=in_view)
+    assert off.valid.all() and not off.speckles.any(), 'off by default'
+    on = select_disparity(flow, axis=0, in_view=in_view, speckle_size=100,
+                          speckle_range_px=0.5)
+    assert on.speckles[10:13, 10:13].all() and on.speckles.sum() == 9
+    assert np.isnan(on.disparity[10:13, 10:13]).all() and not on.valid[10:13, 10:13].any()
+    assert not on.occluded.any(), 'speckles are not occlusions'
+    # along v (top_bottom) the same
+    on_v = select_disparity(np.stack([np.zeros_like(disparity), -disparity], axis=-1), axis=1,
+                            in_view=in_view, speckle_size=100)
+    assert (on_v.speckles == on.speckles).all()
 
 
 def test_metrics_against_hand_computed_values():

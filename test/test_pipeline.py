@@ -134,6 +134,9 @@ def test_defaults_are_the_same_in_every_place(repo_root):
 
 @pytest.mark.parametrize('key, value, message', [
     ('eacs.consistency_px', -1.0, 'consistency_px: expected a finite number >= 0, got -1.0'),
+    ('eacs.speckle_size', -1, 'speckle_size: expected an integer >= 0, got -1'),
+    ('eacs.speckle_size', 2.5, 'speckle_size: expected an integer >= 0, got 2.5'),
+    ('eacs.speckle_range_px', -0.5, 'speckle_range_px: expected a finite number >= 0'),
     ('flow.backend', 'farneback', "flow.backend 'farneback': flow backend must be one of"),
     ('flow.dis.blur_sigma', -0.5, 'blur_sigma must be finite and >= 0.0, got -0.5'),
     ('flow.dis.match_brightness', 'yes', "match_brightness must be a bool, got 'yes'"),

@@ -342,7 +342,9 @@ class DisparityNode(Node):
                                       consistency_check=old.pipeline.consistency_check,
                                       consistency_px=old.pipeline.consistency_px,
                                       negative_tolerance_px=old.pipeline.negative_tolerance_px,
-                                      min_range_m=old.pipeline.min_range_m)
+                                      min_range_m=old.pipeline.min_range_m,
+                                      speckle_size=old.pipeline.speckle_size,
+                                      speckle_range_px=old.pipeline.speckle_range_px)
             else:  # the device path: its buffers and graphs belong to the old maps
                 pipe = make_pipeline(flat, with_erp=self._values['publish_erp'])
         except ValueError as exc:

@@ -24,9 +24,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from ..camera_models import MODELS
 from ..erp import ORIENTATIONS
 from ..flow.base import available_backends
-from ..device_pipeline import DEVICE_DEFAULTS
 from ..pipeline import DEFAULTS
-from ..pipelines import PATH_DEFAULT, PATHS
+from ..pipelines import DEVICE_DEFAULTS, PATH_DEFAULT, PATHS
 from ..rig import ConfigError
 
 KINDS = ('bool', 'int', 'float', 'str', 'floats')
@@ -116,6 +115,11 @@ PIPELINE_SPECS = [
        'round-trip tolerance of that check, pixels', low=0.0),
     _s('eacs.negative_tolerance_px', 'float', DEFAULTS['eacs.negative_tolerance_px'],
        'disparities down to -tol count as 0 (sky), pixels', low=0.0),
+    _s('eacs.speckle_size', 'int', DEFAULTS['eacs.speckle_size'],
+       'after the check, mark invalid the valid regions of at most this many pixels whose '
+       'disparity steps by at most eacs.speckle_range_px; 0: off (host path only)', low=0),
+    _s('eacs.speckle_range_px', 'float', DEFAULTS['eacs.speckle_range_px'],
+       'largest disparity step between neighbours inside such a region, pixels', low=0.0),
     _s('depth.min_range_m', 'float', DEFAULTS['depth.min_range_m'],
        'closer points are invalid; sets max_disparity; 0: no limit, else more than the '
        'baseline', low=0.0),
