@@ -21,6 +21,19 @@ from .rig import ConfigError
 
 PATHS = ('auto', 'host', 'device')
 PATH_DEFAULT = 'auto'
+#: ``device.*`` parameters and their defaults (docs/gpu.md, "Parameters"); here, not in
+#: device_pipeline, so that reading them imports no torch.
+DEVICE_DEFAULTS = {
+    'device.corr': 'auto',
+    'device.corr_budget_mb': 6144,
+    'device.corr_chunk_mb': 256,
+    'device.channels_last': False,
+    'device.cudnn_benchmark': True,
+    'device.compile': False,
+    'device.cuda_graphs': False,
+    'device.compute_range': True,
+    'device.download_extras': False,
+}
 
 
 def _cuda_present() -> bool:

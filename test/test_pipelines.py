@@ -60,3 +60,20 @@ def test_the_node_runs_the_device_path_on_request(tmp_path, raft_small_weights):
         assert isinstance(harness.node._state.pipeline, DevicePipeline)
     finally:
         harness.close()
+
+
+def test_a_dis_node_never_imports_torch(repo_root):
+    """torch costs some 600 MiB of resident memory: a node on the CPU backend does
+    without it (the node's parameter declarations and path choice included)."""
+    import subprocess
+    import sys
+    code = ('import sys\n'
+            'from sphstereo_ros import params\n'
+            'from sphstereo_ros.ros import disparity_node, node_params\n'
+            'from sphstereo_ros.pipelines import make_pipeline\n'
+            'rig = params.make_rig(fisheye_size=96, erp_size=(32, 32))\n'
+            'make_pipeline(params.rig_to_params(rig))\n'
+            "assert 'torch' not in sys.modules, 'torch was imported'\n")
+    done = subprocess.run([sys.executable, '-c', code], cwd=repo_root, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
