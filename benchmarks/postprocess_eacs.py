@@ -30,14 +30,13 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sphstereo_ros.eacs import remove_speckles, select_disparity  # noqa: E402
+from sphstereo_ros.eacs import remove_speckles, round_trip_px, select_disparity  # noqa: E402
 from sphstereo_ros.metrics import disparity_metrics, mean_metrics  # noqa: E402
 from sphstereo_ros.params import flatten, rig_to_params  # noqa: E402
 from sphstereo_ros.pipeline import StereoPipeline  # noqa: E402
@@ -45,18 +44,6 @@ from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402
 
 BENCHMARKS = ('std512_left_right', 'std512_top_bottom')
-
-
-def round_trip(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
-    """``|f(p) + b(p + f(p))|`` as ``eacs.consistent`` computes it; inf where it fails."""
-    h, w = forward.shape[:2]
-    grid = np.stack(np.meshgrid(np.arange(w, dtype=np.float32),
-                                np.arange(h, dtype=np.float32)), axis=-1)
-    target = (grid + np.nan_to_num(forward, nan=-1e6)).astype(np.float32)
-    back = cv2.remap(np.nan_to_num(backward, nan=1e6).astype(np.float32), target, None,
-                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(1e6, 1e6))
-    miss = np.linalg.norm(forward + back, axis=-1)
-    return np.where(np.isfinite(miss), miss, np.inf)
 
 
 def window_median(disparity: np.ndarray, valid: np.ndarray, k: int) -> np.ndarray:
@@ -150,7 +137,7 @@ def load(name: str, frames: int | None):
         if frame.sky is not None:
             scored &= ~frame.sky
         loaded.append((np.nan_to_num(eacs.disparity).astype(np.float32), eacs.valid,
-                       round_trip(forward, backward), frame.disparity, scored))
+                       round_trip_px(forward, backward), frame.disparity, scored))
     return loaded, context
 
 

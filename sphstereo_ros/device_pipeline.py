@@ -29,6 +29,7 @@ from .flow.raft import PRECISIONS, RaftFlow, pad_to_multiple, unpad
 from .flow.raft_inference import RaftInference, full_pyramid_bytes
 from .params import flatten, rig_from_params
 from .pipeline import DEFAULTS as PIPELINE_DEFAULTS
+from .pipeline import check_pair
 from .pipelines import DEVICE_DEFAULTS
 from .rig import ConfigError, Rig
 from .triangulation import max_disparity_px
@@ -180,19 +181,7 @@ class DevicePipeline:
 
     def check_images(self, image0: np.ndarray, image1: np.ndarray) -> None:
         """``ValueError`` unless both images are uint8 and of their camera's size."""
-        for name, image, cam in (('image0', image0, self.rig.cam0),
-                                 ('image1', image1, self.rig.cam1)):
-            if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or \
-                    image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
-                raise ValueError(f'{name}: expected a uint8 (H, W) or (H, W, 3) RGB array, got '
-                                 f'{getattr(image, "shape", None)} '
-                                 f'{getattr(image, "dtype", None)}')
-            if image.shape[:2] != (cam.height, cam.width):
-                raise ValueError(f'{name}: expected {cam.width} x {cam.height} pixels (the rig), '
-                                 f'got {image.shape[1]} x {image.shape[0]}')
-        if image0.ndim != image1.ndim:
-            raise ValueError(f'image1: expected as many channels as image0, got shapes '
-                             f'{image0.shape} and {image1.shape}')
+        check_pair(self.rig, image0, image1)
 
     def __call__(self, image0: np.ndarray, image1: np.ndarray) -> DeviceResult:
         """Disparity of one fisheye pair: uint8 ``(H, W)`` grey or ``(H, W, 3)`` RGB images."""

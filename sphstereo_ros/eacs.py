@@ -116,15 +116,13 @@ def remove_speckles(disparity: np.ndarray, valid: np.ndarray, *, max_size: int,
     return valid & (fixed != invalid)
 
 
-def consistent(forward: np.ndarray, backward: np.ndarray, *, threshold_px: float) -> np.ndarray:
-    """Forward-backward check: ``|f(p) + b(p + f(p))| <= threshold_px``.
+def round_trip_px(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
+    """``(H, W)`` float32 ``|f(p) + b(p + f(p))|`` in pixels; about 1e6 or more where the
+    round trip leaves the image or meets NaN (never below any sensible threshold).
 
     Args:
         forward: ``(H, W, 2)`` flow from image 0 to image 1, pixels.
         backward: ``(H, W, 2)`` flow from image 1 to image 0, pixels.
-
-    Returns:
-        ``(H, W)`` bool, False where the round trip misses, leaves the image or is NaN.
     """
     if backward.shape != forward.shape:
         raise ValueError(f'backward_flow: expected shape {forward.shape}, got {backward.shape}')
@@ -135,4 +133,14 @@ def consistent(forward: np.ndarray, backward: np.ndarray, *, threshold_px: float
     back = cv2.remap(np.nan_to_num(backward, nan=1e6).astype(np.float32), target, None,
                      cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(1e6, 1e6))
     miss = np.linalg.norm(forward + back, axis=-1)
-    return np.isfinite(miss) & (miss <= threshold_px)
+    return np.where(np.isfinite(miss), miss, np.float32(np.inf)).astype(np.float32)
+
+
+def consistent(forward: np.ndarray, backward: np.ndarray, *, threshold_px: float) -> np.ndarray:
+    """Forward-backward check: ``|f(p) + b(p + f(p))| <= threshold_px``
+    (:func:`round_trip_px`).
+
+    Returns:
+        ``(H, W)`` bool, False where the round trip misses, leaves the image or is NaN.
+    """
+    return round_trip_px(forward, backward) <= threshold_px

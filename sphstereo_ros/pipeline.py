@@ -138,18 +138,7 @@ class StereoPipeline:
 
     def check_images(self, image0: np.ndarray, image1: np.ndarray) -> None:
         """``ValueError`` unless both images are uint8 and of their camera's size."""
-        for name, image, cam in (('image0', image0, self.rig.cam0),
-                                 ('image1', image1, self.rig.cam1)):
-            if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or \
-                    image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
-                raise ValueError(f'{name}: expected a uint8 (H, W) or (H, W, 3) RGB array, got '
-                                 f'{getattr(image, "shape", None)} {getattr(image, "dtype", None)}')
-            if image.shape[:2] != (cam.height, cam.width):
-                raise ValueError(f'{name}: expected {cam.width} x {cam.height} pixels (the rig), '
-                                 f'got {image.shape[1]} x {image.shape[0]}')
-        if image0.ndim != image1.ndim:
-            raise ValueError(f'image1: expected as many channels as image0, got shapes '
-                             f'{image0.shape} and {image1.shape}')
+        check_pair(self.rig, image0, image1)
 
     def rectify(self, image0: np.ndarray, image1: np.ndarray):
         """The ERP pair ``(erp0, erp1)`` of a fisheye pair (same dtype and channels)."""
@@ -194,3 +183,19 @@ def bgr_to_rgb(image: np.ndarray) -> np.ndarray:
     if image.ndim == 3:
         return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
     return image
+
+
+def check_pair(rig: Rig, image0: np.ndarray, image1: np.ndarray) -> None:
+    """``ValueError`` unless both images are uint8 (H, W) grey or (H, W, 3) RGB, each of
+    its camera's size, with the same channels (the input contract of both pipelines)."""
+    for name, image, cam in (('image0', image0, rig.cam0), ('image1', image1, rig.cam1)):
+        if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or \
+                image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+            raise ValueError(f'{name}: expected a uint8 (H, W) or (H, W, 3) RGB array, got '
+                             f'{getattr(image, "shape", None)} {getattr(image, "dtype", None)}')
+        if image.shape[:2] != (cam.height, cam.width):
+            raise ValueError(f'{name}: expected {cam.width} x {cam.height} pixels (the rig), '
+                             f'got {image.shape[1]} x {image.shape[0]}')
+    if image0.ndim != image1.ndim:
+        raise ValueError(f'image1: expected as many channels as image0, got shapes '
+                         f'{image0.shape} and {image1.shape}')

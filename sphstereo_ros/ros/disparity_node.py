@@ -10,7 +10,6 @@ parameters: docs/node.md.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import threading
 import time
@@ -20,7 +19,6 @@ import cv2
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
@@ -38,6 +36,7 @@ from ..rig import ConfigError
 from . import conversions, node_params
 from .diagnostics import Limits, PipelineMonitor
 from .sync import StereoSync, stamp_to_ns
+from .spin import spin_node
 from .worker import LatestSlot, Worker
 
 #: Seconds between two log lines of one rejection reason.
@@ -475,35 +474,4 @@ def main(args=None) -> int:
     at once with the exit code, instead of tearing down the interpreter under a running
     torch thread (which aborts).
     """
-    logger = rclpy.logging.get_logger(NODE_NAME)
-    try:
-        rclpy.init(args=args)
-    except Exception as exc:  # the rcl error text names the file and the line
-        logger.error(f'cannot start: {exc}')
-        return 2
-    node, code = None, 0
-    try:
-        node = DisparityNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as exc:
-        if not rclpy.ok():
-            # rclpy's SIGINT handler has shut the context down and its KeyboardInterrupt
-            # landed inside a take or publish, where pybind11 turns it into a
-            # RuntimeError: part of shutting down, not an error.
-            pass
-        elif node is None and isinstance(exc, ValueError):  # ConfigError etc., at start-up
-            logger.error(str(exc))
-            code = 1
-        else:
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if node is not None and node.worker_busy:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    return code
+    return spin_node(DisparityNode, NODE_NAME, args, still_busy=lambda node: node.worker_busy)

@@ -19,9 +19,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import rclpy
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import Image
@@ -32,6 +30,7 @@ from ..synthetic.groundtruth import compute_ground_truth
 from ..synthetic.render import render_pair
 from ..synthetic.scenes import SCENE_KINDS, make_scene
 from . import conversions, node_params
+from .spin import spin_node
 from .disparity_node import image_qos
 
 SIM_NODE_NAME = 'sim_node'
@@ -169,31 +168,4 @@ def main(args=None) -> int:
     Returns 0 after a clean shutdown, 1 for a parameter that is not allowed, 2 when
     ROS itself cannot start; no traceback.
     """
-    logger = rclpy.logging.get_logger(SIM_NODE_NAME)
-    try:
-        rclpy.init(args=args)
-    except Exception as exc:  # the rcl error text names the file and the line
-        logger.error(f'cannot start: {exc}')
-        return 2
-    node, code = None, 0
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as exc:
-        if not rclpy.ok():
-            # rclpy's SIGINT handler has shut the context down and its KeyboardInterrupt
-            # landed inside a take or publish, where pybind11 turns it into a
-            # RuntimeError: part of shutting down, not an error.
-            pass
-        elif node is None and isinstance(exc, ValueError):  # ConfigError etc., at start-up
-            logger.error(str(exc))
-            code = 1
-        else:
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node(SimNode, SIM_NODE_NAME, args)

@@ -1,0 +1,57 @@
+"""The console-script life of a node: init, spin until Ctrl-C, clean shutdown, exit code.
+
+Shared by ``disparity_node`` and ``sim_node`` (the Jazzy ``main(args=None)`` idiom).
+"""
+from __future__ import annotations
+
+import os
+import sys
+from typing import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+
+def spin_node(make_node: Callable[[], object], name: str, args=None, *,
+              still_busy: Callable[[object], bool] = lambda node: False) -> int:
+    """Run ``make_node()`` until Ctrl-C or ROS shutdown; return the exit code.
+
+    0 after a clean shutdown; 1 when the node refuses a parameter at start-up
+    (a ``ValueError``: one log line naming it, no traceback); 2 when ROS itself cannot
+    start (e.g. a params file its parser refuses). When ``still_busy(node)`` holds
+    after the node is destroyed (a worker thread inside a computation that cannot be
+    interrupted), the process ends at once with the code rather than tearing the
+    interpreter down under that thread.
+    """
+    logger = rclpy.logging.get_logger(name)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # the rcl error text names the file and the line
+        logger.error(f'cannot start: {exc}')
+        return 2
+    node, code = None, 0
+    try:
+        node = make_node()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:
+        if not rclpy.ok():
+            # rclpy's SIGINT handler has shut the context down and its KeyboardInterrupt
+            # landed inside a take or publish, where pybind11 turns it into a
+            # RuntimeError: part of shutting down, not an error.
+            pass
+        elif node is None and isinstance(exc, ValueError):  # ConfigError etc., at start-up
+            logger.error(str(exc))
+            code = 1
+        else:
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if node is not None and still_busy(node):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
