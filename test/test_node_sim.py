@@ -9,6 +9,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Image
 
 from sphstereo_ros.rig import ConfigError
@@ -38,6 +39,9 @@ class SimHarness:
             for topic in TOPICS:
                 self.tester.create_subscription(Image, topic,
                                                 lambda m, t=topic: self._store(t, m), RELIABLE)
+            self.diagnostics = []
+            self.tester.create_subscription(DiagnosticArray, '/diagnostics',
+                                            self.diagnostics.append, RELIABLE)
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)
             self.executor.add_node(self.tester)
@@ -123,3 +127,21 @@ def test_bad_parameters_stop_start_up_naming_the_parameter(tmp_path, override, n
     path = write_small_params(tmp_path / 'rig.yaml', small_rig())
     with pytest.raises(ConfigError, match=f'parameter {named}'):
         SimHarness(f'rig_params_file:={path}', override)
+
+
+def test_diagnostics_count_the_pairs_published(sim_of):
+    """Pairs published, against which a subscriber's received count shows the loss."""
+    sim = sim_of(small_rig(), 'hardware_id:=test_rig')
+
+    def published():
+        counts = [int(kv.value) for array in list(sim.diagnostics) for status in array.status
+                  if status.name == 'sim_node: images' and status.hardware_id == 'test_rig'
+                  for kv in status.values if kv.key == 'Pairs published']
+        return counts
+    wait_until(lambda: len(published()) >= 2, what='two diagnostics arrays of sim_node')
+    first, second = published()[:2]
+    # 20 Hz, one array per second: about 20 pairs between two reports.
+    assert 10 <= second - first <= 30, (first, second)
+    with sim._lock:
+        received = len(sim.received['cam0/image_raw'])
+    assert 0 < received <= sim.node.published

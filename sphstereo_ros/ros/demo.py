@@ -279,9 +279,14 @@ def summary(scores: Scores, choice: BackendChoice, duration_s: float, codes: dic
         metrics = list(scores.metrics)
         inputs = scores.diagnostics.get('disparity_node: input pairs', {})
         output = scores.diagnostics.get('disparity_node: disparity output', {})
+        cameras = scores.diagnostics.get('disparity_node: cameras', {})
+        sim = scores.diagnostics.get('sim_node: images', {})
     p50, p95 = (np.percentile(latencies, (50, 95)) if latencies else (math.nan, math.nan))
+    received = ' / '.join(cameras.get(f'Received cam{cam}', '?') for cam in (0, 1))
     rows = [('backend', f'{choice.name} ({output.get("Device", "?")})'),
-            ('pairs received by disparity_node', inputs.get('Events since startup', '?')),
+            ('pairs published by sim_node (last report)', sim.get('Pairs published', '?')),
+            ('images received by disparity_node, cam0 / cam1', received),
+            ('pairs matched by disparity_node', inputs.get('Pairs matched', '?')),
             ('disparities received', str(len(latencies))),
             ('mean output rate (Hz)', f'{len(latencies) / duration_s:.2f}'),
             ('latency stamp to receipt p50 / p95 (s)', f'{p50:.3f} / {p95:.3f}'),

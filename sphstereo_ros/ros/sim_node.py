@@ -22,7 +22,9 @@ import numpy as np
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import Image
+from std_msgs.msg import Header
 
 from ..params import load_params_file, rig_from_params
 from ..rig import ConfigError
@@ -58,6 +60,8 @@ SPECS = [
     _s('cam0_frame_id', 'str', 'cam0_optical_frame', 'frame_id of cam0 images and of the '
        'ground truth'),
     _s('cam1_frame_id', 'str', 'cam1_optical_frame', 'frame_id of cam1 images'),
+    _s('hardware_id', 'str', 'synthetic_rig', 'hardware_id of its diagnostics (pairs '
+       'published, on /diagnostics at 1 Hz)'),
 ]
 
 
@@ -150,6 +154,9 @@ class SimNode(Node):
                 Image, 'gt/disparity', qos,
                 qos_overriding_options=overrides.with_default_policies()))
         self.create_timer(1.0 / values['rate_hz'], self._tick)
+        self.published, self._hardware_id = 0, values['hardware_id']
+        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
             f"{values['scene']} scene (seed {values['seed']}), {rig.cam0.width} x "
             f"{rig.cam0.height} {encoding} at {values['rate_hz']:g} Hz"
@@ -160,6 +167,17 @@ class SimNode(Node):
         for publisher, message in zip(self._outputs, self._prebuilt):
             message.header.stamp = stamp
             publisher.publish(message)
+        self.published += 1
+
+    def _publish_diagnostics(self) -> None:
+        """'sim_node: images' with the pairs published so far, to set against what a
+        subscriber received (disparity_node's 'Received camN')."""
+        now = self.get_clock().now().to_msg()
+        status = DiagnosticStatus(
+            name=f'{self.get_name()}: images', hardware_id=self._hardware_id,
+            level=DiagnosticStatus.OK, message='Publishing',
+            values=[KeyValue(key='Pairs published', value=str(self.published))])
+        self._diagnostics.publish(DiagnosticArray(header=Header(stamp=now), status=[status]))
 
 
 def main(args=None) -> int:
