@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
+import re
 import signal
 import subprocess
 import sys
@@ -273,18 +273,27 @@ def make_picture(scores: Scores, rig, title: str) -> np.ndarray | None:
                     disparity_axis=rig.erp.disparity_axis, title=title)
 
 
-def summary(scores: Scores, choice: BackendChoice, duration_s: float, codes: dict) -> str:
+def published_pairs(log_path: Path) -> str:
+    """The pairs sim_node says it published (its last line), or '?'."""
+    try:
+        found = re.findall(r'published (\d+) pairs', log_path.read_text(errors='replace'))
+    except OSError:
+        return '?'
+    return found[-1] if found else '?'
+
+
+def summary(scores: Scores, choice: BackendChoice, duration_s: float, codes: dict,
+            published: str = '?') -> str:
     with scores.lock:
         latencies = [lat for _, lat in scores.received]
         metrics = list(scores.metrics)
         inputs = scores.diagnostics.get('disparity_node: input pairs', {})
         output = scores.diagnostics.get('disparity_node: disparity output', {})
         cameras = scores.diagnostics.get('disparity_node: cameras', {})
-        sim = scores.diagnostics.get('sim_node: images', {})
     p50, p95 = (np.percentile(latencies, (50, 95)) if latencies else (math.nan, math.nan))
     received = ' / '.join(cameras.get(f'Received cam{cam}', '?') for cam in (0, 1))
     rows = [('backend', f'{choice.name} ({output.get("Device", "?")})'),
-            ('pairs published by sim_node (last report)', sim.get('Pairs published', '?')),
+            ('pairs published by sim_node', published),
             ('images received by disparity_node, cam0 / cam1', received),
             ('pairs matched by disparity_node', inputs.get('Pairs matched', '?')),
             ('disparities received', str(len(latencies))),
@@ -382,15 +391,18 @@ def main(argv=None) -> int:
         interrupted = True
         print('[demo] interrupted; stopping the nodes')
     finally:
-        for name in ('sim_node', 'disparity_node'):
-            if name in processes:
-                codes[name] = stop(processes[name])
+        if 'sim_node' in processes:
+            codes['sim_node'] = stop(processes['sim_node'])
+            if not interrupted:  # the node's last diagnostics then count every pair it got
+                time.sleep(1.5)
+        if 'disparity_node' in processes:
+            codes['disparity_node'] = stop(processes['disparity_node'])
         executor.shutdown(timeout_sec=2.0)
         watcher.destroy_node()
         context.try_shutdown()
     duration = max(time.monotonic() - begin, 1e-3)
     print()
-    print(summary(scores, choice, duration, codes))
+    print(summary(scores, choice, duration, codes, published_pairs(out / 'sim_node.log')))
     title = (f'sphstereo_ros demo: {args.orientation}, {choice.name}, '
              f'{args.scene} scene')
     picture = make_picture(scores, rig, title)

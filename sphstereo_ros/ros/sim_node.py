@@ -14,6 +14,7 @@ ground truth is not valid, as in DisparityImage). Parameters: :data:`SPECS`, doc
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -168,6 +169,12 @@ class SimNode(Node):
             message.header.stamp = stamp
             publisher.publish(message)
         self.published += 1
+
+    def destroy_node(self) -> None:
+        """Destroy the node; the count of pairs published goes to stderr (after a SIGINT
+        /rosout is gone), as the last word of a run."""
+        print(f'[sim_node] published {self.published} pairs', file=sys.stderr, flush=True)
+        super().destroy_node()
 
     def _publish_diagnostics(self) -> None:
         """'sim_node: images' with the pairs published so far, to set against what a
