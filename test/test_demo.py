@@ -57,6 +57,10 @@ def test_a_short_demo_run_streams_scores_and_draws(repo_root, tmp_path):
     assert len(lines) >= 2 and all('disparity out' in line and 'MAE' in line for line in lines)
     mae = float(re.search(r'\| MAE \(px\), mean over frames +\| ([0-9.]+) \|', run.stdout)[1])
     assert 0.0 < mae < 0.5  # measured 0.18 on this rig and scene with the default DIS
+    published = int(re.search(r'\| pairs published by sim_node +\| (\d+) \|', run.stdout)[1])
+    received = re.search(r'\| images received by disparity_node, cam0 / cam1 +\| (\d+) / (\d+)',
+                         run.stdout)
+    assert 0 < int(received[1]) <= published and 0 < int(received[2]) <= published
     for node in ('sim_node', 'disparity_node'):
         assert re.search(rf'exit code of {node} +\| 0 \|', run.stdout)
     picture = cv2.imread(str(tmp_path / 'out' / 'demo_top_bottom.png'))
