@@ -29,7 +29,7 @@ from .flow.raft import PRECISIONS, RaftFlow, pad_to_multiple, unpad
 from .flow.raft_inference import RaftInference, full_pyramid_bytes
 from .params import flatten, rig_from_params
 from .pipeline import DEFAULTS as PIPELINE_DEFAULTS
-from .pipeline import check_pair
+from .pipeline import check_min_range, check_pair
 from .pipelines import DEVICE_DEFAULTS
 from .rig import ConfigError, Rig
 from .triangulation import max_disparity_px
@@ -99,6 +99,7 @@ class DevicePipeline:
                             ('negative_tolerance_px', negative_tolerance_px),
                             ('min_range_m', min_range_m), ('corr_budget_mb', corr_budget_mb)):
             setattr(self, name, check_option(name, value, float, 0.0))
+        check_min_range(rig, self.min_range_m)
         chunk_bytes = int(check_option('corr_chunk_mb', corr_chunk_mb, float, 1e-3) * 2 ** 20)
         self.device = torch.device(raft.device)
         if self.cuda_graphs and self.device.type != 'cuda':

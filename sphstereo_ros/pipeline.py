@@ -99,6 +99,10 @@ class StereoPipeline:
         if isinstance(speckle_size, bool) or not isinstance(speckle_size, (int, np.integer)) \
                 or speckle_size < 0:
             raise ValueError(f'speckle_size: expected an integer >= 0, got {speckle_size!r}')
+        if not isinstance(consistency_check, (bool, np.bool_)):
+            raise ValueError(f'consistency_check: expected true or false, got '
+                             f'{consistency_check!r}')
+        check_min_range(rig, min_range_m)
         self.rig, self.backend = rig, backend
         self.consistency_check = bool(consistency_check)
         self.consistency_px = float(consistency_px)
@@ -128,13 +132,29 @@ class StereoPipeline:
             backend = make_backend(name, axis=rig.erp.disparity_axis, **options)
         except ValueError as exc:
             raise ConfigError(f'flow.backend {name!r}: {exc}') from None
-        return cls(rig=rig, backend=backend,
-                   consistency_check=bool(flat['eacs.consistency_check']),
-                   consistency_px=float(flat['eacs.consistency_px']),
-                   negative_tolerance_px=float(flat['eacs.negative_tolerance_px']),
-                   min_range_m=float(flat['depth.min_range_m']),
-                   speckle_size=flat['eacs.speckle_size'],
-                   speckle_range_px=flat['eacs.speckle_range_px'])
+        keys = {'consistency_check': 'eacs.consistency_check',
+                'consistency_px': 'eacs.consistency_px',
+                'negative_tolerance_px': 'eacs.negative_tolerance_px',
+                'min_range_m': 'depth.min_range_m', 'speckle_size': 'eacs.speckle_size',
+                'speckle_range_px': 'eacs.speckle_range_px'}
+        try:
+            return cls(rig=rig, backend=backend, **{arg: flat[key] for arg, key in keys.items()})
+        except ValueError as exc:  # name the parameter, not the argument
+            text = str(exc)
+            for arg, key in keys.items():
+                if text.startswith(f'{arg}:'):
+                    text = key + text[len(arg):]
+            raise ConfigError(text) from None
+
+    def with_rig(self, rig: Rig) -> 'StereoPipeline':
+        """The same pipeline for another rig: same backend (no model reload), same
+        settings, new maps."""
+        return StereoPipeline(rig=rig, backend=self.backend,
+                              consistency_check=self.consistency_check,
+                              consistency_px=self.consistency_px,
+                              negative_tolerance_px=self.negative_tolerance_px,
+                              min_range_m=self.min_range_m, speckle_size=self.speckle_size,
+                              speckle_range_px=self.speckle_range_px)
 
     def check_images(self, image0: np.ndarray, image1: np.ndarray) -> None:
         """``ValueError`` unless both images are uint8 and of their camera's size."""
@@ -199,3 +219,11 @@ def check_pair(rig: Rig, image0: np.ndarray, image1: np.ndarray) -> None:
     if image0.ndim != image1.ndim:
         raise ValueError(f'image1: expected as many channels as image0, got shapes '
                          f'{image0.shape} and {image1.shape}')
+
+
+def check_min_range(rig: Rig, min_range_m: float) -> None:
+    """``ValueError`` unless ``min_range_m`` is 0 (no limit) or more than the baseline
+    (a closer limit has no disparity: GEOMETRY.md's range needs ``r0 > B`` there)."""
+    if 0.0 < min_range_m <= rig.baseline:
+        raise ValueError(f'min_range_m: got {min_range_m!r}, expected 0 (no limit) or more '
+                         f'than the baseline {rig.baseline:.6g} m')

@@ -6,8 +6,8 @@
   any flow backend, RAFT on its configured device);
 - ``device``: :class:`~sphstereo_ros.device_pipeline.DevicePipeline` (upload, remap,
   RAFT, EACS and range all on the RAFT device; RAFT backends only; docs/gpu.md);
-- ``auto`` (default): ``device`` when the backend is a RAFT one and a CUDA device is
-  present, ``host`` otherwise.
+- ``auto`` (default): ``device`` when the backend is a RAFT one, a CUDA device is
+  present and ``flow.raft.device`` is not ``cpu``; ``host`` otherwise.
 
 The ROS node and the ``sphstereo`` command line both build their pipeline here.
 """
@@ -57,21 +57,27 @@ def choose_path(params: Mapping) -> str:
                           f"{flat.get('flow.backend', DEFAULTS['flow.backend'])!r}; use "
                           "raft_small or raft_large, or pipeline.path host")
     if path == 'auto':
-        return 'device' if raft and _cuda_present() else 'host'
+        raft_device = str(flat.get('flow.raft.device') or 'auto')
+        on_cuda = raft_device.startswith('cuda') or raft_device == 'auto'
+        return 'device' if raft and on_cuda and _cuda_present() else 'host'
     return path
 
 
-def make_pipeline(params: Mapping, *, with_erp: bool = False):
+def make_pipeline(params: Mapping, *, with_erp: bool = False, with_range: bool = False):
     """The pipeline of ``params`` on the path :func:`choose_path` picks.
 
-    ``with_erp``: the caller needs the rectified pair in every result (the device path
-    then downloads it too). ``pipeline.path`` itself is not passed on.
+    ``with_erp`` / ``with_range``: the caller needs the rectified pair / the range in
+    every result (the device path then computes and downloads them whatever
+    ``device.download_extras`` / ``device.compute_range`` say). ``pipeline.path``
+    itself is not passed on.
     """
     flat = {k: v for k, v in flatten(params).items() if k != 'pipeline.path'}
     if choose_path(params) == 'device':
         from .device_pipeline import DevicePipeline
         if with_erp:
             flat['device.download_extras'] = True
+        if with_range:
+            flat['device.compute_range'] = True
         return DevicePipeline.from_params(flat)
     flat = {k: v for k, v in flat.items() if not k.startswith('device.')}
     return StereoPipeline.from_params(flat)

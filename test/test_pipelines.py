@@ -77,3 +77,32 @@ def test_a_dis_node_never_imports_torch(repo_root):
     done = subprocess.run([sys.executable, '-c', code], cwd=repo_root, capture_output=True,
                           text=True, timeout=60)
     assert done.returncode == 0, done.stderr
+
+
+def test_auto_keeps_a_cpu_raft_on_the_host_path(monkeypatch):
+    monkeypatch.setattr(pipelines, '_cuda_present', lambda: True)
+    assert pipelines.choose_path({'flow.backend': 'raft_small',
+                                  'flow.raft.device': 'cpu'}) == 'host'
+    assert pipelines.choose_path({'flow.backend': 'raft_small',
+                                  'flow.raft.device': 'cuda:1'}) == 'device'
+
+
+def test_outputs_that_need_the_range_get_it_on_the_device_path(raft_small_weights):
+    device = pipelines.make_pipeline(flat_params(**{
+        'pipeline.path': 'device', 'flow.backend': 'raft_small',
+        'flow.raft.checkpoint': str(raft_small_weights), 'device.compute_range': False}),
+        with_range=True)
+    assert device.compute_range
+
+
+@pytest.mark.parametrize('key, value, message', [
+    ('depth.min_range_m', 0.1, 'depth.min_range_m: got 0.1, expected 0 (no limit) or more '
+                               'than the baseline 0.25 m'),
+    ('eacs.consistency_check', 'false', "eacs.consistency_check: expected true or false, "
+                                        "got 'false'"),
+    ('eacs.consistency_px', None, 'eacs.consistency_px: expected a finite number >= 0'),
+])
+def test_pipeline_parameters_are_checked_not_coerced(key, value, message):
+    with pytest.raises(ConfigError) as info:
+        pipelines.make_pipeline(flat_params(**{key: value}))
+    assert message in str(info.value)

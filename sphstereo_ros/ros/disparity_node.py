@@ -176,7 +176,7 @@ class DisparityNode(Node):
     def _configure(self) -> None:
         self._values = values = node_params.declare(self)
         self._flat = node_params.pipeline_params(values)
-        pipeline = make_pipeline(self._flat, with_erp=values['publish_erp'])
+        pipeline = make_pipeline(self._flat, **self._needs())
         self._state = self._state_of(pipeline)
         self._lock, self._publish_lock, self._closed = threading.Lock(), threading.Lock(), False
         self._throttle = Throttle(LOG_EVERY_S)
@@ -205,6 +205,11 @@ class DisparityNode(Node):
         self.get_logger().info(
             f'{rig.orientation} rig, baseline {rig.baseline:.4f} m, ERP {rig.erp.width} x '
             f'{rig.erp.height}, backend {pipeline.backend.name} on {pipeline.backend.device}')
+
+    def _needs(self) -> dict:
+        """What the optional outputs need in every result (for the device path)."""
+        return {'with_erp': self._values['publish_erp'],
+                'with_range': self._values['publish_depth'] or self._values['publish_points']}
 
     def _state_of(self, pipeline) -> State:
         return State(pipeline=pipeline,
@@ -337,17 +342,16 @@ class DisparityNode(Node):
                          ('model', 'width', 'height', 'intrinsics', 'distortion', 'fov_deg')})
         try:
             if isinstance(old.pipeline, StereoPipeline):  # same backend: no model reload
-                pipe = StereoPipeline(rig=rig_from_params(flat), backend=old.pipeline.backend,
-                                      consistency_check=old.pipeline.consistency_check,
-                                      consistency_px=old.pipeline.consistency_px,
-                                      negative_tolerance_px=old.pipeline.negative_tolerance_px,
-                                      min_range_m=old.pipeline.min_range_m,
-                                      speckle_size=old.pipeline.speckle_size,
-                                      speckle_range_px=old.pipeline.speckle_range_px)
+                pipe = old.pipeline.with_rig(rig_from_params(flat))
             else:  # the device path: its buffers and graphs belong to the old maps
-                pipe = make_pipeline(flat, with_erp=self._values['publish_erp'])
-        except ValueError as exc:
-            self._reject('camera_info', f'the rig with the CameraInfo intrinsics: {exc}')
+                pipe = make_pipeline(flat, **self._needs())
+        except Exception as exc:  # a rig the intrinsics make invalid, or out of memory
+            # Keep computing with the old rig, and take the images of its size again.
+            with self._lock:
+                self._sizes = [(c.width, c.height) for c in (old.pipeline.rig.cam0,
+                                                             old.pipeline.rig.cam1)]
+            self._reject('camera_info', f'the rig with the CameraInfo intrinsics: {exc}; '
+                         'the YAML rig stays in use')
             return old
         self._state, self._rebuilds = self._state_of(pipe), self._rebuilds + 1
         self.get_logger().info(f'maps rebuilt from CameraInfo ({self._rebuilds} so far)')
