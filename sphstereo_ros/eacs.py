@@ -7,6 +7,7 @@ magnitude over valid pixels is the per-frame health figure of the calibration.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -126,14 +127,23 @@ def round_trip_px(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
     """
     if backward.shape != forward.shape:
         raise ValueError(f'backward_flow: expected shape {forward.shape}, got {backward.shape}')
-    h, w = forward.shape[:2]
-    grid = np.stack(np.meshgrid(np.arange(w, dtype=np.float32),
-                                np.arange(h, dtype=np.float32)), axis=-1)
-    target = (grid + np.nan_to_num(forward, nan=-1e6)).astype(np.float32)
+    target = _pixel_grid(*forward.shape[:2]) + np.nan_to_num(forward, nan=-1e6).astype(
+        np.float32)
     back = cv2.remap(np.nan_to_num(backward, nan=1e6).astype(np.float32), target, None,
                      cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(1e6, 1e6))
-    miss = np.linalg.norm(forward + back, axis=-1)
-    return np.where(np.isfinite(miss), miss, np.float32(np.inf)).astype(np.float32)
+    total = (forward + back).astype(np.float32)
+    miss = cv2.magnitude(np.ascontiguousarray(total[..., 0]),
+                         np.ascontiguousarray(total[..., 1]))
+    return np.where(np.isfinite(miss), miss, np.float32(np.inf))
+
+
+@functools.lru_cache(maxsize=4)
+def _pixel_grid(height: int, width: int) -> np.ndarray:
+    """``(H, W, 2)`` float32 (u, v) of every pixel; built once per image size (read-only)."""
+    grid = np.stack(np.meshgrid(np.arange(width, dtype=np.float32),
+                                np.arange(height, dtype=np.float32)), axis=-1)
+    grid.setflags(write=False)
+    return grid
 
 
 def consistent(forward: np.ndarray, backward: np.ndarray, *, threshold_px: float) -> np.ndarray:

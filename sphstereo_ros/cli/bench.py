@@ -90,7 +90,10 @@ def run(args) -> int:
               'message_stages': message_note, 'rows': rows}
     print(_report_text(report))
     if args.json:
-        Path(args.json).write_text(json.dumps(report, indent=2, default=_json_value) + '\n')
+        try:
+            Path(args.json).write_text(json.dumps(report, indent=2, default=_json_value) + '\n')
+        except OSError as exc:  # the table above is printed already
+            raise CliError(f'--json {args.json}: cannot write it ({exc.strerror})') from None
         print(f'wrote {args.json}')
     return 1 if any('error' in row for row in rows) else 0
 

@@ -50,6 +50,9 @@ from .sync import stamp_to_ns
 ORIENTATIONS = ('left_right', 'top_bottom')
 SHARED_WEIGHTS = Path('..') / 'shared' / 'models' / 'raft-small.pth'
 RELIABLE = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+#: Ground-truth stamps and unscored disparities kept (at most) while they await each
+#: other: 20 s at 10 Hz, for RAFT on a CPU (identical ground truth is stored once).
+KEEP = 200
 #: Seconds a process gets to exit after SIGINT before it is killed.
 STOP_TIMEOUT_S = 10.0
 
@@ -136,7 +139,7 @@ class Scores:
 
     lock: threading.Lock = field(default_factory=threading.Lock)
     gt: dict = field(default_factory=dict)           # stamp ns -> float32 (H, W), NaN invalid
-    pending: dict = field(default_factory=dict)      # stamp ns -> (disparity, latency s)
+    pending: dict = field(default_factory=dict)      # stamp ns -> disparity (awaiting gt)
     received: list = field(default_factory=list)     # (receive monotonic s, latency s)
     metrics: list = field(default_factory=list)      # per scored frame
     last_disparity: np.ndarray | None = None
@@ -179,16 +182,21 @@ class Watcher(Node):
         stamp = stamp_to_ns(msg.header.stamp)
         gt = _nan_invalid(conversions.image_to_numpy(msg))
         with self.scores.lock:
+            last = self.scores.last_gt
+            if last is not None and np.array_equal(gt, last, equal_nan=True):
+                gt = last  # a static scene: one image in memory, however many stamps
             self.scores.gt[stamp] = gt
             self.scores.last_gt = gt
-            while len(self.scores.gt) > 200:  # far more than a disparity can lag behind
-                self.scores.gt.pop(next(iter(self.scores.gt)))
             self._score_locked()
 
     def _score_locked(self) -> None:
         for stamp in [s for s in self.scores.pending if s in self.scores.gt]:
             disparity = self.scores.pending.pop(stamp)
             self.scores.metrics.append(disparity_metrics(disparity, self.scores.gt[stamp]))
+        # Keep the last KEEP of each: a disparity lags its ground truth by its latency.
+        for table in (self.scores.gt, self.scores.pending):
+            while len(table) > KEEP:
+                table.pop(next(iter(table)))
 
     def _on_raw(self, msg: Image, cam: int) -> None:
         with self.scores.lock:

@@ -92,7 +92,10 @@ class Worker:
             try:
                 self._process(item)
             except Exception as exc:  # one bad frame must not end the node
-                self._on_error(item, exc)
+                try:
+                    self._on_error(item, exc)
+                except Exception:  # nor a failing report of it (e.g. during shutdown)
+                    pass
 
     def stop(self, timeout_s: float = 1.0) -> bool:
         """Ask the thread to end, close the slot, wait up to ``timeout_s``.
