@@ -68,7 +68,17 @@ def points_in_rect(range_m: np.ndarray, grid: ErpGrid) -> np.ndarray:
     return (np.asarray(range_m, np.float64)[..., None] * rays).astype(np.float32)
 
 
-def points_in_cam0(range_m: np.ndarray, grid: ErpGrid, r_rect0: np.ndarray) -> np.ndarray:
-    """``(H, W, 3)`` float32 points in cam0 coordinates: ``R_rect0.T @ p_rect``."""
-    rays_cam0 = grid.rays_in_rect() @ np.asarray(r_rect0, float)
+def cam0_rays(grid: ErpGrid, r_rect0: np.ndarray) -> np.ndarray:
+    """``(H, W, 3)`` float64 unit rays of the ERP pixels in cam0 coordinates (a function
+    of the rig only: compute it once and pass it to :func:`points_in_cam0`)."""
+    return grid.rays_in_rect() @ np.asarray(r_rect0, float)
+
+
+def points_in_cam0(range_m: np.ndarray, grid: ErpGrid, r_rect0: np.ndarray, *,
+                   rays: np.ndarray = None) -> np.ndarray:
+    """``(H, W, 3)`` float32 points in cam0 coordinates: ``R_rect0.T @ p_rect``.
+
+    ``rays``: :func:`cam0_rays` of the same grid and rotation, when the caller has them.
+    """
+    rays_cam0 = cam0_rays(grid, r_rect0) if rays is None else rays
     return (np.asarray(range_m, np.float64)[..., None] * rays_cam0).astype(np.float32)

@@ -72,6 +72,7 @@ class State:
     pipeline: object  # StereoPipeline or DevicePipeline (pipelines.make_pipeline)
     max_disparity: float
     valid_window: object  # sensor_msgs/RegionOfInterest
+    rays_cam0: np.ndarray | None = None  # for points, built once per rig
 
 
 def image_for_pipeline(msg: Image, size: tuple[int, int]) -> np.ndarray:
@@ -212,9 +213,13 @@ class DisparityNode(Node):
                 'with_range': self._values['publish_depth'] or self._values['publish_points']}
 
     def _state_of(self, pipeline) -> State:
+        rig = pipeline.rig
+        rays = (triangulation.cam0_rays(rig.erp, rig.R_rect0)
+                if self._values['publish_points'] else None)
         return State(pipeline=pipeline,
-                     max_disparity=max_disparity(pipeline.rig, pipeline.min_range_m),
-                     valid_window=conversions.roi_from_mask(pipeline.maps.valid))
+                     max_disparity=max_disparity(rig, pipeline.min_range_m),
+                     valid_window=conversions.roi_from_mask(pipeline.maps.valid),
+                     rays_cam0=rays)
 
     def _make_publishers(self) -> None:
         topics, values, overrides = self._topics, self._values, QoSOverridingOptions
@@ -393,7 +398,8 @@ class DisparityNode(Node):
             out.append((pubs['depth'], conversions.numpy_to_image(
                 result.range_m, '32FC1', header=header)))
         if 'points' in pubs:
-            points = triangulation.points_in_cam0(result.range_m, rig.erp, rig.R_rect0)
+            points = triangulation.points_in_cam0(result.range_m, rig.erp, rig.R_rect0,
+                                                  rays=state.rays_cam0)
             out.append((pubs['points'], conversions.points_to_cloud(points, header=header)))
         if 'cam0_erp' in pubs:
             encoding = 'rgb8' if result.erp0.ndim == 3 else 'mono8'
