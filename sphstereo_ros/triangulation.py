@@ -7,6 +7,7 @@ point) gives the range from cam0 ``r0 = B * cos(alpha1) / sin(delta)``.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -28,19 +29,35 @@ def range_from_disparity(disparity_px: np.ndarray, grid: ErpGrid, baseline: floa
         ``(H, W)`` float32 range in metres, NaN where the disparity is invalid
         (non-finite or ``<= min_disparity_px``).
     """
-    disparity = np.asarray(disparity_px, dtype=np.float64)
+    disparity = np.asarray(disparity_px, dtype=np.float32)
     if disparity.shape != (grid.height, grid.width):
         raise ValueError(f'disparity_px: expected shape {(grid.height, grid.width)}, '
                          f'got {disparity.shape}')
     if not (math.isfinite(baseline) and baseline > 0):
         raise ValueError(f'baseline: expected a positive number of metres, got {baseline!r}')
-    alpha0, _ = grid.angle_maps()
-    valid = np.isfinite(disparity) & (disparity > max(min_disparity_px, 0.0))
-    delta = np.where(valid, disparity, 1.0) / grid.f_alpha
-    valid &= delta < math.pi
-    rng = range_from_angles(alpha0, np.where(valid, delta, 1.0), baseline)
+    cos_alpha0, sin_alpha0 = _alpha0_tables(grid)
+    with np.errstate(invalid='ignore'):
+        valid = (disparity > max(min_disparity_px, 0.0)) & (disparity < math.pi * grid.f_alpha)
+    delta = np.where(valid, disparity, np.float32(1.0)) * np.float32(1.0 / grid.f_alpha)
+    # cos(alpha0 - delta) / sin(delta) = cos(alpha0) / tan(delta) + sin(alpha0): the
+    # per-pixel work is one tangent in float32; the sines and cosines of alpha0 are
+    # per row or column and built once per grid.
+    rng = np.float32(baseline) * (cos_alpha0 / np.tan(delta) + sin_alpha0)
     valid &= rng > 0
-    return np.where(valid, rng, np.nan).astype(np.float32)
+    return np.where(valid, rng, np.float32(np.nan))
+
+
+@functools.lru_cache(maxsize=8)
+def _alpha0_tables(grid: ErpGrid) -> tuple[np.ndarray, np.ndarray]:
+    """``cos(alpha0)``, ``sin(alpha0)`` as float32, shaped to broadcast over the grid
+    (a row for ``left_right``, a column for ``top_bottom``); read-only."""
+    alpha = grid.alpha_centres()
+    shape = (1, grid.width) if grid.disparity_axis == 0 else (grid.height, 1)
+    tables = tuple(np.ascontiguousarray(f(alpha).reshape(shape), dtype=np.float32)
+                   for f in (np.cos, np.sin))
+    for table in tables:
+        table.setflags(write=False)
+    return tables
 
 
 def range_from_angles(alpha0, delta, baseline: float):

@@ -81,8 +81,26 @@ def test_disparity_shrinks_to_zero_at_infinity(orientation):
     assert far[0] > far[1] > far[2] > 0 and far[2] < 1e-4
 
 
-def test_range_map_and_points_on_the_grid():
-    rig = misaligned_rig('left_right')
+@pytest.mark.parametrize('orientation', ['left_right', 'top_bottom'])
+def test_float32_range_matches_the_float64_law_of_sines(orientation):
+    """range_from_disparity computes in float32 with per-row/column tables; it must agree
+    with the float64 formula from a thousandth of a pixel to a point next to the lens."""
+    grid = ErpGrid(orientation, 96, 80)
+    alpha0, _ = grid.angle_maps()
+    disparity = np.geomspace(1e-3, 60.0, grid.width * grid.height).reshape(
+        grid.height, grid.width)
+    disparity = disparity.T.copy().reshape(grid.height, grid.width)  # all sizes everywhere
+    expected = range_from_angles(alpha0, disparity / grid.f_alpha, 0.3)
+    got = range_from_disparity(disparity.astype(np.float32), grid, 0.3)
+    positive = expected > 0
+    assert positive.mean() > 0.9
+    np.testing.assert_allclose(got[positive], expected[positive], rtol=2e-5)
+    assert np.isnan(got[~positive]).all()
+
+
+@pytest.mark.parametrize('orientation', ['left_right', 'top_bottom'])
+def test_range_map_and_points_on_the_grid(orientation):
+    rig = misaligned_rig(orientation)
     grid = rig.erp
     rays = grid.rays_in_rect()
     true_range = 2.0 + rays[..., 2]  # any smooth positive range field, metres
