@@ -15,6 +15,8 @@ figure can be reproduced alone. Rows (ROWS below):
   default_strict;
 - dis_medium: OpenCV's medium DIS preset as OpenCV defines it, with the check at 1 px: the
   untuned reference;
+- realtime: the default with DIS stopping at half resolution (flow.dis.finest_scale 1), the
+  setting that keeps disparity_node at 15 Hz on two CPU cores (docs/benchmarks.md);
 - sgbm: OpenCV semi-global matching along the epipolar lines, search range 96 px (the
   benchmark's largest disparity is about 80 px);
 - raft_small: RAFT-small with the pretrained weights of ../shared/models/raft-small.pth on the
@@ -81,6 +83,7 @@ ROWS = {
     'speckle_strict': ({'eacs.consistency_px': 2.0, 'eacs.speckle_size': 2000,
                         'eacs.speckle_range_px': 0.25}, []),
     'dis_medium': (DIS_MEDIUM, []),
+    'realtime': ({'flow.dis.finest_scale': 1}, []),
     'sgbm': ({'flow.sgbm.num_disparities': 96}, ['--backend', 'sgbm']),
     'raft_small': ({}, ['--backend', 'raft_small', '--weights', str(WEIGHTS),
                         '--iterations', '12', '--device', 'cpu']),

@@ -8,6 +8,7 @@ magnitude over valid pixels is the per-frame health figure of the calibration.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -82,10 +83,63 @@ def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
                                             max_diff_px=speckle_range_px)
         valid &= ~speckles
     orthogonal = np.abs(flow[..., 1 - axis][valid])
-    median, p95 = (np.percentile(orthogonal, [50, 95]) if orthogonal.size else (np.nan, np.nan))
+    median, p95 = percentiles(orthogonal, (50.0, 95.0)) if orthogonal.size else (np.nan, np.nan)
     return EacsResult(disparity=np.where(valid, disparity, np.nan).astype(np.float32),
                       valid=valid, orthogonal_median=float(median), orthogonal_p95=float(p95),
                       occluded=occluded, speckles=speckles)
+
+
+def percentiles(values: np.ndarray, q) -> np.ndarray:
+    """``np.percentile(values, q)`` (linear interpolation), for a frame's worth of values
+    in about a third of the time.
+
+    For each percentile the two order statistics it interpolates between are bracketed
+    with a strided sample of the values, and only the values inside the bracket are
+    partitioned; a bracket that misses (it cannot be known in advance) falls back to
+    partitioning all values, so the result is always the exact one. Small inputs and
+    inputs with NaN or infinities go to ``np.percentile`` directly.
+
+    Args:
+        values: float array of any shape (flattened).
+        q: percentiles in [0, 100].
+
+    Returns:
+        ``(len(q),)`` float64.
+    """
+    values = np.asarray(values).ravel()
+    q = np.asarray(q, dtype=np.float64).ravel()
+    n = values.size
+    if n < _PERCENTILE_SAMPLED_FROM or not np.isfinite(values).all():
+        return np.percentile(values, q)
+    positions = (n - 1) * q / 100.0
+    lo = np.floor(positions).astype(np.int64)
+    hi = np.minimum(lo + 1, n - 1)
+    sample = values[::_PERCENTILE_STRIDE]
+    m = sample.size
+    margin = int(4 * math.sqrt(m)) + 8  # sample ranks either side of the expected one
+    sample_lo = np.maximum(0, lo * m // n - margin)
+    sample_hi = np.minimum(m - 1, hi * m // n + 1 + margin)
+    sample = np.partition(sample, np.unique(np.concatenate([sample_lo, sample_hi])))
+    a, b = np.empty(q.size), np.empty(q.size)
+    for i in range(q.size):
+        low = sample[sample_lo[i]] if sample_lo[i] > 0 else -np.inf
+        high = sample[sample_hi[i]] if sample_hi[i] < m - 1 else np.inf
+        inside = values >= low
+        below = n - np.count_nonzero(inside)  # values ranked before the bracket
+        inside &= values <= high
+        bracket = values[inside]
+        r0, r1 = lo[i] - below, hi[i] - below
+        if r0 < 0 or r1 >= bracket.size:  # the bracket missed: partition everything
+            bracket, r0, r1 = values, lo[i], hi[i]
+        chosen = np.partition(bracket, [r0, r1])
+        a[i], b[i] = chosen[r0], chosen[r1]
+    t = positions - lo
+    diff = b - a
+    return np.where(t >= 0.5, b - diff * (1.0 - t), a + diff * t)  # numpy's lerp
+
+
+_PERCENTILE_SAMPLED_FROM = 65536
+_PERCENTILE_STRIDE = 16
 
 
 def remove_speckles(disparity: np.ndarray, valid: np.ndarray, *, max_size: int,
@@ -127,14 +181,19 @@ def round_trip_px(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
     """
     if backward.shape != forward.shape:
         raise ValueError(f'backward_flow: expected shape {forward.shape}, got {backward.shape}')
-    target = _pixel_grid(*forward.shape[:2]) + np.nan_to_num(forward, nan=-1e6).astype(
-        np.float32)
-    back = cv2.remap(np.nan_to_num(backward, nan=1e6).astype(np.float32), target, None,
-                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(1e6, 1e6))
-    total = (forward + back).astype(np.float32)
-    miss = cv2.magnitude(np.ascontiguousarray(total[..., 0]),
-                         np.ascontiguousarray(total[..., 1]))
+    forward = np.asarray(forward, dtype=np.float32)
+    target = _pixel_grid(*forward.shape[:2]) + _finite(forward, -1e6)
+    back = cv2.remap(_finite(backward, 1e6), target, None, cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_CONSTANT, borderValue=(1e6, 1e6))
+    miss = cv2.magnitude(*cv2.split(forward + back))  # NaN where forward is
     return np.where(np.isfinite(miss), miss, np.float32(np.inf))
+
+
+def _finite(flow: np.ndarray, fill: float) -> np.ndarray:
+    """``flow`` as float32, NaN replaced by ``fill`` and infinities by the largest floats
+    (``np.nan_to_num``); no copy when all is finite, the usual case."""
+    flow = np.asarray(flow, dtype=np.float32)
+    return flow if np.isfinite(flow).all() else np.nan_to_num(flow, nan=fill)
 
 
 @functools.lru_cache(maxsize=4)

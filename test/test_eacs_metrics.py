@@ -3,7 +3,7 @@ import cv2
 import numpy as np
 import pytest
 
-from sphstereo_ros.eacs import consistent, remove_speckles, select_disparity
+from sphstereo_ros.eacs import consistent, percentiles, remove_speckles, select_disparity
 from sphstereo_ros.flow.base import make_backend
 from sphstereo_ros.metrics import disparity_metrics, mean_metrics
 
@@ -188,3 +188,28 @@ def test_orthogonal_figures_are_median_and_p95_of_valid_pixels():
     assert r.valid[6, 20] and not r.valid[5, 20]
     none = select_disparity(flow, axis=0, in_view=np.zeros((30, 40), bool))
     assert np.isnan(none.orthogonal_median) and np.isnan(none.orthogonal_p95)
+
+
+def _percentile_cases():
+    rng = np.random.default_rng(11)
+    noise = np.abs(rng.normal(0, 1, 300_000)).astype(np.float32)
+    periodic = np.where(np.arange(200_000) % 16 == 0, 0.0, 5.0 + rng.random(200_000))
+    return {
+        'noise': noise,
+        'ties': np.round(noise * 4) / 4,
+        'sorted': np.sort(noise),
+        'reversed': np.sort(noise)[::-1].copy(),
+        'constant': np.full(100_000, 0.25, np.float32),
+        'small': noise[:1000],
+        'periodic (the strided sample sees only zeros)': periodic,
+        'float64 with a NaN': np.concatenate([noise.astype(np.float64), [np.nan]]),
+    }
+
+
+@pytest.mark.parametrize('case', list(_percentile_cases()))
+def test_percentiles_are_numpys(case):
+    values = _percentile_cases()[case]
+    q = (0.0, 5.0, 50.0, 95.0, 100.0)
+    got, expected = percentiles(values, q), np.percentile(values, q)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=0, equal_nan=True)
+    assert got.shape == (5,)
