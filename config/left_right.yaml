@@ -2,6 +2,13 @@
 # equidistant (Kannala-Brandt) fisheyes, 1024 x 1024 pixels, cam1 0.25 m to the right of cam0 (+x of cam0's optical frame).
 # Replace the calibration with your own (see README, "Bring your own rig");
 # conventions in GEOMETRY.md: T_cam1_cam0 maps cam0 points to cam1, X1 = R X0 + t.
+# Speed: the flow settings are the package's defaults, which favour accuracy (about 6
+# disparity images per second at this ERP size on two CPU cores). For 15 Hz and more
+# there, add under ros__parameters
+#     flow:
+#       dis:
+#         finest_scale: 1
+# (or run with -p flow.dis.finest_scale:=1): less accurate, see docs/benchmarks.md.
 disparity_node:
   ros__parameters:
     rig:
