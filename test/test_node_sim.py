@@ -10,9 +10,10 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CameraInfo, Image
 
-from sphstereo_ros.rig import ConfigError
+from sphstereo_ros.camera_models import CameraParams
+from sphstereo_ros.rig import ConfigError, Rig
 from sphstereo_ros.ros import conversions
 from sphstereo_ros.ros.sim_node import GT_INVALID, SimNode, gt_image
 from sphstereo_ros.ros.sync import stamp_to_ns
@@ -21,6 +22,7 @@ from sphstereo_ros.synthetic.scenes import make_scene
 from test_node_support import RELIABLE, render, small_rig, wait_until, write_small_params
 
 TOPICS = ('cam0/image_raw', 'cam1/image_raw', 'gt/disparity')
+INFO_TOPICS = ('cam0/camera_info', 'cam1/camera_info')
 
 
 class SimHarness:
@@ -35,9 +37,11 @@ class SimHarness:
         try:
             self.node = SimNode(context=self.context)
             self.tester = rclpy.create_node('sim_tester', context=self.context)
-            self.received, self._lock = {t: [] for t in TOPICS}, threading.Lock()
-            for topic in TOPICS:
-                self.tester.create_subscription(Image, topic,
+            self.received = {t: [] for t in TOPICS + INFO_TOPICS}
+            self._lock = threading.Lock()
+            for topic in TOPICS + INFO_TOPICS:
+                kind = CameraInfo if topic in INFO_TOPICS else Image
+                self.tester.create_subscription(kind, topic,
                                                 lambda m, t=topic: self._store(t, m), RELIABLE)
             self.diagnostics = []
             self.tester.create_subscription(DiagnosticArray, '/diagnostics',
@@ -118,6 +122,35 @@ def test_ground_truth_on_the_erp_grid_with_minus_one_invalid(sim_of):
     assert np.all(pixels[~truth.valid] == GT_INVALID) and np.all(pixels[truth.valid] >= 0)
     np.testing.assert_allclose(pixels[truth.valid], truth.disparity[truth.valid], atol=1e-4)
     assert 0.5 < truth.valid.mean() < 1.0
+
+
+def test_camera_info_is_the_rigs_intrinsics_with_the_image_stamps(sim_of):
+    """What disparity_node with use_camera_info reads back into the YAML's cameras (so it
+    rebuilds nothing), stamped like the images of the same pair."""
+    rig = small_rig('top_bottom', distortion=(0.01, -0.003, 0.0005, -0.0001))
+    sim = sim_of(rig)
+    stamps = {stamp_to_ns(m.header.stamp) for m in sim.first('cam0/image_raw', 3)}
+    for cam, camera in enumerate((rig.cam0, rig.cam1)):
+        info = sim.first(f'cam{cam}/camera_info', 3)
+        assert conversions.camera_from_info(info[0], fov_deg=camera.fov_deg) == camera
+        assert info[0].header.frame_id == f'cam{cam}_optical_frame'
+        assert stamps & {stamp_to_ns(m.header.stamp) for m in info}
+
+
+def test_camera_info_off_and_for_a_model_it_cannot_describe(sim_of):
+    sim = sim_of(small_rig(), 'publish_camera_info:=false')
+    sim.first('cam0/image_raw', 2)
+    assert [sim.tester.count_publishers(t) for t in INFO_TOPICS] == [0, 0]
+    rig = small_rig()
+    double_sphere = CameraParams(model='double_sphere', width=160, height=160,
+                                 intrinsics=(40.0, 40.0, 79.5, 79.5), distortion=(-0.2, 0.6),
+                                 fov_deg=195.0)
+    mixed = Rig(orientation=rig.orientation, rotation=rig.rotation,
+                translation=rig.translation, cam0=rig.cam0, cam1=double_sphere, erp=rig.erp)
+    sim = sim_of(mixed)
+    sim.first('cam0/camera_info')
+    sim.first('cam1/image_raw')
+    assert [sim.tester.count_publishers(t) for t in INFO_TOPICS] == [1, 0]
 
 
 @pytest.mark.parametrize('override, named', [

@@ -9,15 +9,15 @@ import math
 import cv2
 import numpy as np
 import pytest
-from sensor_msgs.msg import CameraInfo
 
 from sphstereo_ros.ros import conversions
 from sphstereo_ros.synthetic.groundtruth import compute_ground_truth
 from sphstereo_ros.synthetic.scenes import make_scene
 from sphstereo_ros.triangulation import points_in_cam0
 from sphstereo_ros.ros.sync import stamp_to_ns
+from test_node_sim import SimHarness
 from test_node_support import (Harness, disparity_pixels, expected_image, pipeline_of, render,
-                               small_rig, write_small_params)
+                               small_rig, wait_until, write_small_params)
 
 ORIENTATIONS = ('left_right', 'top_bottom')
 
@@ -120,10 +120,9 @@ def test_optional_outputs(harness_of):
 
 
 def _camera_info(camera, model='equidistant'):
-    fx, fy, cx, cy = camera.intrinsics
-    return CameraInfo(width=camera.width, height=camera.height, distortion_model=model,
-                      d=[float(v) for v in camera.distortion],
-                      k=[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0])
+    info = conversions.camera_to_info(camera)
+    info.distortion_model = model
+    return info
 
 
 def test_camera_info_replaces_intrinsics_and_rebuilds_only_on_change(harness_of):
@@ -159,6 +158,22 @@ def test_camera_info_replaces_intrinsics_and_rebuilds_only_on_change(harness_of)
     assert status['disparity_node: cameras'][2]['Map rebuilds'] == '1'
     assert status['disparity_node: cameras'][2]['CameraInfo received cam1'] == '4'
     assert status['disparity_node: input pairs'][2]['Rejected: camera_info'] == '1'
+
+
+def test_camera_info_from_sim_node_drives_the_node_without_a_rebuild(harness_of):
+    """sim_node's CameraInfo holds the YAML's intrinsics: the node takes it, pairs flow,
+    and no map is rebuilt."""
+    harness = harness_of(small_rig('top_bottom'), 'use_camera_info:=true')
+    sim = SimHarness(f'rig_params_file:={harness.params_file}', 'rate_hz:=10.0')
+    try:
+        wait_until(lambda: len(harness.received['disparity']) >= 2, what='2 disparities')
+        status = harness.diagnostic_values(0, until=lambda d: int(
+            d['disparity_node: cameras'][2].get('CameraInfo received cam1', '0')) >= 2)
+    finally:
+        sim.close()
+    cameras = status['disparity_node: cameras'][2]
+    assert cameras['Map rebuilds'] == '0' and int(cameras['CameraInfo received cam0']) >= 2
+    assert 'Rejected: camera_info' not in status['disparity_node: input pairs'][2]
 
 
 def test_approximate_sync_pairs_close_stamps(harness_of):

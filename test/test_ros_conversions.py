@@ -9,6 +9,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image, PointCloud2, PointField, RegionOfInterest
 from std_msgs.msg import Header
 
+from sphstereo_ros.camera_models import CameraParams
+from sphstereo_ros.ros import conversions
 from sphstereo_ros.ros.conversions import (
     ImageConversionError, cloud_to_points, disparity_to_message, image_to_numpy,
     numpy_to_image, points_to_cloud, roi_from_mask)
@@ -253,3 +255,22 @@ def test_cloud_reader_honours_foreign_layout():
     msg.fields = fields[:2]
     with pytest.raises(ImageConversionError, match='fields x, y, z'):
         cloud_to_points(msg)
+
+
+def test_camera_info_round_trip_and_refusals():
+    camera = CameraParams(model='equidistant', width=320, height=240,
+                          intrinsics=(101.5, 100.25, 159.5, 119.0),
+                          distortion=(0.012, -0.004, 0.0008, -0.0001), fov_deg=190.0)
+    info = conversions.camera_to_info(camera, frame_id='cam0_optical_frame')
+    assert (info.width, info.height, info.distortion_model) == (320, 240, 'equidistant')
+    assert list(info.k) == [101.5, 0.0, 159.5, 0.0, 100.25, 119.0, 0.0, 0.0, 1.0]
+    assert list(info.p)[:3] == [101.5, 0.0, 159.5] and list(info.r)[::4] == [1.0, 1.0, 1.0]
+    assert info.header.frame_id == 'cam0_optical_frame'
+    assert conversions.camera_from_info(info, fov_deg=190.0) == camera
+    with pytest.raises(ValueError, match="model 'double_sphere'"):
+        conversions.camera_to_info(CameraParams(
+            model='double_sphere', width=320, height=240, intrinsics=(90.0, 90.0, 160.0, 120.0),
+            distortion=(-0.2, 0.6), fov_deg=190.0))
+    info.distortion_model = 'plumb_bob'
+    with pytest.raises(ValueError, match="distortion_model 'plumb_bob'"):
+        conversions.camera_from_info(info, fov_deg=190.0)

@@ -1,4 +1,5 @@
-"""sensor_msgs/Image, stereo_msgs/DisparityImage and sensor_msgs/PointCloud2 <-> numpy.
+"""sensor_msgs/Image, stereo_msgs/DisparityImage and sensor_msgs/PointCloud2 <-> numpy;
+sensor_msgs/CameraInfo <-> the package's camera parameters.
 
 rclpy stores every ``uint8[]`` message field as an ``array.array('B')``, both in messages
 built in Python and in messages it deserialises. Reading goes through ``np.frombuffer``
@@ -17,9 +18,11 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from sensor_msgs.msg import Image, PointCloud2, PointField, RegionOfInterest
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField, RegionOfInterest
 from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
+
+from ..camera_models import CameraParams
 
 WANTS = ('native', 'rgb', 'gray')
 
@@ -267,3 +270,38 @@ def cloud_to_points(msg: PointCloud2) -> np.ndarray:
     rows = data[:msg.row_step * msg.height].reshape(msg.height, msg.row_step)[:, :row_bytes]
     xyz = np.stack([rows.view(record)[n] for n in 'xyz'], axis=-1)
     return xyz.reshape(-1, 3).astype(np.float32, copy=False)  # native byte order
+
+
+def camera_from_info(msg: CameraInfo, *, fov_deg: float) -> CameraParams:
+    """The equidistant camera of a CameraInfo (K, D = k1..k4, width, height); the field of
+    view, which CameraInfo does not carry, is ``fov_deg``.
+
+    Raises:
+        ValueError: another distortion model, or values the camera model refuses.
+    """
+    if msg.distortion_model != 'equidistant':
+        raise ValueError(f"distortion_model {msg.distortion_model!r}, expected 'equidistant'")
+    k, d = [float(v) for v in msg.k], [float(v) for v in msg.d]
+    return CameraParams(model='equidistant', width=int(msg.width), height=int(msg.height),
+                        intrinsics=(k[0], k[4], k[2], k[5]), distortion=tuple(d),
+                        fov_deg=fov_deg)
+
+
+def camera_to_info(camera: CameraParams, *, header: Header | None = None,
+                   frame_id: str | None = None) -> CameraInfo:
+    """The CameraInfo of an ``equidistant`` camera, as a driver of an unrectified fisheye
+    publishes it: K from ``(fx, fy, cx, cy)``, D = k1..k4, R the identity, P = [K | 0].
+
+    Raises:
+        ValueError: another camera model (CameraInfo has no distortion model for it).
+    """
+    if camera.model != 'equidistant':
+        raise ValueError(f'camera model {camera.model!r} has no CameraInfo distortion model; '
+                         "only 'equidistant' does")
+    fx, fy, cx, cy = (float(v) for v in camera.intrinsics)
+    return CameraInfo(header=_header(header, frame_id), width=int(camera.width),
+                      height=int(camera.height), distortion_model='equidistant',
+                      d=[float(v) for v in camera.distortion],
+                      k=[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+                      r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                      p=[fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0])

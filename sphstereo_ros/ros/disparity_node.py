@@ -28,7 +28,6 @@ from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
 from .. import triangulation
-from ..camera_models import CameraParams
 from ..params import NODE_NAME, rig_from_params
 from ..pipeline import StereoPipeline
 from ..pipelines import make_pipeline
@@ -98,20 +97,6 @@ def image_for_pipeline(msg: Image, size: tuple[int, int]) -> np.ndarray:
         return conversions.image_to_numpy(msg, want='rgb')
     except conversions.ImageConversionError as exc:
         raise Rejected('data', str(exc)) from None
-
-
-def camera_from_info(msg: CameraInfo, *, fov_deg: float) -> CameraParams:
-    """The equidistant camera of a CameraInfo (K, D = k1..k4, width, height).
-
-    Raises:
-        ValueError: another distortion model, or values the camera model refuses.
-    """
-    if msg.distortion_model != 'equidistant':
-        raise ValueError(f"distortion_model {msg.distortion_model!r}, expected 'equidistant'")
-    k, d = [float(v) for v in msg.k], [float(v) for v in msg.d]
-    return CameraParams(model='equidistant', width=int(msg.width), height=int(msg.height),
-                        intrinsics=(k[0], k[4], k[2], k[5]), distortion=tuple(d),
-                        fov_deg=fov_deg)
 
 
 def max_disparity(rig, min_range_m: float) -> float:
@@ -322,7 +307,7 @@ class DisparityNode(Node):
         self._info_received[cam] += 1
         yaml_camera = (self._state.pipeline.rig.cam0, self._state.pipeline.rig.cam1)[cam]
         try:
-            camera = camera_from_info(msg, fov_deg=yaml_camera.fov_deg)
+            camera = conversions.camera_from_info(msg, fov_deg=yaml_camera.fov_deg)
         except ValueError as exc:
             self._reject('camera_info', f'cam{cam}/camera_info: {exc}')
             return

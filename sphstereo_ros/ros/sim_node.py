@@ -8,9 +8,12 @@ are built once. A timer then stamps and publishes them at ``rate_hz``: per tick 
 the header stamps change, so publishing costs no per-pixel Python and little GIL time.
 
 Topics (relative names, so namespaces and remapping work): ``cam0/image_raw`` and
-``cam1/image_raw`` (sensor_msgs/Image, one stamp per pair) and, with ``publish_gt``,
-``gt/disparity`` (sensor_msgs/Image 32FC1 on the ERP grid, same stamp; -1.0 where the
-ground truth is not valid, as in DisparityImage). Parameters: :data:`SPECS`, docs/node.md.
+``cam1/image_raw`` (sensor_msgs/Image, one stamp per pair); with ``publish_camera_info``
+(default) ``cam0/camera_info`` and ``cam1/camera_info`` (sensor_msgs/CameraInfo of the
+rig's intrinsics, same stamp, as a camera driver publishes them; only for ``equidistant``
+cameras, the one model CameraInfo can describe); with ``publish_gt``, ``gt/disparity``
+(sensor_msgs/Image 32FC1 on the ERP grid, same stamp; -1.0 where the ground truth is not
+valid, as in DisparityImage). Parameters: :data:`SPECS`, docs/node.md.
 """
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ from ament_index_python.packages import PackageNotFoundError, get_package_share_
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
 from ..params import load_params_file, rig_from_params
@@ -56,6 +59,8 @@ SPECS = [
     _s('encoding', 'str', 'rgb8', 'encoding of the published images', choices=ENCODINGS),
     _s('image_reliability', 'str', 'reliable', 'reliability of the image publishers '
        '(reliable also serves best-effort subscribers)', choices=('best_effort', 'reliable')),
+    _s('publish_camera_info', 'bool', True, 'also publish camN/camera_info with the '
+       "rig's intrinsics (equidistant cameras only; others are skipped with a warning)"),
     _s('publish_gt', 'bool', False, 'also publish the ground-truth disparity on gt/disparity '
        '(32FC1, ERP pixels, -1 invalid)'),
     _s('cam0_frame_id', 'str', 'cam0_optical_frame', 'frame_id of cam0 images and of the '
@@ -148,6 +153,8 @@ class SimNode(Node):
         self._outputs = [self.create_publisher(
             Image, f'cam{cam}/image_raw', qos,
             qos_overriding_options=overrides.with_default_policies()) for cam in (0, 1)]
+        if values['publish_camera_info']:
+            self._add_camera_info(rig, values, qos)
         if values['publish_gt']:
             self._prebuilt.append(conversions.numpy_to_image(
                 self.rendered.gt_disparity, '32FC1', frame_id=values['cam0_frame_id']))
@@ -162,6 +169,18 @@ class SimNode(Node):
             f"{values['scene']} scene (seed {values['seed']}), {rig.cam0.width} x "
             f"{rig.cam0.height} {encoding} at {values['rate_hz']:g} Hz"
             f"{', ground truth on gt/disparity' if values['publish_gt'] else ''}")
+
+    def _add_camera_info(self, rig, values, qos) -> None:
+        for cam, camera in enumerate((rig.cam0, rig.cam1)):
+            try:
+                info = conversions.camera_to_info(camera, frame_id=values[f'cam{cam}_frame_id'])
+            except ValueError as exc:
+                self.get_logger().warning(f'cam{cam}/camera_info not published: {exc}')
+                continue
+            self._prebuilt.append(info)
+            self._outputs.append(self.create_publisher(
+                CameraInfo, f'cam{cam}/camera_info', qos,
+                qos_overriding_options=QoSOverridingOptions.with_default_policies()))
 
     def _tick(self) -> None:
         stamp = self.get_clock().now().to_msg()
