@@ -96,8 +96,10 @@ def percentiles(values: np.ndarray, q) -> np.ndarray:
     For each percentile the two order statistics it interpolates between are bracketed
     with a strided sample of the values, and only the values inside the bracket are
     partitioned; a bracket that misses (it cannot be known in advance) falls back to
-    partitioning all values, so the result is always the exact one. Small inputs and
-    inputs with NaN or infinities go to ``np.percentile`` directly.
+    partitioning all values, so the two order statistics are always the exact ones. The
+    interpolation between them is numpy's formula computed in float64; for float32 input
+    it can differ from ``np.percentile``'s in the last bits (about 1e-7 relative). Small
+    inputs and inputs with NaN or infinities go to ``np.percentile`` directly.
 
     Args:
         values: float array of any shape (flattened).
@@ -105,13 +107,18 @@ def percentiles(values: np.ndarray, q) -> np.ndarray:
 
     Returns:
         ``(len(q),)`` float64.
+
+    Raises:
+        ValueError: a percentile outside [0, 100] or NaN.
     """
     values = np.asarray(values).ravel()
     q = np.asarray(q, dtype=np.float64).ravel()
+    if not np.all((q >= 0) & (q <= 100)):
+        raise ValueError(f'q: percentiles must be in [0, 100], got {q.tolist()}')
     n = values.size
     if n < _PERCENTILE_SAMPLED_FROM or not np.isfinite(values).all():
         return np.percentile(values, q)
-    positions = (n - 1) * q / 100.0
+    positions = (n - 1) * (q / 100.0)  # numpy's order of operations
     lo = np.floor(positions).astype(np.int64)
     hi = np.minimum(lo + 1, n - 1)
     sample = values[::_PERCENTILE_STRIDE]

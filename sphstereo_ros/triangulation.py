@@ -35,10 +35,14 @@ def range_from_disparity(disparity_px: np.ndarray, grid: ErpGrid, baseline: floa
                          f'got {disparity.shape}')
     if not (math.isfinite(baseline) and baseline > 0):
         raise ValueError(f'baseline: expected a positive number of metres, got {baseline!r}')
-    cos_alpha0, sin_alpha0 = _alpha0_tables(grid)
+    cos_alpha0, sin_alpha0 = _alpha0_tables(grid.orientation, grid.width, grid.height,
+                                            tuple(grid.alpha_range))
+    threshold = max(float(min_disparity_px), 0.0)
     with np.errstate(invalid='ignore'):
-        valid = (disparity > max(min_disparity_px, 0.0)) & (disparity < math.pi * grid.f_alpha)
+        valid = disparity > 0 if threshold == 0 else disparity.astype(np.float64) > threshold
     delta = np.where(valid, disparity, np.float32(1.0)) * np.float32(1.0 / grid.f_alpha)
+    valid &= delta < np.float32(math.pi)  # float32(pi) is above pi: a tangent of 9e-8
+    delta = np.where(valid, delta, np.float32(1.0))
     # cos(alpha0 - delta) / sin(delta) = cos(alpha0) / tan(delta) + sin(alpha0): the
     # per-pixel work is one tangent in float32; the sines and cosines of alpha0 are
     # per row or column and built once per grid.
@@ -48,11 +52,13 @@ def range_from_disparity(disparity_px: np.ndarray, grid: ErpGrid, baseline: floa
 
 
 @functools.lru_cache(maxsize=8)
-def _alpha0_tables(grid: ErpGrid) -> tuple[np.ndarray, np.ndarray]:
-    """``cos(alpha0)``, ``sin(alpha0)`` as float32, shaped to broadcast over the grid
-    (a row for ``left_right``, a column for ``top_bottom``); read-only."""
+def _alpha0_tables(orientation: str, width: int, height: int,
+                   alpha_range: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """``cos(alpha0)``, ``sin(alpha0)`` of an ERP grid as float32, shaped to broadcast over
+    it (a row for ``left_right``, a column for ``top_bottom``); read-only."""
+    grid = ErpGrid(orientation, width, height, alpha_range=alpha_range)
     alpha = grid.alpha_centres()
-    shape = (1, grid.width) if grid.disparity_axis == 0 else (grid.height, 1)
+    shape = (1, width) if grid.disparity_axis == 0 else (height, 1)
     tables = tuple(np.ascontiguousarray(f(alpha).reshape(shape), dtype=np.float32)
                    for f in (np.cos, np.sin))
     for table in tables:

@@ -213,3 +213,9 @@ def test_percentiles_are_numpys(case):
     got, expected = percentiles(values, q), np.percentile(values, q)
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=0, equal_nan=True)
     assert got.shape == (5,)
+
+
+@pytest.mark.parametrize('q', [-1.0, 100.5, float('nan')])
+def test_percentiles_refuse_what_numpy_refuses(q):
+    with pytest.raises(ValueError, match=r'percentiles must be in \[0, 100\]'):
+        percentiles(np.arange(100_000, dtype=np.float32), (50.0, q))

@@ -98,6 +98,23 @@ def test_float32_range_matches_the_float64_law_of_sines(orientation):
     assert np.isnan(got[~positive]).all()
 
 
+def test_range_of_a_disparity_next_to_half_a_turn_is_invalid():
+    """A disparity a few float32 steps below pi * f_alpha (a point behind cam1) has no
+    range, also on a cropped grid whose pi * f_alpha is not a whole number of pixels;
+    ranges given as lists work like tuples."""
+    for alpha_range in ([-1.2, 1.3], (-math.pi / 2, math.pi / 2), [-0.7, 0.9]):
+        grid = ErpGrid('left_right', 40, 8, alpha_range=alpha_range)
+        limit = np.float32(math.pi * grid.f_alpha)
+        below = [limit]
+        for _ in range(6):
+            below.append(np.nextafter(below[-1], np.float32(0)))
+        disparity = np.full((8, 40), np.float32(5.0))
+        disparity[:7, :] = np.array(below, np.float32)[:, None]
+        rng = range_from_disparity(disparity, grid, 0.25)
+        assert np.isnan(rng[:7]).all(), alpha_range
+        assert np.isfinite(rng[7]).any()
+
+
 @pytest.mark.parametrize('orientation', ['left_right', 'top_bottom'])
 def test_range_map_and_points_on_the_grid(orientation):
     rig = misaligned_rig(orientation)
