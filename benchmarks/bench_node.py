@@ -54,6 +54,9 @@ def parse_args():
     parser.add_argument('--bare-frames', type=int, default=20)
     parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                         help='a parameter for disparity_node and the bare pipeline alike')
+    parser.add_argument('--glibc-malloc-defaults', action='store_true',
+                        help='reuse_freed_memory off in both nodes and for the bare pipeline '
+                        '(default: on everywhere, as the nodes have it)')
     return parser.parse_args()
 
 
@@ -210,7 +213,8 @@ def load(args, env, log_dir: Path, node_args: list) -> dict:
     procs = {'disparity_node': start('disparity_node', node_args, env, log_dir)}
     procs['sim_node'] = start('sim_node', [
         '-p', f'rig_params_file:={args.params}', '-p', f'rate_hz:={args.rate_hz}',
-        '-p', 'encoding:=rgb8'], env, log_dir)
+        '-p', 'encoding:=rgb8', '-p', f'reuse_freed_memory:={str(args.reuse).lower()}'],
+        env, log_dir)
     rss, load_1min, cpu0 = [], [], {}
     try:
         t0 = wait_for_output(probe, procs)
@@ -239,14 +243,19 @@ def main() -> None:
     env = ros_env()
     os.environ.update(env)  # this process's participant uses the profile too
     from sphstereo_ros.params import load_params_file, rig_from_params
+    from sphstereo_ros.memory import reuse_freed_memory
     from sphstereo_ros.ros.sim_node import render
     flat = {**load_params_file(args.params), **overrides(args.set)}
     rig = rig_from_params(flat)
     rendered = render(rig, scene='room', seed=0, supersampling=1, with_gt=False)
+    args.reuse = not args.glibc_malloc_defaults
+    print(f'reuse_freed_memory: {args.reuse and reuse_freed_memory()} (both nodes and the '
+          'bare pipeline)', flush=True)
     images = (rendered.image0, rendered.image1)
     bare = {'before': bare_pipeline(flat, images, args.bare_frames)}
     print_bare('before', bare['before'])
     node_args = ['--params-file', str(args.params)]
+    node_args += ['-p', f'reuse_freed_memory:={str(args.reuse).lower()}']
     for key, value in overrides(args.set).items():
         node_args += ['-p', f'{key}:={json.dumps(value) if not isinstance(value, str) else value}']
     with tempfile.TemporaryDirectory() as log_dir:

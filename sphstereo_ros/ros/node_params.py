@@ -202,9 +202,15 @@ FLOW_SPECS = [
        choices=('fp32', 'fp16', 'bf16')),
 ]
 
+#: The description of ``reuse_freed_memory`` (disparity_node and sim_node).
+REUSE_FREED_MEMORY = ('keep freed image-sized buffers in the process for the next image '
+                      '(glibc malloc thresholds, sphstereo_ros.memory) instead of returning '
+                      'each to the kernel and page-faulting it in again; false: glibc defaults')
+
 NODE_SPECS = [
     _s('frame_id', 'str', '', 'frame_id of every output; empty: the cam0 image frame_id'),
     _s('hardware_id', 'str', 'fisheye_stereo_rig', 'hardware_id of the diagnostics'),
+    _s('reuse_freed_memory', 'bool', True, REUSE_FREED_MEMORY),
     _s('use_camera_info', 'bool', False, 'take equidistant intrinsics from camN/camera_info '
        '(replacing the YAML ones); pairs wait until both have arrived'),
     _s('approximate_sync', 'bool', False, 'pair stamps that differ by up to sync_tolerance_s '

@@ -1,0 +1,61 @@
+"""reuse_freed_memory: image-sized buffers freed and allocated again stop page-faulting.
+
+The setting is process-wide, so each case runs in a fresh interpreter. The workload is
+the node's: several 3 MB buffers alive at once (middleware copy, Python message,
+pipeline input), freed, and the same again for the next image, in the main thread
+and in another thread (executor and worker threads allocate in their own arenas).
+"""
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.skipif(
+    platform.system() != 'Linux' or platform.libc_ver()[0] != 'glibc',
+    reason='mallopt thresholds are glibc malloc behaviour')
+
+WORKLOAD = r'''
+import json, resource, sys, threading
+import numpy as np
+from sphstereo_ros.memory import reuse_freed_memory
+applied = reuse_freed_memory() if sys.argv[1] == 'on' else None
+image = np.ones(3 << 20, np.uint8)
+
+def frames(n):
+    for _ in range(n):
+        held = [bytes(image) for _ in range(4)]
+        del held
+
+def faults(target):
+    target(3)  # warm up: the first buffers fault in either case
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    target(20)
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+def in_thread(n):
+    thread = threading.Thread(target=frames, args=(n,))
+    thread.start()
+    thread.join()
+
+print(json.dumps({'applied': applied, 'main': faults(frames), 'thread': faults(in_thread)}))
+'''
+
+
+def run(setting: str) -> dict:
+    done = subprocess.run([sys.executable, '-c', WORKLOAD, setting], capture_output=True,
+                          text=True, check=True, timeout=120)
+    return json.loads(done.stdout)
+
+
+def test_reused_buffers_do_not_fault_again():
+    default, reused = run('off'), run('on')
+    assert reused['applied'] is True
+    pages_per_buffer = (3 << 20) // 4096
+    # glibc defaults: the 80 buffers of 20 frames are faulted in afresh (most pages of each).
+    for where in ('main', 'thread'):
+        assert default[where] > 40 * pages_per_buffer, (where, default)
+        assert reused[where] < 0.02 * default[where], (where, default, reused)
