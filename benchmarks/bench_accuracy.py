@@ -17,6 +17,8 @@ figure can be reproduced alone. Rows (ROWS below):
   untuned reference;
 - realtime: the default with DIS stopping at half resolution (flow.dis.finest_scale 1), the
   setting that keeps disparity_node at 15 Hz on two CPU cores (docs/benchmarks.md);
+- realtime_fast_check: realtime with the backward flow of the consistency check one
+  pyramid level coarser still (flow.dis.backward_finest_scale 2), a third less CPU;
 - sgbm: OpenCV semi-global matching along the epipolar lines, search range 96 px (the
   benchmark's largest disparity is about 80 px);
 - raft_small: RAFT-small with the pretrained weights of ../shared/models/raft-small.pth on the
@@ -84,6 +86,8 @@ ROWS = {
                         'eacs.speckle_range_px': 0.25}, []),
     'dis_medium': (DIS_MEDIUM, []),
     'realtime': ({'flow.dis.finest_scale': 1}, []),
+    'realtime_fast_check': ({'flow.dis.finest_scale': 1, 'flow.dis.backward_finest_scale': 2},
+                            []),
     'sgbm': ({'flow.sgbm.num_disparities': 96}, ['--backend', 'sgbm']),
     'raft_small': ({}, ['--backend', 'raft_small', '--weights', str(WEIGHTS),
                         '--iterations', '12', '--device', 'cpu']),

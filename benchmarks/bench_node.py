@@ -6,19 +6,26 @@ config/fastdds_large_images.xml: sim_node publishing the rig's fisheye pair (102
 params file; this process, subscribing ``disparity`` (raw, so that only the stamp is
 decoded) and ``/diagnostics``. Before the nodes start and after they stop, the bare
 pipeline (``StereoPipeline.from_params`` on the same file and the same images) is
-timed here for ``--bare-frames`` frames, with no node running.
+timed here for ``--bare-frames`` frames, with no node running; and then for twice as
+many frames beside the same input load without the node: sim_node publishing to a
+process that only receives the images (benchmarks/bench_receive.py), so that what the
+node costs beyond taking its input can be told apart from what the input costs the
+machine.
 
 Reported: the bare pipeline's rate before and after; the node's output rate and
 latency (header stamp to receipt here: p50, p95, max) after ``--warmup-s``; the
 node's input figures from its diagnostics (pairs, drops, received images); CPU use of
 each process, and CPU seconds per frame of the node and of the bare pipeline (less
-sensitive to other work on the machine than rates are); the node's resident memory
+sensitive to other work on the machine than rates are); the node's CPU by thread group
+(the executor thread with every callback, Fast DDS's threads, the worker with OpenCV's
+pool); the node's resident memory
 (VmRSS) 60 s after the first output and at the end; the machine's load; exit codes
 after SIGINT.
 
 Usage (from the checkout):
     .venv/bin/python benchmarks/bench_node.py [--duration 120] [--rate-hz 30]
         [--params config/left_right.yaml] [--set flow.dis.preset=ultrafast ...]
+
 """
 from __future__ import annotations
 
@@ -54,9 +61,6 @@ def parse_args():
     parser.add_argument('--bare-frames', type=int, default=20)
     parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                         help='a parameter for disparity_node and the bare pipeline alike')
-    parser.add_argument('--glibc-malloc-defaults', action='store_true',
-                        help='reuse_freed_memory off in both nodes and for the bare pipeline '
-                        '(default: on everywhere, as the nodes have it)')
     return parser.parse_args()
 
 
@@ -91,6 +95,41 @@ def bare_pipeline(flat: dict, images, frames: int) -> dict:
             'stage_mean_s': {k: float(np.mean([s[k] for s in stages])) for k in stages[0]}}
 
 
+def bare_beside_input(args, flat: dict, images, env: dict, log_dir: Path) -> dict:
+    """The bare pipeline while ``sim_node`` publishes the same input to another process
+    that only receives it (benchmarks/bench_receive.py, with reuse_freed_memory): the
+    machine about as loaded as in the node run, without the node. Twice
+    ``--bare-frames`` frames."""
+    sim = start('sim_node', sim_args(args), env, log_dir)
+    # With reuse_freed_memory the receiver costs what taking the images costs inside
+    # disparity_node (its executor and Fast DDS threads, reported by thread below); with
+    # glibc's defaults a plain receiver needs more than twice as much (docs/benchmarks.md).
+    receiver = subprocess.Popen(
+        [sys.executable, str(ROOT / 'benchmarks' / 'bench_receive.py'), '--child',
+         'reuse_freed_memory',
+         '--seconds', '3600'], env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL, text=True)
+    try:
+        time.sleep(8.0)  # discovery and the receiver's 5 s of warm-up
+        figures = bare_pipeline(flat, images, 2 * args.bare_frames)
+    finally:
+        receiver.send_signal(signal.SIGINT)
+        try:
+            out = receiver.communicate(timeout=10)[0]
+        except subprocess.TimeoutExpired:
+            receiver.kill()
+            out = receiver.communicate()[0]
+        interrupt(sim)
+    lines = [line for line in out.splitlines() if line.startswith('{')]
+    figures['receiver'] = json.loads(lines[-1]) if lines else None
+    return figures
+
+
+def sim_args(args) -> list:
+    return ['-p', f'rig_params_file:={args.params}', '-p', f'rate_hz:={args.rate_hz}',
+            '-p', 'encoding:=rgb8']
+
+
 def describe(pipeline) -> str:
     """What the run measured: the installed package, the backend's options, EACS settings."""
     import sphstereo_ros
@@ -123,8 +162,28 @@ def proc_status_kb(pid: int, field: str = 'VmRSS') -> int:
 
 def cpu_s(pid: int) -> float:
     """User + system CPU seconds of a process so far."""
-    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return _stat_cpu_s(Path(f'/proc/{pid}/stat'))
+
+
+def _stat_cpu_s(stat: Path) -> float:
+    fields = stat.read_text().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) * TICK_S
+
+
+def thread_cpu_s(pid: int) -> dict:
+    """CPU seconds so far of a process's threads in three groups: ``executor`` (the main
+    thread, which spins the executor: every callback), ``dds`` (Fast DDS's own threads,
+    named dds.*) and ``worker`` (the rest: the worker thread and OpenCV's pool)."""
+    groups = {'executor': 0.0, 'dds': 0.0, 'worker': 0.0}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            name, seconds = (task / 'comm').read_text().strip(), _stat_cpu_s(task / 'stat')
+        except OSError:  # the thread ended meanwhile
+            continue
+        key = ('executor' if task.name == str(pid) else 'dds' if name.startswith('dds.')
+               else 'worker')
+        groups[key] += seconds
+    return groups
 
 
 class Probe:
@@ -211,14 +270,12 @@ def load(args, env, log_dir: Path, node_args: list) -> dict:
     """Run both nodes for ``args.duration`` s after the first output; the figures."""
     probe = Probe()
     procs = {'disparity_node': start('disparity_node', node_args, env, log_dir)}
-    procs['sim_node'] = start('sim_node', [
-        '-p', f'rig_params_file:={args.params}', '-p', f'rate_hz:={args.rate_hz}',
-        '-p', 'encoding:=rgb8', '-p', f'reuse_freed_memory:={str(args.reuse).lower()}'],
-        env, log_dir)
+    procs['sim_node'] = start('sim_node', sim_args(args), env, log_dir)
     rss, load_1min, cpu0 = [], [], {}
     try:
         t0 = wait_for_output(probe, procs)
         cpu0 = {name: cpu_s(p.pid) for name, p in procs.items()}
+        threads0 = thread_cpu_s(procs['disparity_node'].pid)
         while (elapsed := time.monotonic() - t0) < args.duration:
             rss.append((round(elapsed, 1), proc_status_kb(procs['disparity_node'].pid)))
             load_1min.append(os.getloadavg()[0])
@@ -226,6 +283,8 @@ def load(args, env, log_dir: Path, node_args: list) -> dict:
         rss.append((round(time.monotonic() - t0, 1), proc_status_kb(procs['disparity_node'].pid)))
         elapsed = time.monotonic() - t0
         cpu = {name: (cpu_s(p.pid) - cpu0[name]) / elapsed for name, p in procs.items()}
+        threads = {key: (value - threads0[key]) / elapsed for key, value in
+                   thread_cpu_s(procs['disparity_node'].pid).items()}
         outputs, diagnostics = probe.snapshot()
         cpu_per_frame = cpu['disparity_node'] * elapsed / len(outputs)
     finally:
@@ -233,7 +292,8 @@ def load(args, env, log_dir: Path, node_args: list) -> dict:
         probe.close()
     at_60 = min(rss, key=lambda item: abs(item[0] - 60.0))
     return {'output': output_figures(outputs, args.warmup_s), 'diagnostics': diagnostics,
-            'cpu_share': cpu, 'node_cpu_s_per_frame': cpu_per_frame, 'exit_codes': codes,
+            'cpu_share': cpu, 'node_threads_cpu_share': threads,
+            'node_cpu_s_per_frame': cpu_per_frame, 'exit_codes': codes,
             'load_1min': {'mean': float(np.mean(load_1min)), 'max': float(np.max(load_1min))},
             'rss_kb': {'samples': rss, 'at_60s': at_60, 'end': rss[-1]}}
 
@@ -243,34 +303,45 @@ def main() -> None:
     env = ros_env()
     os.environ.update(env)  # this process's participant uses the profile too
     from sphstereo_ros.params import load_params_file, rig_from_params
-    from sphstereo_ros.memory import reuse_freed_memory
     from sphstereo_ros.ros.sim_node import render
     flat = {**load_params_file(args.params), **overrides(args.set)}
     rig = rig_from_params(flat)
     rendered = render(rig, scene='room', seed=0, supersampling=1, with_gt=False)
-    args.reuse = not args.glibc_malloc_defaults
-    print(f'reuse_freed_memory: {args.reuse and reuse_freed_memory()} (both nodes and the '
-          'bare pipeline)', flush=True)
     images = (rendered.image0, rendered.image1)
-    bare = {'before': bare_pipeline(flat, images, args.bare_frames)}
-    print_bare('before', bare['before'])
     node_args = ['--params-file', str(args.params)]
-    node_args += ['-p', f'reuse_freed_memory:={str(args.reuse).lower()}']
     for key, value in overrides(args.set).items():
         node_args += ['-p', f'{key}:={json.dumps(value) if not isinstance(value, str) else value}']
+    bare = {}
     with tempfile.TemporaryDirectory() as log_dir:
+        bare['before'] = bare_pipeline(flat, images, args.bare_frames)
+        print_bare('before', bare['before'])
+        bare['loaded_before'] = bare_beside_input(args, flat, images, env, Path(log_dir))
+        print_bare('loaded_before', bare['loaded_before'])
         figures = load(args, env, Path(log_dir), node_args)
         logs = {p.name: p.read_text(errors='replace')[-2000:] for p in Path(log_dir).iterdir()}
-    bare['after'] = bare_pipeline(flat, images, args.bare_frames)
-    print_bare('after', bare['after'])
+        bare['after'] = bare_pipeline(flat, images, args.bare_frames)
+        print_bare('after', bare['after'])
+        bare['loaded_after'] = bare_beside_input(args, flat, images, env, Path(log_dir))
+        print_bare('loaded_after', bare['loaded_after'])
     report(args, bare, figures, logs)
 
 
+BARE_WHEN = {'before': 'before the node run, machine otherwise idle',
+             'after': 'after the node run, machine otherwise idle',
+             'loaded_before': 'before the node run, beside sim_node and a process receiving '
+                              'its images',
+             'loaded_after': 'after the node run, beside sim_node and a process receiving '
+                             'its images'}
+
+
 def print_bare(when: str, bare: dict) -> None:
-    print(f"bare pipeline {when} the node run: {bare['rate_hz']:.2f} Hz over {bare['frames']} "
+    receiver = bare.get('receiver')
+    extra = (f"; the receiver took {receiver['images_per_s']:.1f} images/s with "
+             f"{receiver['cores']:.2f} cores" if receiver else '')
+    print(f"bare pipeline {BARE_WHEN[when]}: {bare['rate_hz']:.2f} Hz over {bare['frames']} "
           f"frames, {bare['cpu_s_per_frame'] * 1e3:.0f} ms CPU per frame, stages "
-          + ', '.join(f'{k} {v * 1e3:.0f} ms' for k, v in bare['stage_mean_s'].items()),
-          flush=True)
+          + ', '.join(f'{k} {v * 1e3:.0f} ms' for k, v in bare['stage_mean_s'].items())
+          + extra, flush=True)
 
 
 def report(args, bare: dict, figures: dict, logs: dict) -> None:
@@ -280,9 +351,12 @@ def report(args, bare: dict, figures: dict, logs: dict) -> None:
     cameras = diag.get('disparity_node: cameras', {})
     usage = resource.getrusage(resource.RUSAGE_SELF)
     ratios = [100 * out['rate_hz'] / bare[when]['rate_hz'] for when in ('before', 'after')]
+    loaded = [100 * out['rate_hz'] / bare[when]['rate_hz'] for when in ('loaded_before',
+                                                                        'loaded_after')]
     print(f"node output: {out['rate_hz']:.2f} Hz ({out['frames']} frames over "
           f"{out['window_s']:.0f} s after {args.warmup_s:g} s warm-up) = {ratios[0]:.0f} % / "
-          f'{ratios[1]:.0f} % of the bare pipeline before / after')
+          f'{ratios[1]:.0f} % of the bare pipeline before / after on the otherwise idle '
+          f'machine, {loaded[0]:.0f} % / {loaded[1]:.0f} % of it beside the same input load')
     print('latency stamp -> receipt: ' + ', '.join(
         f'{k} {v * 1e3:.0f} ms' for k, v in out['latency_s'].items()))
     print(f"node diagnostics: input pairs {inputs.get('Actual frequency (Hz)')} Hz, matched "
@@ -298,6 +372,8 @@ def report(args, bare: dict, figures: dict, logs: dict) -> None:
           + f', this process {(usage.ru_utime + usage.ru_stime):.0f} s in all; machine load '
           f"(1 min) mean {figures['load_1min']['mean']:.1f}, max {figures['load_1min']['max']:.1f}"
           f' on {os.cpu_count()} cores')
+    print('disparity_node threads (cores busy): ' + ', '.join(
+        f'{k} {v:.3f}' for k, v in figures['node_threads_cpu_share'].items()))
     rss = figures['rss_kb']
     change = 100 * (rss['end'][1] - rss['at_60s'][1]) / rss['at_60s'][1]
     print(f"disparity_node VmRSS: {rss['at_60s'][1] / 1024:.0f} MiB at {rss['at_60s'][0]:.0f} s,"

@@ -1,18 +1,20 @@
 """Keep freed image-sized buffers in the process instead of returning them to the kernel.
 
 glibc's malloc serves a request of more than its mmap threshold (128 KiB at start,
-raised on the fly up to 32 MiB) with a fresh ``mmap`` and gives it back with ``munmap``
-when freed; memory at the top of a heap beyond its trim threshold is returned too.
-A node that receives a 3 MB image 60 times a second (each one copied into a new
-buffer by the middleware and again by the Python message) then touches every page
-of every buffer for the first time: the kernel zeroes and maps 4 KiB at a time.
-Measured here (2 cores, 1024 x 1024 rgb8 pairs at 30 Hz, Fast DDS shared memory):
-a subscriber that does nothing with the images used 0.45 cores, 7.5 ms per image, of
-which about half in page faults; with :func:`reuse_freed_memory` 0.17 cores, 2.8 ms.
+raised on the fly, up to 32 MiB, when such a block is freed) with a fresh ``mmap`` and
+gives it back with ``munmap`` when freed; memory at the top of a heap beyond its trim
+threshold is returned too. A process that only receives 3 MB images 60 times a second
+(each copied into a new buffer by the middleware and again by the Python message) then
+touches every page of every buffer for the first time, and the kernel zeroes and maps
+them 4 KiB at a time. ``benchmarks/bench_receive.py`` measures such a subscriber
+(docs/benchmarks.md, "reuse_freed_memory"): 0.35-0.38 of a core with glibc's defaults,
+0.14-0.16 with :func:`reuse_freed_memory`.
 
 With both thresholds raised, a freed buffer stays in the heap and the next image of
-the same size reuses its pages. The resident size then stays at the working set's
-peak (a few images and the pipeline's arrays) instead of following every frame.
+the same size reuses its pages; the resident size stays at the working set's peak.
+``disparity_node`` does not call it: there the pipeline's own large arrays already keep
+glibc's dynamic threshold high, and the call changed nothing measurable but the
+resident size (+42 MiB). It is for other processes that take large images.
 """
 from __future__ import annotations
 

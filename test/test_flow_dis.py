@@ -103,3 +103,23 @@ def test_image_too_small_for_patches_is_refused():
     image = np.zeros((15, 40), np.uint8)
     with pytest.raises(ValueError, match=r'at least 16x16 pixels, got \(15, 40\)'):
         make_backend('dis')(image, image)
+
+
+def test_backward_finest_scale_coarsens_only_the_backward_flow():
+    image0, image1 = shifted_pair((96, 128), (2.3, 0.0), seed=8)
+    same = make_backend('dis')
+    coarse = make_backend('dis', backward_finest_scale=2)
+    assert same.params['backward_finest_scale'] == same.params['finest_scale'] == 0
+    assert coarse.params['backward_finest_scale'] == 2 and coarse.params['finest_scale'] == 0
+    forward, backward = coarse.forward_backward(image0, image1)
+    np.testing.assert_array_equal(forward, same(image0, image1))
+    # The backward flow comes from a coarser pyramid level: still the reverse shift, but
+    # not the full-resolution result.
+    assert abs(interior(backward)[..., 0].mean() + 2.3) < 0.1
+    assert np.abs(backward - same.backward(image0, image1)).max() > 1e-3
+    # Equal to finest_scale: one and the same OpenCV object, identical results.
+    equal = make_backend('dis', finest_scale=1, backward_finest_scale=1)
+    np.testing.assert_array_equal(equal.backward(image0, image1),
+                                  make_backend('dis', finest_scale=1).backward(image0, image1))
+    with pytest.raises(ValueError, match='backward_finest_scale'):
+        make_backend('dis', backward_finest_scale=-1)

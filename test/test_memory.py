@@ -30,18 +30,17 @@ def frames(n):
         held = [bytes(image) for _ in range(4)]
         del held
 
-def faults(target):
-    target(3)  # warm up: the first buffers fault in either case
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    target(20)
-    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+def faults():
+    frames(3)  # warm up: the first buffers fault in either case
+    before = resource.getrusage(resource.RUSAGE_THREAD).ru_minflt
+    frames(20)
+    return resource.getrusage(resource.RUSAGE_THREAD).ru_minflt - before
 
-def in_thread(n):
-    thread = threading.Thread(target=frames, args=(n,))
-    thread.start()
-    thread.join()
-
-print(json.dumps({'applied': applied, 'main': faults(frames), 'thread': faults(in_thread)}))
+result = {'main': faults()}
+thread = threading.Thread(target=lambda: result.update(thread=faults()))
+thread.start()
+thread.join()
+print(json.dumps({'applied': applied, **result}))
 '''
 
 

@@ -75,6 +75,10 @@ class DisFlow(FlowBackend):
             and standard deviation of image0's (default True).
         blur_sigma: standard deviation in pixels of a Gaussian applied to both grey images
             before matching, 0 = none (>= 0, default 0).
+        backward_finest_scale: finest pyramid level of the backward flow (cam1 -> cam0),
+            which only the forward-backward check uses; None = the same as
+            ``finest_scale``. A coarser backward flow (a larger number) makes the check
+            cheaper: one level up costs about a quarter of the time.
     """
 
     name = 'dis'
@@ -89,7 +93,8 @@ class DisFlow(FlowBackend):
                  variational_refinement_epsilon: float | None = None,
                  use_mean_normalization: bool | None = None,
                  use_spatial_propagation: bool | None = None,
-                 match_brightness: bool = True, blur_sigma: float = 0.0):
+                 match_brightness: bool = True, blur_sigma: float = 0.0,
+                 backward_finest_scale: int | None = None):
         if preset not in PRESETS:
             raise ValueError(f'preset must be one of {tuple(PRESETS)}, got {preset!r}')
         overrides = {k: v for k, v in locals().items() if k in _PARAMETERS and v is not None}
@@ -100,26 +105,41 @@ class DisFlow(FlowBackend):
         for option, value in overrides.items():
             suffix, kind, minimum = _PARAMETERS[option]
             getattr(self._dis, 'set' + suffix)(check_option(option, value, kind, minimum))
-        params = self.params
+        params = _read(self._dis)
         if params['patch_stride'] > params['patch_size']:
             raise ValueError(f"patch_stride must be <= patch_size {params['patch_size']}, "
                              f"got {params['patch_stride']}")
+        self.backward_finest_scale = params['finest_scale']
+        self._dis_backward = self._dis
+        if backward_finest_scale is not None:
+            self.backward_finest_scale = check_option(
+                'backward_finest_scale', backward_finest_scale, int, 0)
+            if self.backward_finest_scale != params['finest_scale']:
+                self._dis_backward = cv2.DISOpticalFlow_create(PRESETS[preset])
+                for option, value in params.items():
+                    getattr(self._dis_backward, 'set' + _PARAMETERS[option][0])(value)
+                self._dis_backward.setFinestScale(self.backward_finest_scale)
 
     @property
     def params(self) -> dict:
         """The parameter values in use, read back from OpenCV: option name -> value."""
-        return {option: kind(getattr(self._dis, 'get' + suffix)())
-                for option, (suffix, kind, _) in _PARAMETERS.items()}
+        return {**_read(self._dis), 'backward_finest_scale': self._dis_backward.getFinestScale()}
 
     def _flow(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+        return self._calc(self._dis, image0, image1)
+
+    def _backward(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+        return self._calc(self._dis_backward, image1, image0)
+
+    def _calc(self, dis, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
         # OpenCV refuses images too small for its patches with a cryptic error; twice the
         # patch size per side is a simple bound that always works.
-        smallest = 2 * self._dis.getPatchSize()
+        smallest = 2 * dis.getPatchSize()
         if min(image0.shape[:2]) < smallest:
             raise ValueError(f'dis with patch_size {smallest // 2} needs images of at least '
                              f'{smallest}x{smallest} pixels, got {image0.shape[:2]}')
         grey0, grey1 = self.prepare(image0, image1)
-        return np.asarray(self._dis.calc(grey0, grey1, None), dtype=np.float32)
+        return np.asarray(dis.calc(grey0, grey1, None), dtype=np.float32)
 
     def prepare(self, image0: np.ndarray, image1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The uint8 grey pair DIS matches: grey, brightness of image1 matched, blurred."""
@@ -129,6 +149,11 @@ class DisFlow(FlowBackend):
         if self.blur_sigma > 0:
             grey0, grey1 = (cv2.GaussianBlur(g, (0, 0), self.blur_sigma) for g in (grey0, grey1))
         return grey0, grey1
+
+
+def _read(dis) -> dict:
+    return {option: kind(getattr(dis, 'get' + suffix)())
+            for option, (suffix, kind, _) in _PARAMETERS.items()}
 
 
 def match_brightness(image: np.ndarray, reference: np.ndarray) -> np.ndarray:

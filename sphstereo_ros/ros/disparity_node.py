@@ -28,7 +28,6 @@ from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
 from .. import triangulation
-from ..memory import reuse_freed_memory
 from ..params import NODE_NAME, rig_from_params
 from ..pipeline import StereoPipeline
 from ..pipelines import make_pipeline
@@ -144,13 +143,6 @@ def image_qos(reliability: str) -> QoSProfile:
                       else ReliabilityPolicy.BEST_EFFORT)
 
 
-def reuse_memory(node: Node, enabled: bool) -> None:
-    """Apply the node's ``reuse_freed_memory`` parameter (docs/node.md, "Throughput")."""
-    if enabled and not reuse_freed_memory():
-        node.get_logger().info('reuse_freed_memory has no effect here (the C library is not '
-                               'glibc)')
-
-
 class DisparityNode(Node):
     """The node; keyword arguments go to ``rclpy.node.Node`` (``context``, overrides ...).
 
@@ -169,7 +161,6 @@ class DisparityNode(Node):
 
     def _configure(self) -> None:
         self._values = values = node_params.declare(self)
-        reuse_memory(self, values['reuse_freed_memory'])
         self._flat = node_params.pipeline_params(values)
         pipeline = make_pipeline(self._flat, **self._needs())
         self._state = self._state_of(pipeline)

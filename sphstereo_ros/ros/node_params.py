@@ -166,7 +166,9 @@ FLOW_SPECS = [
         ('patch_size', 'DIS patch side, pixels', 1),
         ('patch_stride', 'DIS patch distance, pixels (<= patch_size)', 1),
         ('gradient_descent_iterations', 'DIS inverse-search iterations per patch', 1),
-        ('variational_refinement_iterations', 'DIS refinement iterations, 0 = off', 0))),
+        ('variational_refinement_iterations', 'DIS refinement iterations, 0 = off', 0),
+        ('backward_finest_scale', 'DIS finest pyramid level of the backward flow, which only '
+         'the consistency check uses; the backend default is finest_scale', 0))),
     *_options('flow.dis.variational_refinement_', 'float', (
         ('alpha', 'DIS refinement smoothness weight', 0.0),
         ('gamma', 'DIS refinement gradient-constancy weight', 0.0),
@@ -202,15 +204,9 @@ FLOW_SPECS = [
        choices=('fp32', 'fp16', 'bf16')),
 ]
 
-#: The description of ``reuse_freed_memory`` (disparity_node and sim_node).
-REUSE_FREED_MEMORY = ('keep freed image-sized buffers in the process for the next image '
-                      '(glibc malloc thresholds, sphstereo_ros.memory) instead of returning '
-                      'each to the kernel and page-faulting it in again; false: glibc defaults')
-
 NODE_SPECS = [
     _s('frame_id', 'str', '', 'frame_id of every output; empty: the cam0 image frame_id'),
     _s('hardware_id', 'str', 'fisheye_stereo_rig', 'hardware_id of the diagnostics'),
-    _s('reuse_freed_memory', 'bool', True, REUSE_FREED_MEMORY),
     _s('use_camera_info', 'bool', False, 'take equidistant intrinsics from camN/camera_info '
        '(replacing the YAML ones); pairs wait until both have arrived'),
     _s('approximate_sync', 'bool', False, 'pair stamps that differ by up to sync_tolerance_s '

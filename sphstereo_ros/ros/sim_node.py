@@ -37,7 +37,7 @@ from ..synthetic.render import render_pair
 from ..synthetic.scenes import SCENE_KINDS, make_scene
 from . import conversions, node_params
 from .spin import spin_node
-from .disparity_node import image_qos, reuse_memory
+from .disparity_node import image_qos
 
 SIM_NODE_NAME = 'sim_node'
 PACKAGE = 'sphstereo_ros'
@@ -68,7 +68,6 @@ SPECS = [
     _s('cam1_frame_id', 'str', 'cam1_optical_frame', 'frame_id of cam1 images'),
     _s('hardware_id', 'str', 'synthetic_rig', 'hardware_id of its diagnostics (pairs '
        'published, on /diagnostics at 1 Hz)'),
-    _s('reuse_freed_memory', 'bool', True, node_params.REUSE_FREED_MEMORY),
 ]
 
 
@@ -142,7 +141,6 @@ class SimNode(Node):
 
     def _configure(self) -> None:
         values = node_params.declare(self, SPECS)
-        reuse_memory(self, values['reuse_freed_memory'])
         rig = load_rig(values['rig_params_file'])
         self.rendered = render(rig, scene=values['scene'], seed=values['seed'],
                                supersampling=values['supersampling'],
