@@ -3,12 +3,14 @@
 # Replace the calibration with your own (see README, "Bring your own rig");
 # conventions in GEOMETRY.md: T_cam1_cam0 maps cam0 points to cam1, X1 = R X0 + t.
 # Speed: the flow settings are the package's defaults, which favour accuracy (about 6
-# disparity images per second at this ERP size on two CPU cores). For about 15-18 Hz
+# disparity images per second at this ERP size on two CPU cores). For about 14-18 Hz
 # there, add under ros__parameters
 #     flow:
 #       dis:
 #         finest_scale: 1
-# (or run with -p flow.dis.finest_scale:=1): less accurate, see docs/benchmarks.md.
+#         backward_finest_scale: 2
+# (or run with -p flow.dis.finest_scale:=1 -p flow.dis.backward_finest_scale:=2): less
+# accurate, see docs/benchmarks.md.
 disparity_node:
   ros__parameters:
     rig:
