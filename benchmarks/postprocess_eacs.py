@@ -21,7 +21,11 @@ Candidates (docs/accuracy.md, "Post-processing tried"):
 - two-threshold S K T: pixels within S px round trip, plus pixels within 3 px whose
   disparity is within T px of the median of the former in their K x K window;
 - fill K: holes of at most K pixels along the epipolar line, between two valid pixels
-  that agree within 1 px, filled by linear interpolation.
+  that agree within 1 px, filled by linear interpolation;
+- orthogonal T (check C): after the check at C px, pixels whose flow across the baseline
+  axis (the channel EACS drops, 0 on a calibrated rig) exceeds T px marked invalid.
+
+``--only TEXT`` runs the candidates whose name contains TEXT.
 """
 from __future__ import annotations
 
@@ -119,7 +123,14 @@ def candidates():
             out[f'two-threshold {strict:g} 5 {t:g}'] = two_threshold(strict, 5, t)
     for k in (2, 4, 8, 16):
         out[f'fill {k}'] = fill(k)
+    for check_px in (2.0, 3.0):
+        for t in (0.5, 1.0, 2.0):
+            out[f'orthogonal {t:g} (check {check_px:g})'] = orthogonal(t, check_px)
     return out
+
+
+def orthogonal(t: float, check_px: float):
+    return lambda d, v, miss, c: (d, v & (miss <= check_px) & (c['orthogonal'] <= t))
 
 
 def load(name: str, frames: int | None):
@@ -137,23 +148,27 @@ def load(name: str, frames: int | None):
         if frame.sky is not None:
             scored &= ~frame.sky
         loaded.append((np.nan_to_num(eacs.disparity).astype(np.float32), eacs.valid,
-                       round_trip_px(forward, backward), frame.disparity, scored))
+                       round_trip_px(forward, backward), frame.disparity, scored,
+                       {**context, 'orthogonal': np.abs(forward[..., 1 - context['axis']])}))
     return loaded, context
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--frames', type=int, help='first N frames of each benchmark')
+    parser.add_argument('--only', default='', help='candidates whose name contains this')
     args = parser.parse_args(argv)
     benches = {name: load(name, args.frames) for name in BENCHMARKS}
     print('candidate | ' + ' | '.join(f'{n[7:]} MAE / D1 / dens. / ms' for n in BENCHMARKS))
     for label, step in candidates().items():
+        if args.only not in label:
+            continue
         cells = []
         for frames, context in benches.values():
             scores, seconds = [], []
-            for disparity, valid, miss, truth, scored in frames:
+            for disparity, valid, miss, truth, scored, frame_context in frames:
                 start = time.perf_counter()
-                d, v = step(disparity, valid, miss, context)
+                d, v = step(disparity, valid, miss, frame_context)
                 seconds.append(time.perf_counter() - start)
                 scores.append(disparity_metrics(np.where(v, d, np.nan), truth, scored))
             m = mean_metrics(scores)
