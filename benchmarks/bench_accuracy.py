@@ -15,10 +15,11 @@ figure can be reproduced alone. Rows (ROWS below):
   default_strict;
 - dis_medium: OpenCV's medium DIS preset as OpenCV defines it, with the check at 1 px: the
   untuned reference;
-- realtime: the default with DIS stopping at half resolution (flow.dis.finest_scale 1), the
-  setting that keeps disparity_node at 15 Hz on two CPU cores (docs/benchmarks.md);
+- realtime: the default with DIS stopping at half resolution (flow.dis.finest_scale 1), with
+  which disparity_node ran at 10.6-18.2 Hz on two CPU cores (docs/benchmarks.md);
 - realtime_fast_check: realtime with the backward flow of the consistency check one
-  pyramid level coarser still (flow.dis.backward_finest_scale 2), a third less CPU;
+  pyramid level coarser still (flow.dis.backward_finest_scale 2), a third less CPU: the
+  recommended real-time setting;
 - sgbm: OpenCV semi-global matching along the epipolar lines, search range 96 px (the
   benchmark's largest disparity is about 80 px);
 - raft_small: RAFT-small with the pretrained weights of ../shared/models/raft-small.pth on the

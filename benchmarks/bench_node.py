@@ -100,25 +100,29 @@ def bare_beside_input(args, flat: dict, images, env: dict, log_dir: Path) -> dic
     that only receives it (benchmarks/bench_receive.py, with reuse_freed_memory): the
     machine about as loaded as in the node run, without the node. Twice
     ``--bare-frames`` frames."""
-    sim = start('sim_node', sim_args(args), env, log_dir)
+    sim, receiver = start('sim_node', sim_args(args), env, log_dir), None
     # With reuse_freed_memory the receiver costs what taking the images costs inside
     # disparity_node (its executor and Fast DDS threads, reported by thread below); with
     # glibc's defaults a plain receiver needs more than twice as much (docs/benchmarks.md).
-    receiver = subprocess.Popen(
-        [sys.executable, str(ROOT / 'benchmarks' / 'bench_receive.py'), '--child',
-         'reuse_freed_memory',
-         '--seconds', '3600'], env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL, text=True)
+    out = ''
     try:
+        receiver = subprocess.Popen(
+            [sys.executable, str(ROOT / 'benchmarks' / 'bench_receive.py'), '--child',
+             'reuse_freed_memory', '--seconds', '3600'], env=env, stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(8.0)  # discovery and the receiver's 5 s of warm-up
         figures = bare_pipeline(flat, images, 2 * args.bare_frames)
     finally:
-        receiver.send_signal(signal.SIGINT)
-        try:
-            out = receiver.communicate(timeout=10)[0]
-        except subprocess.TimeoutExpired:
-            receiver.kill()
-            out = receiver.communicate()[0]
+        if receiver is not None:
+            receiver.send_signal(signal.SIGINT)
+            try:
+                out, err = receiver.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                receiver.kill()
+                out, err = receiver.communicate()
+            if receiver.returncode != 0:
+                print(f'receiver exited with {receiver.returncode}:\n{err[-2000:]}',
+                      flush=True)
         interrupt(sim)
     lines = [line for line in out.splitlines() if line.startswith('{')]
     figures['receiver'] = json.loads(lines[-1]) if lines else None

@@ -18,6 +18,7 @@ import argparse
 import json
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -60,6 +61,11 @@ def subscriber(case: str, seconds: float) -> None:
                 start = count[0], time.process_time(), time.monotonic()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:  # a SIGINT inside a take, turned into a RuntimeError by pybind11
+        if rclpy.ok():
+            time.sleep(0.5)  # rclpy shuts the context down from a thread of its own
+            if rclpy.ok():
+                raise
     if start is not None:
         n0, c0, t0 = start
         n1, c1, t1 = count[0], time.process_time(), time.monotonic()
@@ -72,7 +78,9 @@ def subscriber(case: str, seconds: float) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description='CPU cost of receiving large images, glibc malloc defaults against '
+                    'sphstereo_ros.memory.reuse_freed_memory')
     parser.add_argument('--rate-hz', type=float, default=30.0)
     parser.add_argument('--seconds', type=float, default=20.0)
     parser.add_argument('--repeats', type=int, default=2)
@@ -82,7 +90,11 @@ def main() -> None:
         subscriber(args.child, args.seconds)
         return
     env = ros_env()
-    log_dir = Path(subprocess.check_output(['mktemp', '-d'], text=True).strip())
+    with tempfile.TemporaryDirectory() as log_dir:
+        run(args, env, Path(log_dir))
+
+
+def run(args, env: dict, log_dir: Path) -> None:
     sim = start('sim_node', ['-p', f'rig_params_file:={ROOT / "config" / "left_right.yaml"}',
                              '-p', f'rate_hz:={args.rate_hz}', '-p', 'encoding:=rgb8'],
                 env, log_dir)

@@ -3,7 +3,7 @@
 # Replace the calibration with your own (see README, "Bring your own rig");
 # conventions in GEOMETRY.md: T_cam1_cam0 maps cam0 points to cam1, X1 = R X0 + t.
 # Speed: the flow settings are the package's defaults, which favour accuracy (about 6
-# disparity images per second at this ERP size on two CPU cores). For about 14-18 Hz
+# disparity images per second at this ERP size on two CPU cores). For about 14-17 Hz
 # there, add under ros__parameters
 #     flow:
 #       dis:

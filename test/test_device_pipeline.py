@@ -36,7 +36,12 @@ def raft(raft_small_weights):
 
 @pytest.fixture(scope='module')
 def random_raft():
-    return make_backend('raft_small', iterations=1, device='cpu')  # plumbing only
+    # Plumbing only. Seeded: some random initialisations give a flow whose baseline channel
+    # is negative nearly everywhere, so that every disparity is invalid (NaN) and two
+    # frames could not be told apart.
+    import torch
+    torch.manual_seed(0)
+    return make_backend('raft_small', iterations=1, device='cpu')
 
 
 def scene_pair(rig, kind, seed=3):
@@ -109,6 +114,7 @@ def test_buffers_are_reused_and_results_are_copies(rig, random_raft):
     second = pipeline(*second_pair)
     assert pipeline._buffers is buffers
     np.testing.assert_array_equal(first.disparity, kept)
+    assert np.isfinite(first.disparity).any() and np.isfinite(second.disparity).any()
     assert not np.array_equal(first.disparity, second.disparity, equal_nan=True)
     assert second.range_m is None and second.erp0 is None and second.occluded is None
     assert {'stage', 'upload', 'rectify', 'flow', 'eacs', 'download', 'total'} <= set(

@@ -87,7 +87,7 @@ def test_pair_stores_level0_once_and_lowmem_stores_no_volume():
 
 
 def test_full_pyramid_sizes_at_1600():
-    # docs/gpu.md: the figures (6.4 GB level 0, 8.5 GB for one fp32 pyramid)
+    # docs/gpu.md: the sizes quoted there (6.4 GB level 0, 8.5 GB for one fp32 pyramid)
     # and why a half-precision pair fits an 8 GB budget.
     assert full_pyramid_bytes(1600, 1600, itemsize=4, both_directions=False) == \
         pytest.approx(8.5e9, rel=0.01)

@@ -119,7 +119,19 @@ def test_backward_finest_scale_coarsens_only_the_backward_flow():
     assert np.abs(backward - same.backward(image0, image1)).max() > 1e-3
     # Equal to finest_scale: one and the same OpenCV object, identical results.
     equal = make_backend('dis', finest_scale=1, backward_finest_scale=1)
+    assert equal._dis_backward is equal._dis and coarse._dis_backward is not coarse._dis
     np.testing.assert_array_equal(equal.backward(image0, image1),
                                   make_backend('dis', finest_scale=1).backward(image0, image1))
     with pytest.raises(ValueError, match='backward_finest_scale'):
         make_backend('dis', backward_finest_scale=-1)
+
+
+def test_backward_flow_of_its_own_level_keeps_the_other_options():
+    backend = make_backend('dis', preset='fast', patch_size=12, patch_stride=5,
+                           use_spatial_propagation=False, backward_finest_scale=3)
+    forward, backward = backend._dis, backend._dis_backward
+    assert backward is not forward and backward.getFinestScale() == 3
+    for getter in ('getPatchSize', 'getPatchStride', 'getGradientDescentIterations',
+                   'getVariationalRefinementIterations', 'getUseSpatialPropagation',
+                   'getUseMeanNormalization', 'getCoarsestScale'):
+        assert getattr(backward, getter)() == getattr(forward, getter)(), getter

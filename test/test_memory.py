@@ -1,13 +1,17 @@
 """reuse_freed_memory: image-sized buffers freed and allocated again stop page-faulting.
 
 The setting is process-wide, so each case runs in a fresh interpreter. The workload is
-the node's: several 3 MB buffers alive at once (middleware copy, Python message,
-pipeline input), freed, and the same again for the next image, in the main thread
-and in another thread (executor and worker threads allocate in their own arenas).
+a subscriber's: several 3 MB buffers alive at once (middleware copy, Python message,
+what the callback makes of it), freed, and the same again for the next image, in the
+main thread and in another thread (an executor thread allocates in an arena of its own).
+Transparent huge pages are turned off in the child (a kernel set to ``always`` would
+back the buffers with 2 MB pages and few faults), and no malloc tuning from the
+environment reaches it.
 """
 from __future__ import annotations
 
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -19,7 +23,8 @@ pytestmark = pytest.mark.skipif(
     reason='mallopt thresholds are glibc malloc behaviour')
 
 WORKLOAD = r'''
-import json, resource, sys, threading
+import ctypes, json, resource, sys, threading
+ctypes.CDLL(None).prctl(41, 1, 0, 0, 0)  # PR_SET_THP_DISABLE
 import numpy as np
 from sphstereo_ros.memory import reuse_freed_memory
 applied = reuse_freed_memory() if sys.argv[1] == 'on' else None
@@ -45,8 +50,10 @@ print(json.dumps({'applied': applied, **result}))
 
 
 def run(setting: str) -> dict:
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith('MALLOC_') and k != 'GLIBC_TUNABLES'}
     done = subprocess.run([sys.executable, '-c', WORKLOAD, setting], capture_output=True,
-                          text=True, check=True, timeout=120)
+                          text=True, check=True, timeout=120, env=env)
     return json.loads(done.stdout)
 
 

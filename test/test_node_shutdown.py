@@ -51,3 +51,22 @@ def test_sigint_during_a_raft_frame_exits_zero(tmp_path, client_of, raft_small_w
         assert elapsed < STOP_S
         assert 'Traceback' not in node.stderr and 'terminate called' not in node.stderr
         assert 'still computing a frame' in node.stderr  # the case this test is about
+
+
+def test_an_exception_counts_as_shutdown_only_if_the_context_goes_down_soon():
+    import threading
+
+    import rclpy
+
+    from sphstereo_ros.ros.spin import _shutting_down
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        start = time.monotonic()
+        # A real error: raised after the grace.
+        assert _shutting_down(grace_s=0.2, context=context) is False
+        assert time.monotonic() - start >= 0.2
+        threading.Timer(0.05, context.shutdown).start()  # as rclpy's SIGINT thread does
+        assert _shutting_down(grace_s=2.0, context=context) is True
+    finally:
+        context.try_shutdown()

@@ -167,8 +167,8 @@ FLOW_SPECS = [
         ('patch_stride', 'DIS patch distance, pixels (<= patch_size)', 1),
         ('gradient_descent_iterations', 'DIS inverse-search iterations per patch', 1),
         ('variational_refinement_iterations', 'DIS refinement iterations, 0 = off', 0),
-        ('backward_finest_scale', 'DIS finest pyramid level of the backward flow, which only '
-         'the consistency check uses; the backend default is finest_scale', 0))),
+        ('backward_finest_scale', 'DIS finest pyramid level of the backward flow, for the '
+         'consistency check only; the backend default follows finest_scale', 0))),
     *_options('flow.dis.variational_refinement_', 'float', (
         ('alpha', 'DIS refinement smoothness weight', 0.0),
         ('gamma', 'DIS refinement gradient-constancy weight', 0.0),

@@ -6,10 +6,31 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from typing import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+
+
+#: How long an exception from spinning may precede the context's shutdown by a SIGINT.
+SHUTDOWN_GRACE_S = 1.0
+
+
+def _shutting_down(grace_s: float = SHUTDOWN_GRACE_S, context=None) -> bool:
+    """True when the ROS ``context`` (None: the default one) is shut down now or within
+    ``grace_s``.
+
+    rclpy shuts the context down on SIGINT from a thread of its own, so the exception
+    the signal caused inside a take can be raised a moment before ``rclpy.ok()`` turns
+    false.
+    """
+    deadline = time.monotonic() + grace_s
+    while rclpy.ok(context=context):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def spin_node(make_node: Callable[[], object], name: str, args=None, *,
@@ -36,16 +57,14 @@ def spin_node(make_node: Callable[[], object], name: str, args=None, *,
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:
-        if not rclpy.ok():
-            # rclpy's SIGINT handler has shut the context down and its KeyboardInterrupt
-            # landed inside a take or publish, where pybind11 turns it into a
-            # RuntimeError: part of shutting down, not an error.
-            pass
-        elif node is None and isinstance(exc, ValueError):  # ConfigError etc., at start-up
-            logger.error(str(exc))
+        if node is None and isinstance(exc, ValueError) and rclpy.ok():
+            logger.error(str(exc))  # ConfigError etc., at start-up
             code = 1
-        else:
+        elif not _shutting_down():
             raise
+        # Otherwise rclpy's SIGINT handler shuts the context down and its
+        # KeyboardInterrupt landed inside a take or publish, where pybind11 turns it into
+        # a RuntimeError: part of shutting down, not an error.
     finally:
         if node is not None:
             node.destroy_node()
