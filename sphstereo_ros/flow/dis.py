@@ -109,16 +109,13 @@ class DisFlow(FlowBackend):
         if params['patch_stride'] > params['patch_size']:
             raise ValueError(f"patch_stride must be <= patch_size {params['patch_size']}, "
                              f"got {params['patch_stride']}")
-        self.backward_finest_scale = params['finest_scale']
-        self._dis_backward = self._dis
-        if backward_finest_scale is not None:
-            self.backward_finest_scale = check_option(
-                'backward_finest_scale', backward_finest_scale, int, 0)
-            if self.backward_finest_scale != params['finest_scale']:
-                self._dis_backward = cv2.DISOpticalFlow_create(PRESETS[preset])
-                for option, value in params.items():
-                    getattr(self._dis_backward, 'set' + _PARAMETERS[option][0])(value)
-                self._dis_backward.setFinestScale(self.backward_finest_scale)
+        self._dis_backward = self._dis  # the same object unless its level differs
+        backward = (params['finest_scale'] if backward_finest_scale is None else
+                    check_option('backward_finest_scale', backward_finest_scale, int, 0))
+        if backward != params['finest_scale']:
+            self._dis_backward = cv2.DISOpticalFlow_create(PRESETS[preset])
+            for option, value in {**params, 'finest_scale': backward}.items():
+                getattr(self._dis_backward, 'set' + _PARAMETERS[option][0])(value)
 
     @property
     def params(self) -> dict:
