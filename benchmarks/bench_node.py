@@ -79,11 +79,8 @@ def overrides(items) -> dict:
     return {key: yaml.safe_load(value) for key, value in (item.split('=', 1) for item in items)}
 
 
-def bare_pipeline(flat: dict, images, frames: int) -> dict:
+def bare_pipeline(pipeline, images, frames: int) -> dict:
     """Frames per second of the pipeline alone (two untimed warm-up frames first)."""
-    from sphstereo_ros.pipeline import StereoPipeline
-    pipeline = StereoPipeline.from_params(flat)
-    print(f'pipeline: {describe(pipeline)}', flush=True)
     for _ in range(2):
         pipeline(*images)
     stages, start, cpu_start = [], time.perf_counter(), time.process_time()
@@ -95,7 +92,7 @@ def bare_pipeline(flat: dict, images, frames: int) -> dict:
             'stage_mean_s': {k: float(np.mean([s[k] for s in stages])) for k in stages[0]}}
 
 
-def bare_beside_input(args, flat: dict, images, env: dict, log_dir: Path) -> dict:
+def bare_beside_input(args, pipeline, images, env: dict, log_dir: Path) -> dict:
     """The bare pipeline while ``sim_node`` publishes the same input to another process
     that only receives it (benchmarks/bench_receive.py, with reuse_freed_memory): the
     machine about as loaded as in the node run, without the node. Twice
@@ -111,7 +108,7 @@ def bare_beside_input(args, flat: dict, images, env: dict, log_dir: Path) -> dic
              'reuse_freed_memory', '--seconds', '3600'], env=env, stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(8.0)  # discovery and the receiver's 5 s of warm-up
-        figures = bare_pipeline(flat, images, 2 * args.bare_frames)
+        figures = bare_pipeline(pipeline, images, 2 * args.bare_frames)
     finally:
         if receiver is not None:
             receiver.send_signal(signal.SIGINT)
@@ -307,25 +304,28 @@ def main() -> None:
     env = ros_env()
     os.environ.update(env)  # this process's participant uses the profile too
     from sphstereo_ros.params import load_params_file, rig_from_params
+    from sphstereo_ros.pipeline import StereoPipeline
     from sphstereo_ros.ros.sim_node import render
     flat = {**load_params_file(args.params), **overrides(args.set)}
     rig = rig_from_params(flat)
     rendered = render(rig, scene='room', seed=0, supersampling=1, with_gt=False)
     images = (rendered.image0, rendered.image1)
+    pipeline = StereoPipeline.from_params(flat)  # built once: the same maps in every bare run
+    print(f'pipeline: {describe(pipeline)}', flush=True)
     node_args = ['--params-file', str(args.params)]
     for key, value in overrides(args.set).items():
         node_args += ['-p', f'{key}:={json.dumps(value) if not isinstance(value, str) else value}']
     bare = {}
     with tempfile.TemporaryDirectory() as log_dir:
-        bare['before'] = bare_pipeline(flat, images, args.bare_frames)
+        bare['before'] = bare_pipeline(pipeline, images, args.bare_frames)
         print_bare('before', bare['before'])
-        bare['loaded_before'] = bare_beside_input(args, flat, images, env, Path(log_dir))
+        bare['loaded_before'] = bare_beside_input(args, pipeline, images, env, Path(log_dir))
         print_bare('loaded_before', bare['loaded_before'])
         figures = load(args, env, Path(log_dir), node_args)
         logs = {p.name: p.read_text(errors='replace')[-2000:] for p in Path(log_dir).iterdir()}
-        bare['after'] = bare_pipeline(flat, images, args.bare_frames)
+        bare['after'] = bare_pipeline(pipeline, images, args.bare_frames)
         print_bare('after', bare['after'])
-        bare['loaded_after'] = bare_beside_input(args, flat, images, env, Path(log_dir))
+        bare['loaded_after'] = bare_beside_input(args, pipeline, images, env, Path(log_dir))
         print_bare('loaded_after', bare['loaded_after'])
     report(args, bare, figures, logs)
 

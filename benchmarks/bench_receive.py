@@ -38,6 +38,7 @@ def subscriber(case: str, seconds: float) -> None:
     from sensor_msgs.msg import Image
     from sphstereo_ros.memory import reuse_freed_memory
     from sphstereo_ros.ros.disparity_node import image_qos
+    from sphstereo_ros.ros.spin import shutting_down
     applied = reuse_freed_memory() if case == 'reuse_freed_memory' else False
     rclpy.init()
     node = rclpy.create_node('bench_receive')
@@ -62,10 +63,8 @@ def subscriber(case: str, seconds: float) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:  # a SIGINT inside a take, turned into a RuntimeError by pybind11
-        if rclpy.ok():
-            time.sleep(0.5)  # rclpy shuts the context down from a thread of its own
-            if rclpy.ok():
-                raise
+        if not shutting_down():
+            raise
     if start is not None:
         n0, c0, t0 = start
         n1, c1, t1 = count[0], time.process_time(), time.monotonic()

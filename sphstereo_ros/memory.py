@@ -39,7 +39,7 @@ def reuse_freed_memory(mmap_threshold: int = MMAP_THRESHOLD_BYTES,
     were set; False where the C library is not glibc (nothing is changed) or glibc
     refused a value.
     """
-    if platform.system() != 'Linux' or platform.libc_ver()[0] != 'glibc':
+    if platform.libc_ver()[0] != 'glibc':
         return False
     name = ctypes.util.find_library('c') or 'libc.so.6'
     try:

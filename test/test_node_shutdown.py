@@ -58,15 +58,15 @@ def test_an_exception_counts_as_shutdown_only_if_the_context_goes_down_soon():
 
     import rclpy
 
-    from sphstereo_ros.ros.spin import _shutting_down
+    from sphstereo_ros.ros.spin import shutting_down
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
         start = time.monotonic()
         # A real error: raised after the grace.
-        assert _shutting_down(grace_s=0.2, context=context) is False
+        assert shutting_down(grace_s=0.2, context=context) is False
         assert time.monotonic() - start >= 0.2
         threading.Timer(0.05, context.shutdown).start()  # as rclpy's SIGINT thread does
-        assert _shutting_down(grace_s=2.0, context=context) is True
+        assert shutting_down(grace_s=2.0, context=context) is True
     finally:
         context.try_shutdown()

@@ -17,7 +17,7 @@ from rclpy.executors import ExternalShutdownException
 SHUTDOWN_GRACE_S = 1.0
 
 
-def _shutting_down(grace_s: float = SHUTDOWN_GRACE_S, context=None) -> bool:
+def shutting_down(grace_s: float = SHUTDOWN_GRACE_S, context=None) -> bool:
     """True when the ROS ``context`` (None: the default one) is shut down now or within
     ``grace_s``.
 
@@ -60,7 +60,7 @@ def spin_node(make_node: Callable[[], object], name: str, args=None, *,
         if node is None and isinstance(exc, ValueError) and rclpy.ok():
             logger.error(str(exc))  # ConfigError etc., at start-up
             code = 1
-        elif not _shutting_down():
+        elif not shutting_down():
             raise
         # Otherwise rclpy's SIGINT handler shuts the context down and its
         # KeyboardInterrupt landed inside a take or publish, where pybind11 turns it into
