@@ -19,12 +19,23 @@ each process, and CPU seconds per frame of the node and of the bare pipeline (le
 sensitive to other work on the machine than rates are); the node's CPU by thread group
 (the executor thread with every callback, Fast DDS's threads, the worker with OpenCV's
 pool); the node's resident memory
-(VmRSS) 60 s after the first output and at the end; the machine's load; exit codes
+(VmRSS, with its child processes) 60 s after the first output and at the end; the machine's load; exit codes
 after SIGINT.
+
+With ``--interleave`` the bare pipeline is instead timed between phases of the node run:
+the run alternates a bare phase (``--bare-phase-s``; sim_node paused with SIGSTOP, so the
+node idles and the machine carries only the bare pipeline) and a node phase
+(``--node-phase-s``; sim_node resumed, outputs counted after 2 s of settling) until the
+node phases add up to ``--duration``. Each node phase's rate is set against the mean of
+the bare phases on either side of it, so a machine whose speed drifts over minutes moves
+both figures alike; reported are the ratio of every phase, their median and range, and
+the ratio of the totals. Memory is sampled after each node phase, and "after 1 minute"
+means after 60 s of load.
 
 Usage (from the checkout):
     .venv/bin/python benchmarks/bench_node.py [--duration 120] [--rate-hz 30]
         [--params config/left_right.yaml] [--set flow.dis.preset=ultrafast ...]
+        [--interleave [--node-phase-s 30] [--bare-phase-s 8]]
 
 """
 from __future__ import annotations
@@ -59,6 +70,14 @@ def parse_args():
     parser.add_argument('--warmup-s', type=float, default=10.0,
                         help='outputs in the first seconds are left out of rate and latency')
     parser.add_argument('--bare-frames', type=int, default=20)
+    parser.add_argument('--interleave', action='store_true',
+                        help='alternate node phases and bare-pipeline phases through the run '
+                             '(sim_node paused with SIGSTOP during the latter), so that the '
+                             "machine's drift affects both alike")
+    parser.add_argument('--node-phase-s', type=float, default=30.0,
+                        help='with --interleave: seconds of each node phase (default 30)')
+    parser.add_argument('--bare-phase-s', type=float, default=8.0,
+                        help='with --interleave: seconds of each bare phase (default 8)')
     parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                         help='a parameter for disparity_node and the bare pipeline alike')
     return parser.parse_args()
@@ -89,6 +108,19 @@ def bare_pipeline(pipeline, images, frames: int) -> dict:
     seconds = time.perf_counter() - start
     return {'rate_hz': frames / seconds, 'frames': frames,
             'cpu_s_per_frame': (time.process_time() - cpu_start) / frames,
+            'stage_mean_s': {k: float(np.mean([s[k] for s in stages])) for k in stages[0]}}
+
+
+def bare_for_seconds(pipeline, images, seconds: float) -> dict:
+    """Frames per second of the pipeline alone over about ``seconds`` (one untimed
+    warm-up frame first: the caches after a node phase)."""
+    pipeline(*images)
+    stages, start, cpu_start = [], time.perf_counter(), time.process_time()
+    while time.perf_counter() - start < seconds:
+        stages.append(pipeline(*images).timings)
+    elapsed = time.perf_counter() - start
+    return {'rate_hz': len(stages) / elapsed, 'frames': len(stages), 'seconds': elapsed,
+            'cpu_s_per_frame': (time.process_time() - cpu_start) / max(len(stages), 1),
             'stage_mean_s': {k: float(np.mean([s[k] for s in stages])) for k in stages[0]}}
 
 
@@ -161,9 +193,37 @@ def proc_status_kb(pid: int, field: str = 'VmRSS') -> int:
     raise KeyError(field)
 
 
+def tree_rss_kb(pid: int) -> int:
+    """VmRSS of a process and of its child processes (with ``worker_process`` the
+    pipeline lives in a child), kB."""
+    total = proc_status_kb(pid)
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            children = (task / 'children').read_text().split()
+        except OSError:
+            continue
+        for child in children:
+            try:
+                total += tree_rss_kb(int(child))
+            except (OSError, KeyError):  # it ended meanwhile
+                pass
+    return total
+
+
 def cpu_s(pid: int) -> float:
-    """User + system CPU seconds of a process so far."""
-    return _stat_cpu_s(Path(f'/proc/{pid}/stat'))
+    """User + system CPU seconds so far of a process and its child processes."""
+    total = _stat_cpu_s(Path(f'/proc/{pid}/stat'))
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            children = (task / 'children').read_text().split()
+        except OSError:
+            continue
+        for child in children:
+            try:
+                total += cpu_s(int(child))
+            except OSError:  # it ended meanwhile
+                pass
+    return total
 
 
 def _stat_cpu_s(stat: Path) -> float:
@@ -174,7 +234,8 @@ def _stat_cpu_s(stat: Path) -> float:
 def thread_cpu_s(pid: int) -> dict:
     """CPU seconds so far of a process's threads in three groups: ``executor`` (the main
     thread, which spins the executor: every callback), ``dds`` (Fast DDS's own threads,
-    named dds.*) and ``worker`` (the rest: the worker thread and OpenCV's pool)."""
+    named dds.*) and ``worker`` (the rest: the worker thread and OpenCV's pool), and
+    ``children`` (its child processes: the pipeline with ``worker_process``)."""
     groups = {'executor': 0.0, 'dds': 0.0, 'worker': 0.0}
     for task in Path(f'/proc/{pid}/task').iterdir():
         try:
@@ -184,6 +245,7 @@ def thread_cpu_s(pid: int) -> dict:
         key = ('executor' if task.name == str(pid) else 'dds' if name.startswith('dds.')
                else 'worker')
         groups[key] += seconds
+    groups['children'] = max(0.0, cpu_s(pid) - _stat_cpu_s(Path(f'/proc/{pid}/stat')))
     return groups
 
 
@@ -278,10 +340,10 @@ def load(args, env, log_dir: Path, node_args: list) -> dict:
         cpu0 = {name: cpu_s(p.pid) for name, p in procs.items()}
         threads0 = thread_cpu_s(procs['disparity_node'].pid)
         while (elapsed := time.monotonic() - t0) < args.duration:
-            rss.append((round(elapsed, 1), proc_status_kb(procs['disparity_node'].pid)))
+            rss.append((round(elapsed, 1), tree_rss_kb(procs['disparity_node'].pid)))
             load_1min.append(os.getloadavg()[0])
             time.sleep(min(5.0, max(0.0, args.duration - elapsed)))
-        rss.append((round(time.monotonic() - t0, 1), proc_status_kb(procs['disparity_node'].pid)))
+        rss.append((round(time.monotonic() - t0, 1), tree_rss_kb(procs['disparity_node'].pid)))
         elapsed = time.monotonic() - t0
         cpu = {name: (cpu_s(p.pid) - cpu0[name]) / elapsed for name, p in procs.items()}
         threads = {key: (value - threads0[key]) / elapsed for key, value in
@@ -316,6 +378,13 @@ def main() -> None:
     for key, value in overrides(args.set).items():
         node_args += ['-p', f'{key}:={json.dumps(value) if not isinstance(value, str) else value}']
     bare = {}
+    if args.interleave:
+        with tempfile.TemporaryDirectory() as log_dir:
+            figures = load_interleaved(args, env, Path(log_dir), node_args, pipeline, images)
+            logs = {p.name: p.read_text(errors='replace')[-2000:]
+                    for p in Path(log_dir).iterdir()}
+        report_interleaved(args, figures, logs)
+        return
     with tempfile.TemporaryDirectory() as log_dir:
         bare['before'] = bare_pipeline(pipeline, images, args.bare_frames)
         print_bare('before', bare['before'])
@@ -336,6 +405,139 @@ BARE_WHEN = {'before': 'before the node run, machine otherwise idle',
                               'its images',
              'loaded_after': 'after the node run, beside sim_node and a process receiving '
                              'its images'}
+
+
+def wait_quiet(probe: Probe, quiet_s: float = 0.5, timeout_s: float = 5.0) -> None:
+    """Until no disparity has arrived for ``quiet_s`` (the node has finished its last pair)."""
+    deadline = time.monotonic() + timeout_s
+    count = len(probe.snapshot()[0])
+    while time.monotonic() < deadline:
+        time.sleep(quiet_s)
+        now = len(probe.snapshot()[0])
+        if now == count:
+            return
+        count = now
+
+
+def load_interleaved(args, env, log_dir: Path, node_args: list, pipeline, images) -> dict:
+    """Both nodes for ``args.duration`` s of node phases, bare phases between (see the
+    module docstring); the figures."""
+    settle_s = 2.0
+    probe = Probe()
+    procs = {'disparity_node': start('disparity_node', node_args, env, log_dir)}
+    procs['sim_node'] = start('sim_node', sim_args(args), env, log_dir)
+    sim_pid = procs['sim_node'].pid
+    bares, phases, rss, load_1min, paused = [], [], [], [], False
+    try:
+        wait_for_output(probe, procs)
+        time.sleep(args.warmup_s)
+        loaded_s = args.warmup_s
+        cpu0 = {name: cpu_s(p.pid) for name, p in procs.items()}
+        threads0 = thread_cpu_s(procs['disparity_node'].pid)
+        outputs_before = len(probe.snapshot()[0])
+        node_time = 0.0
+        while True:
+            os.kill(sim_pid, signal.SIGSTOP)
+            paused = True
+            wait_quiet(probe)
+            bares.append(bare_for_seconds(pipeline, images, args.bare_phase_s))
+            print(f"bare phase {len(bares)}: {bares[-1]['rate_hz']:.2f} Hz", flush=True)
+            if node_time >= args.duration - 1e-6:
+                break
+            os.kill(sim_pid, signal.SIGCONT)
+            paused = False
+            for name, proc in procs.items():
+                if proc.poll() is not None:
+                    raise SystemExit(f'{name} exited with {proc.returncode} during the run')
+            time.sleep(settle_s)
+            begin_ns = time.time_ns()
+            phase_s = min(args.node_phase_s, args.duration - node_time)
+            time.sleep(phase_s)
+            end_ns = time.time_ns()
+            node_time += phase_s
+            loaded_s += settle_s + phase_s
+            rss.append((round(loaded_s, 1), tree_rss_kb(procs['disparity_node'].pid)))
+            load_1min.append(os.getloadavg()[0])
+            received = np.array([r for r, _ in probe.snapshot()[0]], dtype=np.int64)
+            count = int(((received >= begin_ns) & (received < end_ns)).sum())
+            phases.append({'begin_ns': begin_ns, 'end_ns': end_ns, 'frames': count,
+                           'rate_hz': count / ((end_ns - begin_ns) * 1e-9)})
+            print(f"node phase {len(phases)}: {phases[-1]['rate_hz']:.2f} Hz, VmRSS "
+                  f'{rss[-1][1] / 1024:.0f} MiB after {loaded_s:.0f} s of load', flush=True)
+        outputs, diagnostics = probe.snapshot()
+        cpu_seconds = {name: cpu_s(p.pid) - cpu0[name] for name, p in procs.items()}
+        threads = {key: (value - threads0[key]) / node_time for key, value in
+                   thread_cpu_s(procs['disparity_node'].pid).items()}
+        cpu_per_frame = cpu_seconds['disparity_node'] / max(len(outputs) - outputs_before, 1)
+    finally:
+        if paused:
+            os.kill(sim_pid, signal.SIGCONT)
+        codes = {name: interrupt(p) for name, p in procs.items()}
+        probe.close()
+    for i, phase in enumerate(phases):
+        phase['bare_hz'] = 0.5 * (bares[i]['rate_hz'] + bares[i + 1]['rate_hz'])
+        phase['ratio'] = phase['rate_hz'] / phase['bare_hz']
+    in_phase = [(r, s) for r, s in outputs
+                if any(p['begin_ns'] <= r < p['end_ns'] for p in phases)]
+    latency = np.array([(r - s) * 1e-9 for r, s in in_phase])
+    ratios = np.array([p['ratio'] for p in phases])
+    bare_total = sum(b['frames'] for b in bares) / sum(b['seconds'] for b in bares)
+    node_total = sum(p['frames'] for p in phases) / sum(
+        (p['end_ns'] - p['begin_ns']) * 1e-9 for p in phases)
+    at_60 = min(rss, key=lambda item: abs(item[0] - 60.0))
+    return {'phases': phases, 'bare_phases': bares,
+            'ratio': {'median': float(np.median(ratios)), 'min': float(ratios.min()),
+                      'max': float(ratios.max()), 'of_totals': node_total / bare_total},
+            'node_rate_hz': node_total, 'bare_rate_hz': bare_total,
+            'latency_s': {name: float(f(latency)) for name, f in (
+                ('p50', np.median), ('p95', lambda x: np.percentile(x, 95)), ('max', np.max))},
+            'diagnostics': diagnostics, 'node_threads_cpu_share': threads,
+            'cpu_s': cpu_seconds, 'node_cpu_s_per_frame': cpu_per_frame, 'exit_codes': codes,
+            'load_1min': {'mean': float(np.mean(load_1min)), 'max': float(np.max(load_1min))},
+            'rss_kb': {'samples': rss, 'at_60s': at_60, 'end': rss[-1]}}
+
+
+def report_interleaved(args, figures: dict, logs: dict) -> None:
+    r = figures['ratio']
+    phases = figures['phases']
+    print(f"node output over {len(phases)} phases of {args.node_phase_s:g} s: "
+          f"{figures['node_rate_hz']:.2f} Hz; bare pipeline over {len(figures['bare_phases'])} "
+          f"phases between them: {figures['bare_rate_hz']:.2f} Hz")
+    print(f"node rate / bare rate around it, per phase: median {100 * r['median']:.0f} %, "
+          f"range {100 * r['min']:.0f}-{100 * r['max']:.0f} %; ratio of the totals "
+          f"{100 * r['of_totals']:.0f} %")
+    print('per phase (node Hz / bare Hz around it): ' + ', '.join(
+        f"{p['rate_hz']:.1f}/{p['bare_hz']:.1f}" for p in phases))
+    print('latency stamp -> receipt in the node phases: ' + ', '.join(
+        f'{k} {v * 1e3:.0f} ms' for k, v in figures['latency_s'].items()))
+    diag = figures['diagnostics'] or {}
+    cameras = diag.get('disparity_node: cameras', {})
+    output = diag.get('disparity_node: disparity output', {})
+    print(f"node diagnostics: received cam0 {cameras.get('Received cam0')} cam1 "
+          f"{cameras.get('Received cam1')}, replaced unprocessed "
+          f"{output.get('Pairs replaced unprocessed')}, stage means: " + ', '.join(
+              f"{k[6:-9]} {float(v) * 1e3:.1f} ms" for k, v in output.items()
+              if k.startswith('Stage ') and k.endswith(' mean (s)')))
+    stages = [b['stage_mean_s'] for b in figures['bare_phases']]
+    print('bare pipeline stage means: ' + ', '.join(
+        f'{k} {1e3 * np.mean([s[k] for s in stages]):.1f} ms' for k in stages[0]))
+    print(f"CPU per output frame: disparity_node {figures['node_cpu_s_per_frame'] * 1e3:.0f} ms"
+          ' (callbacks included); bare pipeline '
+          f"{1e3 * np.mean([b['cpu_s_per_frame'] for b in figures['bare_phases']]):.0f} ms")
+    print('disparity_node threads (cores busy in the node phases): ' + ', '.join(
+        f'{k} {v:.3f}' for k, v in figures['node_threads_cpu_share'].items()))
+    print(f"machine load (1 min) mean {figures['load_1min']['mean']:.1f}, max "
+          f"{figures['load_1min']['max']:.1f} on {os.cpu_count()} cores")
+    rss = figures['rss_kb']
+    change = 100 * (rss['end'][1] - rss['at_60s'][1]) / rss['at_60s'][1]
+    print(f"disparity_node VmRSS: {rss['at_60s'][1] / 1024:.0f} MiB after {rss['at_60s'][0]:.0f}"
+          f" s of load, {rss['end'][1] / 1024:.0f} MiB after {rss['end'][0]:.0f} s "
+          f'({change:+.1f} %)')
+    print(f"exit codes after SIGINT: {figures['exit_codes']}")
+    if any(code != 0 for code in figures['exit_codes'].values()):
+        for name, text in logs.items():
+            print(f'--- {name} (tail)\n{text}')
+    print(json.dumps(figures, default=str))
 
 
 def print_bare(when: str, bare: dict) -> None:

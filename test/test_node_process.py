@@ -250,3 +250,63 @@ def test_sim_node_feeds_disparity_node_and_both_exit_cleanly(tmp_path, client_of
         assert np.abs(disparity[valid] - truth[valid]).mean() < 1.0
         assert_clean_exit(sim)
         assert_clean_exit(node)
+
+
+def children_of(pid):
+    """Process ids whose parent is ``pid`` (from /proc)."""
+    found = []
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def test_worker_process_node_exits_cleanly_on_ctrl_c_of_its_process_group(tmp_path,
+                                                                          client_of):
+    """A terminal's Ctrl-C reaches the node and its pipeline process at once: the child
+    ignores it, the node stops it, both are gone with exit code 0 and no shared memory
+    is left behind."""
+    rig = small_rig('top_bottom')
+    params_file = write_small_params(tmp_path / 'params.yaml', rig, worker_process=True)
+    client = client_of({'disparity': DisparityImage})
+    shm_before = set(os.listdir('/dev/shm'))
+    err_path = tmp_path / 'node.stderr'
+    with open(err_path, 'wb') as err:
+        popen = subprocess.Popen([str(console_script('disparity_node')), '--ros-args',
+                                  '--params-file', str(params_file)], env=dds_env(),
+                                 stdin=subprocess.DEVNULL, stdout=err, stderr=err,
+                                 start_new_session=True)
+    try:
+        stderr = lambda: err_path.read_text(errors='replace')
+        wait_until(lambda: all(p.get_subscription_count() > 0 for p in client.images),
+                   START_S, 'discovery of the disparity_node process')
+        image0, image1 = render(rig)
+        stamp = client.node.get_clock().now().to_msg()
+        for cam, image in enumerate((image0, image1)):
+            msg = conversions.numpy_to_image(image, 'rgb8', frame_id=f'cam{cam}_optical')
+            msg.header.stamp = stamp
+            client.images[cam].publish(msg)
+        key = stamp_to_ns(stamp)
+        wait_until(lambda: key in client.messages('disparity'), START_S,
+                   f'/disparity stamped {key}; node stderr:\n{stderr()}')
+        result = pipeline_of(params_file)(image0, image1)
+        np.testing.assert_array_equal(disparity_pixels(client.messages('disparity')[key]),
+                                      expected_image(result))
+        children = children_of(popen.pid)
+        assert children, 'no pipeline process'
+        os.killpg(popen.pid, signal.SIGINT)
+        code = popen.wait(timeout=STOP_S)
+        assert code == 0 and 'Traceback' not in stderr(), stderr()
+        wait_until(lambda: not any(Path(f'/proc/{c}').exists() for c in children), STOP_S,
+                   'the pipeline process to end')
+        assert not {n for n in set(os.listdir('/dev/shm')) - shm_before
+                    if n.startswith('psm_')}
+    finally:
+        if popen.poll() is None:
+            os.killpg(popen.pid, signal.SIGKILL)
+            popen.wait(timeout=STOP_S)

@@ -5,6 +5,9 @@ in its own rclpy context and compares what arrives with StereoPipeline.from_para
 on the same file and the same images.
 """
 import math
+import os
+import signal
+import time
 
 import cv2
 import numpy as np
@@ -242,3 +245,72 @@ def test_a_failing_pipeline_is_counted_not_fatal(harness_of):
             2].get('Rejected: pipeline error') == count)
     assert found['disparity_node: disparity output'][2]['Events since startup'] == '0'
     assert not harness.received['disparity']
+
+
+def test_worker_process_gives_the_same_outputs_and_survives_bad_input(harness_of):
+    """worker_process: the pipeline in a child process; every output as the pipeline's,
+    a failing frame counted, a camera_info rebuild done in the child."""
+    rig = small_rig('top_bottom')
+    topics = ('disparity', 'depth', 'cam0/image_erp', 'cam1/image_erp')
+    harness = harness_of(rig, 'worker_process:=true', 'publish_depth:=true',
+                         'publish_erp:=true', outputs=topics)
+    child = harness.node._state.pipeline
+    assert child.pid not in (None, os.getpid())
+    image0, image1 = render(rig)
+    stamp = harness.send_pair(image0, image1)
+    got = {topic: harness.output(stamp, topic) for topic in topics}
+    result = pipeline_of(harness.params_file)(image0, image1)
+    np.testing.assert_array_equal(disparity_pixels(got['disparity']), expected_image(result))
+    np.testing.assert_array_equal(conversions.image_to_numpy(got['depth']), result.range_m)
+    for cam, erp in enumerate((result.erp0, result.erp1)):
+        np.testing.assert_array_equal(conversions.image_to_numpy(got[f'cam{cam}/image_erp']),
+                                      erp)
+    # The child dies under a frame: that frame is a counted pipeline error, the next one
+    # is computed by a new child.
+    os.kill(child.pid, signal.SIGKILL)
+    lost = harness.send_pair(image0, image1)
+    harness.diagnostic_values(lost, until=lambda d: d['disparity_node: input pairs'][2].get(
+        'Rejected: pipeline error') == '1')
+    again = harness.output(harness.send_pair(image0, image1))
+    np.testing.assert_array_equal(disparity_pixels(again), expected_image(result))
+    assert lost not in harness.received['disparity']
+
+
+def test_worker_process_rebuilds_from_camera_info_in_the_child(harness_of):
+    yaml_rig = small_rig()
+    true_rig = small_rig(fov_deg=185.0, distortion=(0.01, -0.002, 0.0, 0.0))
+    harness = harness_of(yaml_rig, 'use_camera_info:=true', 'worker_process:=true')
+    image0, image1 = render(true_rig)
+    for cam in (0, 1):
+        info = _camera_info(true_rig.cam0)
+        info.header.stamp = harness.stamp()
+        harness.infos[cam].publish(info)
+    harness.diagnostic_values(0, until=lambda d: d['disparity_node: cameras'][2].get(
+        'CameraInfo received cam0') == '1' and d['disparity_node: cameras'][2].get(
+        'CameraInfo received cam1') == '1')
+    msg = harness.output(harness.send_pair(image0, image1))
+    intrinsics = {f'cam{c}.{k}': list(getattr(true_rig.cam0, k)) for c in (0, 1)
+                  for k in ('intrinsics', 'distortion')}
+    expected = pipeline_of(harness.params_file, **intrinsics)(image0, image1)
+    np.testing.assert_array_equal(disparity_pixels(msg), expected_image(expected))
+    status = harness.diagnostic_values(stamp_to_ns(msg.header.stamp))
+    assert status['disparity_node: cameras'][2]['Map rebuilds'] == '1'
+
+
+def test_worker_process_pipelines_a_stream_and_keeps_pairs_apart(harness_of):
+    """With pairs waiting, the child computes the next pair while the node publishes the
+    last one: every message still belongs to its own pair (three scenes in turn)."""
+    rig = small_rig()
+    harness = harness_of(rig, 'worker_process:=true')
+    scenes = [render(rig, seed=seed) for seed in (3, 4, 5)]
+    expected = [expected_image(pipeline_of(harness.params_file)(*pair)) for pair in scenes]
+    sent = {}
+    for i in range(90):
+        sent[harness.send_pair(*scenes[i % 3])] = i % 3
+        time.sleep(0.004)
+    wait_until(lambda: max(sent) in harness.received['disparity'], what='the last pair')
+    got = dict(harness.received['disparity'])
+    assert len(got) >= 5 and harness.node.pairs_started_early >= 1
+    for stamp, msg in got.items():
+        np.testing.assert_array_equal(disparity_pixels(msg), expected[sent[stamp]])
+    assert len({sent[s] for s in got}) == 3

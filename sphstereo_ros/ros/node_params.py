@@ -218,6 +218,9 @@ NODE_SPECS = [
        'restarts the pairing (bag loop, simulator reset); 0: never', low=0.0),
     _s('image_reliability', 'str', 'best_effort', 'reliability of the image subscriptions',
        choices=('best_effort', 'reliable')),
+    _s('worker_process', 'bool', False, 'run the pipeline in a child process fed through '
+       'shared memory, so that taking images does not hold up its Python steps (GIL); '
+       'false: a worker thread'),
     _s('delta_d', 'float', 0.0625, 'DisparityImage.delta_d: the claimed sub-pixel resolution, '
        'pixels', low=0.0, low_open=True),
     _s('publish_depth', 'bool', False, 'publish the range image on depth (32FC1, metres)'),
