@@ -7,7 +7,6 @@ on the same file and the same images.
 import math
 import os
 import signal
-import time
 
 import cv2
 import numpy as np
@@ -296,21 +295,3 @@ def test_worker_process_rebuilds_from_camera_info_in_the_child(harness_of):
     status = harness.diagnostic_values(stamp_to_ns(msg.header.stamp))
     assert status['disparity_node: cameras'][2]['Map rebuilds'] == '1'
 
-
-def test_worker_process_pipelines_a_stream_and_keeps_pairs_apart(harness_of):
-    """With pairs waiting, the child computes the next pair while the node publishes the
-    last one: every message still belongs to its own pair (three scenes in turn)."""
-    rig = small_rig()
-    harness = harness_of(rig, 'worker_process:=true')
-    scenes = [render(rig, seed=seed) for seed in (3, 4, 5)]
-    expected = [expected_image(pipeline_of(harness.params_file)(*pair)) for pair in scenes]
-    sent = {}
-    for i in range(90):
-        sent[harness.send_pair(*scenes[i % 3])] = i % 3
-        time.sleep(0.004)
-    wait_until(lambda: max(sent) in harness.received['disparity'], what='the last pair')
-    got = dict(harness.received['disparity'])
-    assert len(got) >= 5 and harness.node.pairs_started_early >= 1
-    for stamp, msg in got.items():
-        np.testing.assert_array_equal(disparity_pixels(msg), expected[sent[stamp]])
-    assert len({sent[s] for s in got}) == 3

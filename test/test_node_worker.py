@@ -93,35 +93,3 @@ def test_stop_is_quick_when_idle_and_bounded_when_busy():
     assert time.monotonic() - start < 0.5
     assert _wait(lambda: not busy.alive, 2.0)  # ... and then ends by itself
     assert Worker(slot=LatestSlot(), process=None, on_error=None).stop() is True  # never started
-
-
-def test_a_returned_item_is_processed_next_before_the_slot():
-    """process(item) may return the next item to work on (a pair it already started): it
-    comes before anything in the slot, and an error in it is reported as its own."""
-    slot, done, errors = LatestSlot(), [], []
-
-    def process(item):
-        done.append(item)
-        if item == 'a':
-            slot.put('from slot')  # waits while the follow-on item goes first
-            return 'a, second step'
-        if item == 'b':
-            return 'b, second step'
-        if item == 'b, second step':
-            raise RuntimeError('second step failed')
-        return None
-    worker = Worker(slot=slot, process=process,
-                    on_error=lambda item, exc: errors.append((item, str(exc))))
-    worker.start()
-    try:
-        slot.put('a')
-        assert _wait(lambda: len(done) == 3)
-        assert done == ['a', 'a, second step', 'from slot']
-        slot.put('b')
-        assert _wait(lambda: errors)
-        slot.put('c')
-        assert _wait(lambda: done[-1] == 'c')
-        assert done[3:] == ['b', 'b, second step', 'c']
-        assert errors == [('b, second step', 'second step failed')]
-    finally:
-        worker.stop()

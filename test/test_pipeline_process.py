@@ -135,3 +135,25 @@ def test_close_ends_the_child_and_frees_the_shared_memory():
     assert not process.is_alive() and process.exitcode == 0
     assert not any(shm_exists(name) for name in names)
     proc.close()  # twice is harmless
+
+
+def test_submit_then_collect_and_results_without_the_parts_left_out(process_of):
+    rig = small_rig()
+    flat = flat_of(rig)
+    proc = process_of(flat, with_erp=False, with_range=False)
+    images = render(rig)
+    expected = StereoPipeline.from_params(flat)(*images)
+    with pytest.raises(RuntimeError, match='nothing submitted'):
+        proc.collect()
+    proc.submit(*images)
+    assert proc.pending
+    with pytest.raises(RuntimeError, match='not been collected'):
+        proc.submit(*images)
+    with pytest.raises(RuntimeError, match='not been collected'):
+        proc.rebuild(flat)
+    result = proc.collect()
+    assert not proc.pending
+    assert result.erp0 is None and result.erp1 is None and result.range_m is None
+    np.testing.assert_array_equal(result.disparity, expected.disparity)
+    np.testing.assert_array_equal(result.valid, expected.valid)
+    assert result.orthogonal_median == expected.orthogonal_median

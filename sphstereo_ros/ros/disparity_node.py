@@ -3,10 +3,10 @@
 ARCHITECTURE.md, "The node at run time": subscription callbacks only convert
 (numpy views or one OpenCV call, no per-pixel Python) and pair by stamp; a pair
 goes into a latest-wins slot; one worker thread owns the pipeline, runs it and
-publishes (with ``worker_process``, the pipeline computes in a child process and the
-worker thread waits for it, GIL released). Bad input is logged (throttled per reason) and counted on /diagnostics;
-bad parameters stop start-up with a message naming the parameter. Topics, QoS and
-parameters: docs/node.md.
+publishes (with ``worker_process`` the pipeline computes in a child process while the
+worker thread waits, GIL released). Bad input is logged (throttled per reason) and
+counted on /diagnostics; bad parameters stop start-up with a message naming the
+parameter. Topics, QoS and parameters: docs/node.md.
 """
 from __future__ import annotations
 
@@ -75,15 +75,6 @@ class State:
     max_disparity: float
     valid_window: object  # sensor_msgs/RegionOfInterest
     rays_cam0: np.ndarray | None = None  # for points, built once per rig
-
-
-@dataclass(frozen=True)
-class InFlight:
-    """A pair submitted to the pipeline's child process (``worker_process``), with the
-    state it was submitted with; its result is collected on the worker's next turn."""
-
-    frames: tuple
-    state: State
 
 
 def image_for_pipeline(msg: Image, size: tuple[int, int]) -> np.ndarray:
@@ -206,8 +197,6 @@ class DisparityNode(Node):
                           max_orthogonal_px=values['max_orthogonal_px'],
                           stale_s=values['stale_s']), start_s=self._start_s)
         self._slot = LatestSlot()
-        #: Pairs handed to the child process while the previous result was published.
-        self.pairs_started_early = 0
         self._worker = Worker(slot=self._slot, process=self._process,
                               on_error=self._on_worker_error, name='disparity_worker')
         self._make_publishers()
@@ -375,22 +364,17 @@ class DisparityNode(Node):
         self.get_logger().info(f'maps rebuilt from CameraInfo ({self._rebuilds} so far)')
         return self._state
 
-    def _process(self, job):
-        """One pair: compute, publish. With ``worker_process`` the next waiting pair is
-        handed to the child before this one's messages are built and published, so the
-        child computes while this thread publishes; that pair is returned (an
-        :class:`InFlight`) and collected on the next call."""
-        if isinstance(job, InFlight):
-            (frame0, frame1), state = job.frames, job.state
-            result = state.pipeline.collect()
-        else:
-            frame0, frame1 = job
-            state = self._checked_state(frame0, frame1)
-            result = state.pipeline(frame0.image, frame1.image)
-        follow = self._start_next() if isinstance(state.pipeline, PipelineProcess) else None
+    def _process(self, job) -> None:
+        frame0, frame1 = job
+        state = self._current_state()
+        try:
+            state.pipeline.check_images(frame0.image, frame1.image)
+        except ValueError as exc:
+            raise Rejected('size', str(exc)) from None
+        result = state.pipeline(frame0.image, frame1.image)
         start = time.perf_counter()
         if not self._publish(state, frame0.header, result):
-            return follow
+            return
         stages = {'convert': frame0.convert_s + frame1.convert_s,
                   **{k: v for k, v in result.timings.items() if k != 'total'},
                   'publish': time.perf_counter() - start}
@@ -399,38 +383,6 @@ class DisparityNode(Node):
             now_s=self._now_s(), stamp_s=stamp_to_ns(frame0.header.stamp) * 1e-9,
             stage_times_s=stages,
             orthogonal_median_px=residual if math.isfinite(residual) else None)
-        return follow
-
-    def _checked_state(self, frame0: Frame, frame1: Frame) -> State:
-        state = self._current_state()
-        try:
-            state.pipeline.check_images(frame0.image, frame1.image)
-        except ValueError as exc:
-            raise Rejected('size', str(exc)) from None
-        return state
-
-    def _start_next(self) -> 'InFlight | None':
-        """The waiting pair, if any, submitted to the child process; None if there is none
-        or the rig is about to change (CameraInfo: rebuilt before the next pair, after the
-        current one is published with the old rig)."""
-        with self._lock:
-            if self._info_pending:
-                return None
-        ok, job = self._slot.take(0.0)
-        if not ok:
-            return None
-        state = self._state  # not _current_state(): no rebuild while a result is unpublished
-        try:
-            try:
-                state.pipeline.check_images(job[0].image, job[1].image)
-            except ValueError as exc:
-                raise Rejected('size', str(exc)) from None
-            state.pipeline.submit(job[0].image, job[1].image)
-        except Exception as exc:  # that pair is dropped and counted; this one goes on
-            self._on_worker_error(job, exc)
-            return None
-        self.pairs_started_early += 1
-        return InFlight(frames=job, state=state)
 
     def _on_worker_error(self, job, exc: BaseException) -> None:
         if isinstance(exc, Rejected):

@@ -69,9 +69,7 @@ class Worker:
 
     Args:
         slot: where the items come from.
-        process: called in the worker thread, one item at a time. What it returns, if not
-            None, is the next item it is called with, before the slot is looked at again
-            (a job it has already started on, e.g. in a child process).
+        process: called in the worker thread, one item at a time.
         on_error: called in the worker thread with the item and the exception when
             ``process`` raises; the thread then goes on with the next item.
         name: the thread's name (shows in debuggers and thread dumps).
@@ -87,16 +85,12 @@ class Worker:
         self._thread.start()
 
     def _run(self) -> None:
-        follow = None
         while not self._stop.is_set():
-            if follow is None:
-                ok, item = self._slot.take(POLL_S)
-                if not ok:
-                    continue
-            else:
-                item, follow = follow, None
+            ok, item = self._slot.take(POLL_S)
+            if not ok:
+                continue
             try:
-                follow = self._process(item)
+                self._process(item)
             except Exception as exc:  # one bad frame must not end the node
                 try:
                     self._on_error(item, exc)
