@@ -56,6 +56,20 @@ def _views(buffer, layout) -> dict:
             for name, offset, shape, dtype in layout}
 
 
+def _write(segment: shared_memory.SharedMemory, arrays: Mapping[str, np.ndarray]) -> list:
+    """Copy ``arrays`` into ``segment`` (large enough); their layout. No view of the
+    segment outlives the call, so the segment can always be closed."""
+    layout, _ = _layout(arrays)
+    for key, view in _views(segment.buf, layout).items():
+        np.copyto(view, arrays[key])
+    return layout
+
+
+def _read(segment: shared_memory.SharedMemory, layout) -> dict:
+    """Copies of the arrays ``layout`` describes in ``segment``."""
+    return {key: view.copy() for key, view in _views(segment.buf, layout).items()}
+
+
 class _Segment:
     """A shared-memory segment that grows (is replaced) when a frame needs more."""
 
@@ -110,27 +124,28 @@ def _serve(conn, params: dict, needs: dict) -> None:
                     if images is not None:
                         images.close()
                     images = shared_memory.SharedMemory(name=name)
-                views = _views(images.buf, layout)
-                result = pipeline(views['image0'], views['image1'])
-                del views
+                result = _run(pipeline, images, layout)
                 left_out = (() if needs['with_erp'] else ('erp0', 'erp1')) + \
                     (() if needs['with_range'] else ('range_m',))
                 arrays = {k: getattr(result, k) for k in _ARRAY_FIELDS
                           if k not in left_out and isinstance(getattr(result, k), np.ndarray)}
                 scalars = {k: None if k in left_out else getattr(result, k)
                            for k in _ARRAY_FIELDS if k not in arrays}
-                layout, nbytes = _layout(arrays)
-                out.fit(nbytes)
-                for key, view in _views(out.shm.buf, layout).items():
-                    np.copyto(view, arrays[key])
-                del view
-                conn.send(('ok', out.shm.name, layout, scalars))
+                out.fit(_layout(arrays)[1])
+                conn.send(('ok', out.shm.name, _write(out.shm, arrays), scalars))
             except Exception as exc:
                 conn.send(('error', type(exc).__name__, str(exc)))
     finally:
         if images is not None:
             images.close()
         out.release()
+
+
+def _run(pipeline, images: shared_memory.SharedMemory, layout):
+    """The pipeline on the pair in ``images``; the views into it end with the call (also
+    when the pipeline raises), so the segment can be closed when the caller replaces it."""
+    views = _views(images.buf, layout)
+    return pipeline(views['image0'], views['image1'])
 
 
 def _rebuilt(pipeline, params: dict, needs: dict):
@@ -290,11 +305,8 @@ class PipelineProcess:
         if self._process is None:
             self._start()
         arrays = {'image0': np.asarray(image0), 'image1': np.asarray(image1)}
-        layout, nbytes = _layout(arrays)
-        self._images.fit(nbytes)
-        for key, view in _views(self._images.shm.buf, layout).items():
-            np.copyto(view, arrays[key])
-        del view
+        self._images.fit(_layout(arrays)[1])
+        layout = _write(self._images.shm, arrays)
         self._send(('run', self._images.shm.name, layout))
         self._pending = True
 
@@ -307,8 +319,7 @@ class PipelineProcess:
             if self._out is not None:
                 self._out.close()
             self._out = shared_memory.SharedMemory(name=name)
-        copies = {key: view.copy() for key, view in _views(self._out.buf, out_layout).items()}
-        return PipelineResult(**copies, **scalars)
+        return PipelineResult(**_read(self._out, out_layout), **scalars)
 
     def rebuild(self, params: Mapping) -> 'PipelineProcess':
         """The child's pipeline rebuilt for ``params`` (another rig: the host path keeps its
