@@ -193,36 +193,41 @@ def proc_status_kb(pid: int, field: str = 'VmRSS') -> int:
     raise KeyError(field)
 
 
+def children_of(pid: int) -> list[int]:
+    """Process ids of ``pid``'s child processes (none if it has ended)."""
+    found = []
+    try:
+        tasks = list(Path(f'/proc/{pid}/task').iterdir())
+    except OSError:
+        return found
+    for task in tasks:
+        try:
+            found += [int(child) for child in (task / 'children').read_text().split()]
+        except OSError:
+            continue
+    return found
+
+
 def tree_rss_kb(pid: int) -> int:
     """VmRSS of a process and of its child processes (with ``worker_process`` the
     pipeline lives in a child), kB."""
     total = proc_status_kb(pid)
-    for task in Path(f'/proc/{pid}/task').iterdir():
+    for child in children_of(pid):
         try:
-            children = (task / 'children').read_text().split()
-        except OSError:
-            continue
-        for child in children:
-            try:
-                total += tree_rss_kb(int(child))
-            except (OSError, KeyError):  # it ended meanwhile
-                pass
+            total += tree_rss_kb(child)
+        except (OSError, KeyError):  # it ended meanwhile
+            pass
     return total
 
 
 def cpu_s(pid: int) -> float:
     """User + system CPU seconds so far of a process and its child processes."""
     total = _stat_cpu_s(Path(f'/proc/{pid}/stat'))
-    for task in Path(f'/proc/{pid}/task').iterdir():
+    for child in children_of(pid):
         try:
-            children = (task / 'children').read_text().split()
-        except OSError:
-            continue
-        for child in children:
-            try:
-                total += cpu_s(int(child))
-            except OSError:  # it ended meanwhile
-                pass
+            total += cpu_s(child)
+        except OSError:  # it ended meanwhile
+            pass
     return total
 
 

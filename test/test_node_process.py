@@ -137,6 +137,27 @@ def assert_clean_exit(process):
         f'{process.name} exited {code} after SIGINT:\n{process.stderr}')
 
 
+def round_trip(client, rig, params_file, stderr):
+    """Once the node process is discovered: a rendered pair out, its disparity back,
+    checked against the pipeline; returns the DisparityImage. ``stderr()``: the node's."""
+    wait_until(lambda: all(p.get_subscription_count() > 0 for p in client.images)
+               and client.subscriptions[0].get_publisher_count() > 0, START_S,
+               f'discovery of the disparity_node process; its stderr:\n{stderr()}')
+    image0, image1 = render(rig)
+    stamp = client.node.get_clock().now().to_msg()
+    for cam, image in enumerate((image0, image1)):
+        msg = conversions.numpy_to_image(image, 'rgb8', frame_id=f'cam{cam}_optical')
+        msg.header.stamp = stamp
+        client.images[cam].publish(msg)
+    key = stamp_to_ns(stamp)
+    wait_until(lambda: key in client.messages('disparity'), START_S,
+               f'/disparity stamped {key}; node stderr:\n{stderr()}')
+    msg = client.messages('disparity')[key]
+    result = pipeline_of(params_file)(image0, image1)
+    np.testing.assert_array_equal(disparity_pixels(msg), expected_image(result))
+    return msg
+
+
 def test_disparity_node_process_gives_the_pipeline_output_and_exits_cleanly(tmp_path,
                                                                             client_of):
     rig = small_rig()
@@ -144,21 +165,7 @@ def test_disparity_node_process_gives_the_pipeline_output_and_exits_cleanly(tmp_
     client = client_of({'disparity': DisparityImage})
     with running('disparity_node', ['--ros-args', '--params-file', str(params_file)],
                  tmp_path) as node:
-        wait_until(lambda: all(p.get_subscription_count() > 0 for p in client.images)
-                   and client.subscriptions[0].get_publisher_count() > 0, START_S,
-                   f'discovery of the disparity_node process; its stderr:\n{node.stderr}')
-        image0, image1 = render(rig)
-        stamp = client.node.get_clock().now().to_msg()
-        for cam, image in enumerate((image0, image1)):
-            msg = conversions.numpy_to_image(image, 'rgb8', frame_id=f'cam{cam}_optical')
-            msg.header.stamp = stamp
-            client.images[cam].publish(msg)
-        key = stamp_to_ns(stamp)
-        wait_until(lambda: key in client.messages('disparity'), START_S,
-                   f'/disparity stamped {key}; node stderr:\n{node.stderr}')
-        msg = client.messages('disparity')[key]
-        result = pipeline_of(params_file)(image0, image1)
-        np.testing.assert_array_equal(disparity_pixels(msg), expected_image(result))
+        msg = round_trip(client, rig, params_file, lambda: node.stderr)
         assert msg.header.frame_id == 'cam0_optical'
         assert_clean_exit(node)
 
@@ -283,20 +290,7 @@ def test_worker_process_node_exits_cleanly_on_ctrl_c_of_its_process_group(tmp_pa
                                  start_new_session=True)
     try:
         stderr = lambda: err_path.read_text(errors='replace')
-        wait_until(lambda: all(p.get_subscription_count() > 0 for p in client.images),
-                   START_S, 'discovery of the disparity_node process')
-        image0, image1 = render(rig)
-        stamp = client.node.get_clock().now().to_msg()
-        for cam, image in enumerate((image0, image1)):
-            msg = conversions.numpy_to_image(image, 'rgb8', frame_id=f'cam{cam}_optical')
-            msg.header.stamp = stamp
-            client.images[cam].publish(msg)
-        key = stamp_to_ns(stamp)
-        wait_until(lambda: key in client.messages('disparity'), START_S,
-                   f'/disparity stamped {key}; node stderr:\n{stderr()}')
-        result = pipeline_of(params_file)(image0, image1)
-        np.testing.assert_array_equal(disparity_pixels(client.messages('disparity')[key]),
-                                      expected_image(result))
+        round_trip(client, rig, params_file, stderr)
         children = children_of(popen.pid)
         assert children, 'no pipeline process'
         os.killpg(popen.pid, signal.SIGINT)

@@ -127,6 +127,29 @@ def _camera_info(camera, model='equidistant'):
     return info
 
 
+def _infos_then_pair(harness, true_rig, image0, image1, *, wait):
+    """Both cameras' CameraInfo of ``true_rig`` (waiting until the node has counted one
+    of each, if ``wait``), then a pair; its disparity."""
+    info = _camera_info(true_rig.cam0)
+    for cam in (0, 1):
+        info.header.stamp = harness.stamp()
+        harness.infos[cam].publish(info)
+    sent = harness.stamp()
+    if wait:  # pairs wait for both CameraInfos
+        harness.diagnostic_values(
+            stamp_to_ns(sent), until=lambda d: d['disparity_node: cameras'][2].get(
+                'CameraInfo received cam1') == '1' and d['disparity_node: cameras'][2].get(
+                'CameraInfo received cam0') == '1')
+    return harness.output(harness.send_pair(image0, image1))
+
+
+def _assert_intrinsics_used(harness, msg, true_rig, image0, image1):
+    intrinsics = {f'cam{c}.{k}': list(getattr(true_rig.cam0, k)) for c in (0, 1)
+                  for k in ('intrinsics', 'distortion')}
+    expected = pipeline_of(harness.params_file, **intrinsics)(image0, image1)
+    np.testing.assert_array_equal(disparity_pixels(msg), expected_image(expected))
+
+
 def test_camera_info_replaces_intrinsics_and_rebuilds_only_on_change(harness_of):
     yaml_rig = small_rig()
     true_rig = small_rig(fov_deg=185.0, distortion=(0.01, -0.002, 0.0, 0.0))
@@ -135,22 +158,9 @@ def test_camera_info_replaces_intrinsics_and_rebuilds_only_on_change(harness_of)
     waiting = harness.send_pair(image0, image1)
     harness.diagnostic_values(waiting, until=lambda d: d['disparity_node: input pairs'][2].get(
         'Rejected: no camera_info') == '1')
-    info = _camera_info(true_rig.cam0)
     for repeat in range(1, 4):  # the same CameraInfo again and again: one rebuild
-        for cam in (0, 1):
-            info.header.stamp = harness.stamp()
-            harness.infos[cam].publish(info)
-        sent = harness.stamp()
-        if repeat == 1:  # pairs wait for both CameraInfos
-            harness.diagnostic_values(
-                stamp_to_ns(sent), until=lambda d: d['disparity_node: cameras'][2].get(
-                    'CameraInfo received cam1') == '1' and d['disparity_node: cameras'][2].get(
-                    'CameraInfo received cam0') == '1')
-        msg = harness.output(harness.send_pair(image0, image1))
-    intrinsics = {f'cam{c}.{k}': list(getattr(true_rig.cam0, k)) for c in (0, 1)
-                  for k in ('intrinsics', 'distortion')}
-    expected = pipeline_of(harness.params_file, **intrinsics)(image0, image1)
-    np.testing.assert_array_equal(disparity_pixels(msg), expected_image(expected))
+        msg = _infos_then_pair(harness, true_rig, image0, image1, wait=repeat == 1)
+    _assert_intrinsics_used(harness, msg, true_rig, image0, image1)
     assert waiting not in harness.received['disparity']
     harness.infos[1].publish(_camera_info(true_rig.cam0, model='plumb_bob'))
     stamp = harness.send_pair(image0, image1)
@@ -280,18 +290,8 @@ def test_worker_process_rebuilds_from_camera_info_in_the_child(harness_of):
     true_rig = small_rig(fov_deg=185.0, distortion=(0.01, -0.002, 0.0, 0.0))
     harness = harness_of(yaml_rig, 'use_camera_info:=true', 'worker_process:=true')
     image0, image1 = render(true_rig)
-    for cam in (0, 1):
-        info = _camera_info(true_rig.cam0)
-        info.header.stamp = harness.stamp()
-        harness.infos[cam].publish(info)
-    harness.diagnostic_values(0, until=lambda d: d['disparity_node: cameras'][2].get(
-        'CameraInfo received cam0') == '1' and d['disparity_node: cameras'][2].get(
-        'CameraInfo received cam1') == '1')
-    msg = harness.output(harness.send_pair(image0, image1))
-    intrinsics = {f'cam{c}.{k}': list(getattr(true_rig.cam0, k)) for c in (0, 1)
-                  for k in ('intrinsics', 'distortion')}
-    expected = pipeline_of(harness.params_file, **intrinsics)(image0, image1)
-    np.testing.assert_array_equal(disparity_pixels(msg), expected_image(expected))
+    msg = _infos_then_pair(harness, true_rig, image0, image1, wait=True)
+    _assert_intrinsics_used(harness, msg, true_rig, image0, image1)
     status = harness.diagnostic_values(stamp_to_ns(msg.header.stamp))
     assert status['disparity_node: cameras'][2]['Map rebuilds'] == '1'
 
