@@ -20,6 +20,8 @@ Rows:
 - SGBM -> DIS: DIS's forward and backward flows started from the default's with their
   channel along the axis replaced by SGBM's (96 px search) where SGBM has a match, then
   the 3 px check;
+- SGBM -> DIS where textured: the same, seeding only where the image has texture along
+  the epipolar lines (``textured``: mean squared gradient above ``TEXTURE``);
 - DIS + SGBM: the default's disparity, marked invalid where SGBM (valid) disagrees with
   it by more than 1 px.
 
@@ -49,6 +51,8 @@ from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402
 
 BENCHMARKS = ('std512_left_right', 'std512_top_bottom')
 KINDS = scene_kinds('mixed')
+#: Gradient energy below which SGBM does not seed DIS (the `lowtex` floors are below it).
+TEXTURE = 50.0
 
 
 def cv_dis(backend, coarsest: int | None = None):
@@ -68,12 +72,21 @@ def truth_flow(truth: np.ndarray, axis: int) -> np.ndarray:
     return flow
 
 
-def seeded(flow: np.ndarray, seed: np.ndarray, axis: int) -> np.ndarray:
-    """``flow`` with its channel along the axis replaced by ``seed``'s where finite."""
+def seeded(flow: np.ndarray, seed: np.ndarray, axis: int, where=None) -> np.ndarray:
+    """``flow`` with its channel along the axis replaced by ``seed``'s where finite (and
+    ``where`` is True, if given)."""
     out = flow.copy()
-    known = np.isfinite(seed[..., axis])
+    known = np.isfinite(seed[..., axis]) & (True if where is None else where)
     out[..., axis] = np.where(known, seed[..., axis], flow[..., axis])
     return np.ascontiguousarray(out)
+
+
+def textured(grey: np.ndarray, axis: int, threshold: float = TEXTURE, k: int = 9):
+    """True where the mean squared grey-level gradient along the epipolar axis (3 x 3
+    Sobel, over k x k pixels) exceeds ``threshold``."""
+    gradient = cv2.Sobel(grey.astype(np.float32), cv2.CV_32F, int(axis == 0), int(axis == 1),
+                         ksize=3)
+    return cv2.boxFilter(gradient * gradient, -1, (k, k)) > threshold
 
 
 def rows_of(pipeline, frame, sgbm):
@@ -93,8 +106,11 @@ def rows_of(pipeline, frame, sgbm):
     sgbm_disparity = eacs(sgbm_forward, sgbm_backward)
     default = eacs(forward, backward)
     dis, finest_only = cv_dis(backend), cv_dis(backend, coarsest=0)
-    from_sgbm = [np.asarray(dis.calc(a, b, seeded(flow, seed, axis))) for a, b, flow, seed in (
-        (grey0, grey1, forward, sgbm_forward), (grey1, grey0, backward, sgbm_backward))]
+    pairs = ((grey0, grey1, forward, sgbm_forward), (grey1, grey0, backward, sgbm_backward))
+    from_sgbm = [np.asarray(dis.calc(a, b, seeded(flow, seed, axis))) for a, b, flow, seed in
+                 pairs]
+    from_textured = [np.asarray(dis.calc(a, b, seeded(flow, seed, axis, textured(a, axis))))
+                     for a, b, flow, seed in pairs]
     disagree = np.abs(np.nan_to_num(default) - np.nan_to_num(sgbm_disparity)) > 1.0
     return {
         'default': default,
@@ -104,6 +120,7 @@ def rows_of(pipeline, frame, sgbm):
         'truth -> DIS, finest level only': eacs(np.asarray(finest_only.calc(
             grey0, grey1, truth_flow(frame.disparity, axis)))),
         'SGBM -> DIS': eacs(*from_sgbm),
+        'SGBM -> DIS where textured': eacs(*from_textured),
         'DIS + SGBM': np.where(np.isfinite(sgbm_disparity) & disagree, np.nan, default),
     }
 
