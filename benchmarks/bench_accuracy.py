@@ -20,6 +20,8 @@ figure can be reproduced alone. Rows (ROWS below):
 - realtime_fast_check: realtime with the backward flow of the consistency check one
   pyramid level coarser still (flow.dis.backward_finest_scale 2), a third less CPU: the
   recommended real-time setting;
+- seeded: the default with DIS started from SGBM where the image has texture
+  (flow.dis.seed sgbm);
 - sgbm: OpenCV semi-global matching along the epipolar lines, search range 96 px (the
   benchmark's largest disparity is about 80 px);
 - raft_small: RAFT-small with the pretrained weights of ../shared/models/raft-small.pth on the
@@ -31,8 +33,8 @@ outdoor, lowtex) and over non-occluded pixels; --regions adds the figures by reg
 pipeline of each row once more. --error-images writes, per row and frame, the
 rectified cam0 image beside the absolute error (black 0 px .. white 3 px and more; blue:
 marked invalid; green: marked valid where the ground truth says occluded). --speed times the
-default pipeline per frame at 512 x 512 (benchmark frames) and at 640 x 640 (the rig of
-config/left_right.yaml, one rendered frame).
+default and the seeded pipeline per frame at 512 x 512 (benchmark frames) and at 640 x 640
+(the rig of config/left_right.yaml, one rendered frame).
 """
 from __future__ import annotations
 
@@ -89,6 +91,7 @@ ROWS = {
     'realtime': ({'flow.dis.finest_scale': 1}, []),
     'realtime_fast_check': ({'flow.dis.finest_scale': 1, 'flow.dis.backward_finest_scale': 2},
                             []),
+    'seeded': ({'flow.dis.seed': 'sgbm'}, []),
     'sgbm': ({'flow.sgbm.num_disparities': 96}, ['--backend', 'sgbm']),
     'raft_small': ({}, ['--backend', 'raft_small', '--weights', str(WEIGHTS),
                         '--iterations', '12', '--device', 'cpu']),
@@ -240,14 +243,12 @@ def _error_picture(path: Path, result, frame, error) -> None:
     cv2.imwrite(str(path), np.concatenate([erp, picture], axis=1))
 
 
-def speed(repeats: int = 10) -> dict:
-    """Wall-clock seconds per frame of the default pipeline: {size: (median, fastest)}."""
-    figures = {}
+def speed(repeats: int = 10, rows=('default', 'seeded')) -> dict:
+    """Wall-clock seconds per frame of the pipeline of each row (settings only, no extra
+    arguments), timed in turn on the same frame: {row: {size: (median, fastest)}}."""
     data = Dataset(benchmark_dataset(BENCHMARKS[0]))
-    frame = data.read_frame(0)
-    figures['512 x 512 (std512_left_right)'] = _time(
-        StereoPipeline.from_params(_pipeline_params(argparse.Namespace(params=None), data)),
-        frame.image0, frame.image1, repeats)
+    frames = {'512 x 512 (std512_left_right)': (data.read_frame(0), _pipeline_params(
+        argparse.Namespace(params=None), data))}
     config = ROOT / 'config' / 'left_right.yaml'
     rig = load_rig(config)
     with tempfile.TemporaryDirectory() as tmp:
@@ -256,11 +257,14 @@ def speed(repeats: int = 10) -> dict:
                                   fisheye_size=rig.cam0.width, photometric='mild')
         frame = Dataset(folder).read_frame(0)
     # the rig of the config file, with the pipeline settings it names (none: the defaults)
-    pipeline = StereoPipeline.from_params(load_params_file(config))
-    size = f'{rig.erp.width} x {rig.erp.height} (config/left_right.yaml, fisheye ' \
-        f'{rig.cam0.width} px)'
     if (frame.image0.shape[1], frame.image0.shape[0]) == (rig.cam0.width, rig.cam0.height):
-        figures[size] = _time(pipeline, frame.image0, frame.image1, repeats)
+        frames[f'{rig.erp.width} x {rig.erp.height} (config/left_right.yaml, fisheye '
+               f'{rig.cam0.width} px)'] = (frame, load_params_file(config))
+    figures = {row: {} for row in rows}
+    for size, (frame, params) in frames.items():
+        for row in rows:
+            pipeline = StereoPipeline.from_params({**params, **ROWS[row][0]})
+            figures[row][size] = _time(pipeline, frame.image0, frame.image1, repeats)
     return figures
 
 
@@ -282,7 +286,7 @@ def main(argv=None) -> int:
     parser.add_argument('--regions', action='store_true',
                         help='figures by region (occluded, boundary, pole, rest)')
     parser.add_argument('--error-images', help='folder for error pictures (implies --regions)')
-    parser.add_argument('--speed', action='store_true', help='time the default pipeline')
+    parser.add_argument('--speed', action='store_true', help='time the default and the seeded pipeline')
     args = parser.parse_args(argv)
     rows = [r for r in args.rows.split(',') if r]
     unknown = sorted(set(rows) - set(ROWS))
@@ -306,9 +310,10 @@ def main(argv=None) -> int:
                 print(region_table(bench, stats) + '\n', flush=True)
     if args.speed:
         everything['speed'] = speed()
-        for size, (median, fastest) in everything['speed'].items():
-            print(f'default pipeline, {size}: {1e3 * median:.0f} ms per frame (median), '
-                  f'{1e3 * fastest:.0f} ms fastest')
+        for row, sizes in everything['speed'].items():
+            for size, (median, fastest) in sizes.items():
+                print(f'{row} pipeline, {size}: {1e3 * median:.0f} ms per frame (median), '
+                      f'{1e3 * fastest:.0f} ms fastest')
     if args.json:
         Path(args.json).write_text(json.dumps(everything, indent=1, default=float))
     return 0

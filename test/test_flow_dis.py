@@ -1,4 +1,5 @@
 """OpenCV DIS backend: sub-pixel accuracy and sign on analytically shifted textures."""
+import cv2
 import numpy as np
 import pytest
 
@@ -135,3 +136,75 @@ def test_backward_flow_of_its_own_level_keeps_the_other_options():
                    'getVariationalRefinementIterations', 'getUseSpatialPropagation',
                    'getUseMeanNormalization', 'getCoarsestScale'):
         assert getattr(backward, getter)() == getattr(forward, getter)(), getter
+
+
+def near_object_pair(axis, disparity=40, size=(160, 256), seed=5):
+    """A textured background at disparity 0 and a textured square 'near object' at
+    ``disparity`` px (flow -disparity along ``axis``), uint8 grey."""
+    rng = np.random.default_rng(seed)
+    blur = lambda: cv2.GaussianBlur(rng.integers(0, 255, size).astype(np.float32), (0, 0), 1.5)
+    back, obj = blur(), blur()
+    image0, image1 = back.copy(), back.copy()
+    rows, cols = slice(40, 120), slice(100, 180)
+    moved = slice(100 - disparity, 180 - disparity)
+    image0[rows, cols] = obj[rows, cols]
+    image1[rows, moved] = obj[rows, cols]
+    norm = lambda x: np.clip((x - x.mean()) / x.std() * 40 + 128, 0, 255).astype(np.uint8)
+    pair = norm(image0), norm(image1)
+    return pair if axis == 0 else tuple(np.ascontiguousarray(p.T) for p in pair)
+
+
+@pytest.mark.parametrize('axis', (0, 1))
+def test_sgbm_seed_finds_a_near_object_that_dis_alone_loses(axis):
+    image0, image1 = near_object_pair(axis)
+    inner = (slice(50, 110), slice(110, 170))
+    inner = inner if axis == 0 else inner[::-1]
+    plain = make_backend('dis', axis=axis)(image0, image1)[..., axis][inner]
+    seeded_backend = make_backend('dis', axis=axis, seed='sgbm', seed_search_px=64)
+    forward, backward = seeded_backend.forward_backward(image0, image1)
+    # measured: DIS alone stays near 0 on the whole object; seeded, within 1e-3 px of -40
+    assert np.mean(np.abs(plain + 40) > 1) > 0.9
+    assert np.mean(np.abs(forward[..., axis][inner] + 40) < 0.1) > 0.99
+    np.testing.assert_array_equal(forward, seeded_backend(image0, image1))
+    np.testing.assert_array_equal(backward, seeded_backend.backward(image0, image1))
+    # Seen from image1 the object is at +40 px, where it lies in image1.
+    moved = (slice(50, 110), slice(70, 130))
+    moved = moved if axis == 0 else moved[::-1]
+    assert np.mean(np.abs(backward[..., axis][moved] - 40) < 0.1) > 0.99
+
+
+def test_seed_only_where_there_is_texture_along_the_axis():
+    backend = make_backend('dis', axis=0, seed='sgbm', seed_texture=50.0)
+    grey = np.full((64, 96), 128, np.uint8)
+    grey[:, 48:] = np.tile(np.array([60, 60, 200, 200], np.uint8), (64, 12))  # varies along u
+    grey[:32, :48] = np.repeat(np.array([[60], [200]], np.uint8), 16, axis=0)  # along v only
+    sgbm_flow = np.zeros((64, 96, 2), np.float32)
+    sgbm_flow[..., 0] = -7.0
+    sgbm_flow[60:, 80:, 0] = np.nan  # no SGBM match there
+    start = backend.start_flow(sgbm_flow, grey)
+    assert start.dtype == np.float32 and np.all(start[..., 1] == 0)
+    assert np.all(start[:, :40, 0] == 0)  # flat, or texture only across the axis
+    assert np.all(start[:, 56:80, 0] == -7.0)  # texture along the axis
+    assert np.all(start[60:, 80:, 0] == 0)  # no match: no seed
+
+
+@pytest.mark.parametrize('options, message', [
+    ({'seed': 'raft'}, r"seed must be one of \('none', 'sgbm'\), got 'raft'"),
+    ({'seed': 'sgbm', 'seed_search_px': 20}, 'seed_search_px must be a multiple of 16'),
+    ({'seed_search_px': 0}, 'seed_search_px must be finite and >= 16, got 0'),
+    ({'seed_texture': -1.0}, 'seed_texture must be finite and >= 0.0'),
+])
+def test_bad_seed_options_are_refused(options, message):
+    with pytest.raises(ValueError, match=message):
+        make_backend('dis', **options)
+
+
+def test_images_too_short_for_the_seed_search_are_refused():
+    image = np.zeros((64, 80), np.uint8)
+    backend = make_backend('dis', axis=0, seed='sgbm', seed_search_px=96)
+    for call in (backend, backend.backward, backend.forward_backward):
+        with pytest.raises(ValueError, match=r'seed_search_px 96 needs images of at least 99 '
+                                             r'pixels along the disparity axis 0'):
+            call(image, image)
+    assert make_backend('dis', axis=1, seed='sgbm', seed_search_px=32)(image, image).shape == \
+        (64, 80, 2)

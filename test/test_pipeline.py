@@ -39,23 +39,27 @@ def scored(result, frame) -> dict:
 # up to about 16 px, median 2.2 - 2.6 px) with the default EACS settings and given a modest
 # margin. Measured MAE px / D1-all % / density % / median signed error px:
 #   dis (default)  left_right 0.304 / 1.50 / 95.3 / +0.004  top_bottom 0.444 / 4.20 / 96.4 / -0.015
+#   dis, seed sgbm left_right 0.278 / 0.96 / 96.2 / +0.008  top_bottom 0.275 / 2.00 / 96.7 / -0.013
 #   sgbm           left_right 0.271 / 0.84 / 95.3 / +0.003  top_bottom 0.227 / 1.06 / 94.8 / +0.046
 #   raft_small     left_right 0.957 / 6.31 / 97.5 / +0.265  top_bottom 0.899 / 5.32 / 97.9 / -0.177
 # (RAFT-small is coarse at this size: its 1/8-resolution features are 16 x 16 here.)
 # name -> (MAE, D1-all, density, |median signed error|)
 BOUNDS = {'dis': (0.6, 6.0, 90.0, 0.1), 'sgbm': (0.4, 2.0, 90.0, 0.1),
-          'raft_small': (1.3, 9.0, 93.0, 0.4)}
+          'raft_small': (1.3, 9.0, 93.0, 0.4), 'dis_seeded': (0.4, 3.0, 93.0, 0.1)}
 
 
 def _pipeline(params, backend, raft_weights=None):
     overrides = {'flow.backend': backend}
+    if backend == 'dis_seeded':  # DIS started from SGBM where textured
+        overrides = {'flow.backend': 'dis', 'flow.dis.seed': 'sgbm',
+                     'flow.dis.seed_search_px': 32}
     if backend == 'raft_small':
         overrides.update({'flow.raft.checkpoint': str(raft_weights),
                           'flow.raft.iterations': 12, 'flow.raft.device': 'cpu'})
     return StereoPipeline.from_params({**params, **overrides})
 
 
-@pytest.mark.parametrize('backend', ['dis', 'sgbm', 'raft_small'])
+@pytest.mark.parametrize('backend', ['dis', 'dis_seeded', 'sgbm', 'raft_small'])
 def test_every_backend_beats_its_bound_against_ground_truth(room, backend, request):
     params, frame = room
     weights = request.getfixturevalue('raft_small_weights') if backend == 'raft_small' else None

@@ -26,8 +26,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .base import FlowBackend, check_option, to_gray
+from .base import FlowBackend, check_image_pair, check_option, to_gray
+from .sgbm import SgbmFlow
 
+SEEDS = ('none', 'sgbm')
 PRESETS = {
     'ultrafast': cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
     'fast': cv2.DISOPTICAL_FLOW_PRESET_FAST,
@@ -79,9 +81,23 @@ class DisFlow(FlowBackend):
             which only the forward-backward check uses; None = the same as
             ``finest_scale``. A coarser backward flow (a larger number) makes the check
             cheaper: one level up costs about a quarter of the time.
+        seed: 'none' (default) | 'sgbm': start DIS from OpenCV semi-global matching along
+            the epipolar lines (the ``sgbm`` backend with its defaults) where the image has
+            texture, and from zero elsewhere. SGBM's search finds the large disparities of
+            near objects that DIS's coarse-to-fine search loses; on weak texture its
+            matches are wrong, hence the texture rule. Costs SGBM's forward and backward
+            matching per frame (docs/accuracy.md, "What DIS can reach").
+        seed_search_px: SGBM's search range, pixels, a multiple of 16 (default 96); the
+            images must be longer than that along the disparity axis.
+        seed_texture: where the mean squared grey-level gradient along the disparity axis
+            (3 x 3 Sobel, averaged over 9 x 9 pixels) is at most this, no seed (>= 0,
+            default 50).
+        axis: disparity axis (0: along u, 1: along v); the pipeline passes the rig's. Only
+            the seed uses it.
     """
 
     name = 'dis'
+    uses_axis = True
 
     def __init__(self, *, preset: str = 'ultrafast', finest_scale: int | None = 0,
                  coarsest_scale: int | None = None, patch_size: int | None = None,
@@ -94,10 +110,23 @@ class DisFlow(FlowBackend):
                  use_mean_normalization: bool | None = None,
                  use_spatial_propagation: bool | None = None,
                  match_brightness: bool = True, blur_sigma: float = 0.0,
-                 backward_finest_scale: int | None = None):
+                 backward_finest_scale: int | None = None, seed: str = 'none',
+                 seed_search_px: int = 96, seed_texture: float = 50.0, axis: int = 0):
         if preset not in PRESETS:
             raise ValueError(f'preset must be one of {tuple(PRESETS)}, got {preset!r}')
         overrides = {k: v for k, v in locals().items() if k in _PARAMETERS and v is not None}
+        if seed not in SEEDS:
+            raise ValueError(f'seed must be one of {SEEDS}, got {seed!r}')
+        if axis not in (0, 1):
+            raise ValueError(f'axis must be 0 or 1, got {axis!r}')
+        self.seed, self.axis = seed, axis
+        self.seed_texture = check_option('seed_texture', seed_texture, float, 0.0)
+        seed_search_px = check_option('seed_search_px', seed_search_px, int, 16)
+        if seed_search_px % 16:
+            raise ValueError(f'seed_search_px must be a multiple of 16, got {seed_search_px}')
+        self.seed_search_px = seed_search_px
+        self._sgbm = (SgbmFlow(axis=axis, num_disparities=seed_search_px)
+                      if seed == 'sgbm' else None)
         self.preset = preset
         self.match_brightness = check_option('match_brightness', match_brightness, bool, False)
         self.blur_sigma = check_option('blur_sigma', blur_sigma, float, 0.0)
@@ -122,13 +151,36 @@ class DisFlow(FlowBackend):
         """The parameter values in use, read back from OpenCV: option name -> value."""
         return {**_read(self._dis), 'backward_finest_scale': self._dis_backward.getFinestScale()}
 
+    def _check_seed_length(self, image: np.ndarray) -> None:
+        length = image.shape[1 - self.axis]
+        if length < self._sgbm.min_length:
+            raise ValueError(f'dis with seed sgbm and seed_search_px {self.seed_search_px} '
+                             f'needs images of at least {self._sgbm.min_length} pixels along '
+                             f'the disparity axis {self.axis}, got shape {image.shape[:2]}')
+
     def _flow(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
-        return self._calc(self._dis, image0, image1)
+        if self._sgbm is not None:
+            self._check_seed_length(image0)
+        start = self._sgbm(image0, image1) if self._sgbm is not None else None
+        return self._calc(self._dis, image0, image1, start)
 
     def _backward(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
-        return self._calc(self._dis_backward, image1, image0)
+        if self._sgbm is not None:
+            self._check_seed_length(image0)
+        start = self._sgbm.backward(image0, image1) if self._sgbm is not None else None
+        return self._calc(self._dis_backward, image1, image0, start)
 
-    def _calc(self, dis, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+    def forward_backward(self, image0: np.ndarray, image1: np.ndarray):
+        if self._sgbm is None:
+            return super().forward_backward(image0, image1)
+        check_image_pair(image0, image1)
+        self._check_seed_length(image0)
+        forward, backward = self._sgbm.forward_backward(image0, image1)
+        return (self._calc(self._dis, image0, image1, forward),
+                self._calc(self._dis_backward, image1, image0, backward))
+
+    def _calc(self, dis, image0: np.ndarray, image1: np.ndarray,
+              seed_flow: np.ndarray | None = None) -> np.ndarray:
         # OpenCV refuses images too small for its patches with a cryptic error; twice the
         # patch size per side is a simple bound that always works.
         smallest = 2 * dis.getPatchSize()
@@ -136,7 +188,21 @@ class DisFlow(FlowBackend):
             raise ValueError(f'dis with patch_size {smallest // 2} needs images of at least '
                              f'{smallest}x{smallest} pixels, got {image0.shape[:2]}')
         grey0, grey1 = self.prepare(image0, image1)
-        return np.asarray(dis.calc(grey0, grey1, None), dtype=np.float32)
+        start = None if seed_flow is None else self.start_flow(seed_flow, grey0)
+        return np.asarray(dis.calc(grey0, grey1, start), dtype=np.float32)
+
+    def start_flow(self, sgbm_flow: np.ndarray, grey: np.ndarray) -> np.ndarray:
+        """DIS's initial flow from SGBM's flow out of the uint8 ``grey`` image: SGBM's
+        value along the axis where it has one and ``grey`` has texture (``seed_texture``),
+        0 elsewhere and across the axis."""
+        gradient = cv2.Sobel(grey, cv2.CV_32F, int(self.axis == 0), int(self.axis == 1),
+                             ksize=3)
+        energy = cv2.boxFilter(gradient * gradient, -1, (9, 9))
+        along = sgbm_flow[..., self.axis]
+        start = np.zeros(sgbm_flow.shape, np.float32)
+        start[..., self.axis] = np.where(np.isfinite(along) & (energy > self.seed_texture),
+                                         along, np.float32(0.0))
+        return start
 
     def prepare(self, image0: np.ndarray, image1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The uint8 grey pair DIS matches: grey, brightness of image1 matched, blurred."""

@@ -180,7 +180,13 @@ FLOW_SPECS = [
         ('match_brightness', "DIS: map cam1's grey levels onto cam0's mean and spread first",
          None))),
     *_options('flow.dis.', 'float', (
-        ('blur_sigma', 'DIS: Gaussian pre-blur of both grey images, pixels, 0 = off', 0.0),)),
+        ('blur_sigma', 'DIS: Gaussian pre-blur of both grey images, pixels, 0 = off', 0.0),
+        ('seed_texture', 'DIS seed: no seed where the mean squared gradient along the '
+         'disparity axis (9 x 9 pixels) is at most this', 0.0))),
+    _s('flow.dis.seed', 'str', None, f'DIS: start from SGBM where textured ({_UNSET}: none)',
+       choices=('none', 'sgbm')),
+    *_options('flow.dis.', 'int', (
+        ('seed_search_px', 'DIS seed: SGBM search range, pixels, a multiple of 16', 16),)),
     *_options('flow.sgbm.', 'int', (
         ('num_disparities', 'SGBM search range, pixels, a multiple of 16', 16),
         ('min_disparity', 'SGBM smallest disparity searched, pixels', None),
