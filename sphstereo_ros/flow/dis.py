@@ -26,7 +26,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .base import FlowBackend, check_image_pair, check_option, to_gray
+from .base import FlowBackend, check_option, to_gray
 from .sgbm import SgbmFlow
 
 SEEDS = ('none', 'sgbm')
@@ -151,33 +151,23 @@ class DisFlow(FlowBackend):
         """The parameter values in use, read back from OpenCV: option name -> value."""
         return {**_read(self._dis), 'backward_finest_scale': self._dis_backward.getFinestScale()}
 
-    def _check_seed_length(self, image: np.ndarray) -> None:
-        length = image.shape[1 - self.axis]
-        if length < self._sgbm.min_length:
-            raise ValueError(f'dis with seed sgbm and seed_search_px {self.seed_search_px} '
-                             f'needs images of at least {self._sgbm.min_length} pixels along '
-                             f'the disparity axis {self.axis}, got shape {image.shape[:2]}')
-
     def _flow(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
-        if self._sgbm is not None:
-            self._check_seed_length(image0)
-        start = self._sgbm(image0, image1) if self._sgbm is not None else None
-        return self._calc(self._dis, image0, image1, start)
+        return self._calc(self._dis, image0, image1, self._seed_flow(image0, image1))
 
     def _backward(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
-        if self._sgbm is not None:
-            self._check_seed_length(image0)
-        start = self._sgbm.backward(image0, image1) if self._sgbm is not None else None
-        return self._calc(self._dis_backward, image1, image0, start)
+        return self._calc(self._dis_backward, image1, image0,
+                          self._seed_flow(image0, image1, backward=True))
 
-    def forward_backward(self, image0: np.ndarray, image1: np.ndarray):
+    def _seed_flow(self, image0: np.ndarray, image1: np.ndarray, *, backward: bool = False):
+        """SGBM's flow of the pair (from image1 back to image0 with ``backward``), or None
+        without a seed."""
         if self._sgbm is None:
-            return super().forward_backward(image0, image1)
-        check_image_pair(image0, image1)
-        self._check_seed_length(image0)
-        forward, backward = self._sgbm.forward_backward(image0, image1)
-        return (self._calc(self._dis, image0, image1, forward),
-                self._calc(self._dis_backward, image1, image0, backward))
+            return None
+        if image0.shape[1 - self.axis] < self._sgbm.min_length:
+            raise ValueError(f'dis with seed sgbm and seed_search_px {self.seed_search_px} '
+                             f'needs images of at least {self._sgbm.min_length} pixels along '
+                             f'the disparity axis {self.axis}, got shape {image0.shape[:2]}')
+        return (self._sgbm.backward if backward else self._sgbm)(image0, image1)
 
     def _calc(self, dis, image0: np.ndarray, image1: np.ndarray,
               seed_flow: np.ndarray | None = None) -> np.ndarray:
