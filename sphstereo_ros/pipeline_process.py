@@ -184,7 +184,6 @@ class PipelineProcess:
         self._context = multiprocessing.get_context('spawn')
         self._lock = threading.Lock()  # one call at a time
         self._images = _Segment()
-        self._sent_name = None
         self._out: shared_memory.SharedMemory | None = None
         self._process = self._conn = None
         self._pending = False
@@ -198,8 +197,12 @@ class PipelineProcess:
                                         name='sphstereo-pipeline', daemon=True)
         process.start()
         child.close()
-        self._process, self._conn, self._sent_name = process, parent, None
-        self._adopt(self._reply(START_TIMEOUT_S))
+        self._process, self._conn = process, parent
+        try:
+            self._adopt(self._reply(START_TIMEOUT_S))
+        except BaseException:  # a pipeline the child could not build: it has ended
+            self._kill()
+            raise
 
     def _send(self, message) -> None:
         try:
