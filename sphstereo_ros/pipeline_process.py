@@ -97,7 +97,7 @@ class _Segment:
 def _serve(conn, params: dict, needs: dict) -> None:
     """Child process: build the pipeline, then answer ``run`` / ``rebuild`` / ``stop``."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from .pipelines import make_pipeline
+    from .pipelines import make_pipeline, rebuilt_pipeline
     try:
         pipeline = make_pipeline(params, **needs)
     except Exception as exc:  # reported to the caller, which raises it there
@@ -116,7 +116,7 @@ def _serve(conn, params: dict, needs: dict) -> None:
                 return
             try:
                 if kind == 'rebuild':
-                    pipeline = _rebuilt(pipeline, message[1], needs)
+                    pipeline = rebuilt_pipeline(pipeline, message[1], **needs)
                     conn.send(('ready', _describe(pipeline)))
                     continue
                 _, name, layout = message
@@ -146,15 +146,6 @@ def _run(pipeline, images: shared_memory.SharedMemory, layout):
     when the pipeline raises), so the segment can be closed when the caller replaces it."""
     views = _views(images.buf, layout)
     return pipeline(views['image0'], views['image1'])
-
-
-def _rebuilt(pipeline, params: dict, needs: dict):
-    from .pipeline import StereoPipeline
-    from .pipelines import make_pipeline
-    from .params import rig_from_params
-    if isinstance(pipeline, StereoPipeline):  # same backend: no model reload
-        return pipeline.with_rig(rig_from_params(params))
-    return make_pipeline(params, **needs)
 
 
 def _describe(pipeline) -> dict:

@@ -81,3 +81,14 @@ def make_pipeline(params: Mapping, *, with_erp: bool = False, with_range: bool =
         return DevicePipeline.from_params(flat)
     flat = {k: v for k, v in flat.items() if not k.startswith('device.')}
     return StereoPipeline.from_params(flat)
+
+
+def rebuilt_pipeline(pipeline, params: Mapping, *, with_erp: bool = False,
+                     with_range: bool = False):
+    """``pipeline`` for the rig of ``params`` (new intrinsics from CameraInfo): the host
+    pipeline keeps its backend (no model reload, ``StereoPipeline.with_rig``); the device
+    path, whose buffers and graphs belong to the old maps, is built anew."""
+    if isinstance(pipeline, StereoPipeline):
+        from .params import rig_from_params
+        return pipeline.with_rig(rig_from_params(flatten(params)))
+    return make_pipeline(params, with_erp=with_erp, with_range=with_range)

@@ -29,10 +29,9 @@ from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
 from .. import triangulation
-from ..params import NODE_NAME, rig_from_params
-from ..pipeline import StereoPipeline
+from ..params import NODE_NAME
 from ..pipeline_process import PipelineProcess
-from ..pipelines import make_pipeline
+from ..pipelines import make_pipeline, rebuilt_pipeline
 from ..rig import ConfigError
 from . import conversions, node_params
 from .diagnostics import Limits, PipelineMonitor
@@ -346,12 +345,10 @@ class DisparityNode(Node):
             flat.update({f'cam{cam}.{key}': getattr(camera, key) for key in
                          ('model', 'width', 'height', 'intrinsics', 'distortion', 'fov_deg')})
         try:
-            if isinstance(old.pipeline, StereoPipeline):  # same backend: no model reload
-                pipe = old.pipeline.with_rig(rig_from_params(flat))
-            elif isinstance(old.pipeline, PipelineProcess):  # rebuilt inside the child
+            if isinstance(old.pipeline, PipelineProcess):  # rebuilt inside the child
                 pipe = old.pipeline.rebuild(flat)
-            else:  # the device path: its buffers and graphs belong to the old maps
-                pipe = make_pipeline(flat, **self._needs())
+            else:
+                pipe = rebuilt_pipeline(old.pipeline, flat, **self._needs())
         except Exception as exc:  # a rig the intrinsics make invalid, or out of memory
             # Keep computing with the old rig, and take the images of its size again.
             with self._lock:
