@@ -103,6 +103,10 @@ class StereoPipeline:
             raise ValueError(f'consistency_check: expected true or false, got '
                              f'{consistency_check!r}')
         check_min_range(rig, min_range_m)
+        try:
+            backend.check_size(rig.erp.height, rig.erp.width)
+        except ValueError as exc:
+            raise ValueError(f'flow backend {backend.name!r} on the ERP grid: {exc}') from None
         self.rig, self.backend = rig, backend
         self.consistency_check = bool(consistency_check)
         self.consistency_px = float(consistency_px)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from sphstereo_ros.flow.base import make_backend
+from sphstereo_ros.flow.dis import pyramid_levels
 from test_flow_texture import shifted_pair
 
 # Border strip left out of the comparisons: there image1 shows content image0 never had.
@@ -102,8 +103,42 @@ def test_bad_options_are_refused(options, message):
 
 def test_image_too_small_for_patches_is_refused():
     image = np.zeros((15, 40), np.uint8)
-    with pytest.raises(ValueError, match=r'at least 16x16 pixels, got \(15, 40\)'):
+    with pytest.raises(ValueError, match=r'at least 16x16 pixels, got 15x40'):
         make_backend('dis')(image, image)
+
+
+@pytest.mark.parametrize('height, width, patch_size, coarsest', [
+    (64, 64, 8, -1), (128, 96, 8, -1), (512, 512, 8, -1), (640, 640, 8, -1),
+    (512, 1024, 8, -1), (1600, 1600, 8, -1), (640, 640, 12, -1), (512, 512, 8, 2),
+    (640, 640, 8, 9)])
+def test_pyramid_levels_are_the_levels_opencv_uses(height, width, patch_size, coarsest):
+    """At the level pyramid_levels gives, OpenCV keeps the finest scale asked for; one
+    level above it, it replaces the setting (what check_size refuses)."""
+    image = np.zeros((height, width), np.uint8)
+    levels = pyramid_levels(height, width, patch_size, coarsest)
+    kept = {}
+    for finest in (levels, levels + 1):
+        dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+        dis.setPatchSize(patch_size)
+        dis.setCoarsestScale(coarsest)
+        dis.setFinestScale(finest)
+        dis.calc(image, image, None)
+        kept[finest] = (dis.getFinestScale(), dis.getPatchSize()) == (finest, patch_size)
+    assert kept == {levels: True, levels + 1: False}
+
+
+@pytest.mark.parametrize('option', ['finest_scale', 'backward_finest_scale'])
+def test_a_finest_level_above_the_pyramid_is_refused_before_opencv_changes_it(option):
+    image = np.zeros((128, 128), np.uint8)  # levels 0 .. 2 with 8 px patches
+    backend = make_backend('dis', **{option: 3})
+    for call in (backend, backend.backward, backend.forward_backward):
+        with pytest.raises(ValueError, match=rf'^{option} 3 is above the coarsest pyramid '
+                                             r'level 2 of DIS on 128 x 128 images '
+                                             r'\(patch_size 8, coarsest_scale -1\); use at '
+                                             r'most 2$'):
+            call(image, image)
+    assert backend.params[option] == 3  # OpenCV never saw it
+    assert make_backend('dis', **{option: 2})(image, image).shape == (128, 128, 2)
 
 
 def test_backward_finest_scale_coarsens_only_the_backward_flow():

@@ -144,6 +144,9 @@ def test_defaults_are_the_same_in_every_place(repo_root):
     ('flow.backend', 'farneback', "flow.backend 'farneback': flow backend must be one of"),
     ('flow.dis.blur_sigma', -0.5, 'blur_sigma must be finite and >= 0.0, got -0.5'),
     ('flow.dis.match_brightness', 'yes', "match_brightness must be a bool, got 'yes'"),
+    ('flow.dis.finest_scale', 9, "flow backend 'dis' on the ERP grid: finest_scale 9 is "
+     'above the coarsest pyramid level'),
+    ('flow.dis.backward_finest_scale', 9, 'backward_finest_scale 9 is above the coarsest'),
 ])
 def test_bad_pipeline_parameters_name_the_key(room, key, value, message):
     params, _ = room

@@ -106,3 +106,14 @@ def test_pipeline_parameters_are_checked_not_coerced(key, value, message):
     with pytest.raises(ConfigError) as info:
         pipelines.make_pipeline(flat_params(**{key: value}))
     assert message in str(info.value)
+
+
+def test_declared_choices_are_the_backends_own():
+    """The node declares the choices of the torch-side options without importing torch
+    (test_a_dis_node_never_imports_torch); they must stay those the code accepts."""
+    from sphstereo_ros.flow.raft import PRECISIONS
+    from sphstereo_ros.flow.raft_inference import CORR_BLOCKS
+    from sphstereo_ros.ros.node_params import SPECS
+    choices = {spec.name: spec.choices for spec in SPECS}
+    assert set(choices['flow.raft.precision']) == set(PRECISIONS)
+    assert set(choices['device.corr']) == {'auto', *CORR_BLOCKS}

@@ -111,6 +111,14 @@ class FlowBackend(abc.ABC):
         check_image_pair(image0, image1)
         return self._flow(image0, image1), self._backward(image0, image1)
 
+    def check_size(self, height: int, width: int) -> None:
+        """Raise ValueError if the backend cannot compute flow on images of this size.
+
+        The pipeline calls it once with its ERP size, so that a setting the size rules
+        out stops at start-up rather than at the first frame. Backends without limits
+        keep this default, which accepts every size.
+        """
+
     @abc.abstractmethod
     def _flow(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
         """Flow from image0 to image1 on already validated inputs (see `__call__`)."""

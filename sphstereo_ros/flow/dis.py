@@ -23,6 +23,8 @@ budget of a forward and a backward flow per frame.
 """
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -152,9 +154,11 @@ class DisFlow(FlowBackend):
         return {**_read(self._dis), 'backward_finest_scale': self._dis_backward.getFinestScale()}
 
     def _flow(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+        self.check_size(*image0.shape[:2])
         return self._calc(self._dis, image0, image1, self._seed_flow(image0, image1))
 
     def _backward(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+        self.check_size(*image0.shape[:2])
         return self._calc(self._dis_backward, image1, image0,
                           self._seed_flow(image0, image1, backward=True))
 
@@ -163,20 +167,35 @@ class DisFlow(FlowBackend):
         without a seed."""
         if self._sgbm is None:
             return None
-        if image0.shape[1 - self.axis] < self._sgbm.min_length:
+        return (self._sgbm.backward if backward else self._sgbm)(image0, image1)
+
+    def check_size(self, height: int, width: int) -> None:
+        """ValueError unless DIS (and the seed's search) can work on height x width images.
+
+        OpenCV's DIS builds its pyramid down to a level chosen from the image size and the
+        patch size (or ``coarsest_scale``, if smaller). Asked for a finest level above
+        that, it silently replaces ``finest_scale`` and ``patch_size`` by values of its own
+        choosing; this refuses such a setting instead.
+        """
+        patch = self._dis.getPatchSize()
+        if min(height, width) < 2 * patch:  # OpenCV's own error for this is cryptic
+            raise ValueError(f'dis with patch_size {patch} needs images of at least '
+                             f'{2 * patch}x{2 * patch} pixels, got {height}x{width}')
+        levels = pyramid_levels(height, width, patch, self._dis.getCoarsestScale())
+        for option, dis in (('finest_scale', self._dis),
+                            ('backward_finest_scale', self._dis_backward)):
+            if dis.getFinestScale() > levels:
+                raise ValueError(
+                    f'{option} {dis.getFinestScale()} is above the coarsest pyramid level '
+                    f'{levels} of DIS on {width} x {height} images (patch_size {patch}, '
+                    f'coarsest_scale {self._dis.getCoarsestScale()}); use at most {levels}')
+        if self._sgbm is not None and (height, width)[1 - self.axis] < self._sgbm.min_length:
             raise ValueError(f'dis with seed sgbm and seed_search_px {self.seed_search_px} '
                              f'needs images of at least {self._sgbm.min_length} pixels along '
-                             f'the disparity axis {self.axis}, got shape {image0.shape[:2]}')
-        return (self._sgbm.backward if backward else self._sgbm)(image0, image1)
+                             f'the disparity axis {self.axis}, got {height}x{width}')
 
     def _calc(self, dis, image0: np.ndarray, image1: np.ndarray,
               seed_flow: np.ndarray | None = None) -> np.ndarray:
-        # OpenCV refuses images too small for its patches with a cryptic error; twice the
-        # patch size per side is a simple bound that always works.
-        smallest = 2 * dis.getPatchSize()
-        if min(image0.shape[:2]) < smallest:
-            raise ValueError(f'dis with patch_size {smallest // 2} needs images of at least '
-                             f'{smallest}x{smallest} pixels, got {image0.shape[:2]}')
         grey0, grey1 = self.prepare(image0, image1)
         start = None if seed_flow is None else self.start_flow(seed_flow, grey0)
         return np.asarray(dis.calc(grey0, grey1, start), dtype=np.float32)
@@ -202,6 +221,16 @@ class DisFlow(FlowBackend):
         if self.blur_sigma > 0:
             grey0, grey1 = (cv2.GaussianBlur(g, (0, 0), self.blur_sigma) for g in (grey0, grey1))
         return grey0, grey1
+
+
+def pyramid_levels(height: int, width: int, patch_size: int, coarsest_scale: int = -1) -> int:
+    """The coarsest pyramid level OpenCV's DIS uses on height x width images: the level
+    it chooses from the size and ``patch_size`` (a coarsest motion search of about a
+    quarter of the longer side, patches no larger than the level's shorter side), or
+    ``coarsest_scale`` where that is set (>= 0) and smaller."""
+    chosen = min(int(math.log(max(height, width) / (4.0 * patch_size)) / math.log(2.0) + 0.5),
+                 int(math.log(min(height, width) / patch_size) / math.log(2.0)))
+    return chosen if coarsest_scale < 0 else min(chosen, coarsest_scale)
 
 
 def _read(dis) -> dict:

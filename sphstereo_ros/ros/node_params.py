@@ -24,6 +24,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from ..camera_models import MODELS
 from ..erp import ORIENTATIONS
 from ..flow.base import available_backends
+from ..flow.dis import PRESETS as DIS_PRESETS, SEEDS as DIS_SEEDS
+from ..flow.sgbm import MODES as SGBM_MODES
 from ..pipeline import DEFAULTS
 from ..pipelines import DEVICE_DEFAULTS, PATH_DEFAULT, PATHS
 from ..rig import ConfigError
@@ -159,16 +161,19 @@ def _options(prefix: str, kind: str, items) -> list[Spec]:
 
 FLOW_SPECS = [
     _s('flow.dis.preset', 'str', None, f'DIS preset ({_UNSET})',
-       choices=('ultrafast', 'fast', 'medium')),
+       choices=tuple(DIS_PRESETS)),
     *_options('flow.dis.', 'int', (
-        ('finest_scale', 'DIS finest pyramid level, 0 = full resolution', 0),
+        ('finest_scale', 'DIS finest pyramid level, 0 = full resolution; at most the '
+         'coarsest level DIS builds for the ERP size (4 at 512 or 640 px with 8 px '
+         'patches), else refused at start-up', 0),
         ('coarsest_scale', 'DIS coarsest pyramid level, -1 = from the image size', -1),
         ('patch_size', 'DIS patch side, pixels', 1),
         ('patch_stride', 'DIS patch distance, pixels (<= patch_size)', 1),
         ('gradient_descent_iterations', 'DIS inverse-search iterations per patch', 1),
         ('variational_refinement_iterations', 'DIS refinement iterations, 0 = off', 0),
         ('backward_finest_scale', 'DIS finest pyramid level of the backward flow, for the '
-         'consistency check only; the backend default follows finest_scale', 0))),
+         'consistency check only, with the same upper bound; the backend default follows '
+         'finest_scale', 0))),
     *_options('flow.dis.variational_refinement_', 'float', (
         ('alpha', 'DIS refinement smoothness weight', 0.0),
         ('gamma', 'DIS refinement gradient-constancy weight', 0.0),
@@ -184,7 +189,7 @@ FLOW_SPECS = [
         ('seed_texture', 'DIS seed: no seed where the mean squared gradient along the '
          'disparity axis (9 x 9 pixels) is at most this', 0.0))),
     _s('flow.dis.seed', 'str', None, f'DIS: start from SGBM where textured ({_UNSET}: none)',
-       choices=('none', 'sgbm')),
+       choices=DIS_SEEDS),
     *_options('flow.dis.', 'int', (
         ('seed_search_px', 'DIS seed: SGBM search range, pixels, a multiple of 16', 16),)),
     *_options('flow.sgbm.', 'int', (
@@ -199,7 +204,7 @@ FLOW_SPECS = [
         ('disp12_max_diff', 'SGBM left-right check tolerance, pixels, -1 = off', -1),
         ('pre_filter_cap', 'SGBM prefilter clip, 1 .. 63', 1))),
     _s('flow.sgbm.mode', 'str', None, f'SGBM mode ({_UNSET})',
-       choices=('sgbm', 'hh', 'sgbm_3way', 'hh4')),
+       choices=tuple(SGBM_MODES)),
     *_options('flow.raft.', 'str', (
         ('checkpoint', 'RAFT weights file', None),
         ('weights', "RAFT torchvision weights name, e.g. 'C_T_V2'", None),
