@@ -101,3 +101,21 @@ def test_backend_options_are_checked(dataset, tmp_path, capsys):
     assert main(_args(dataset, tmp_path / 'out') + ['--backend', 'raft_small', '--weights',
                                                     str(tmp_path / 'none.pth')]) == 2
     _one_error_line(capsys, f'{tmp_path / "none.pth"}', 'raft_small', 'does not exist')
+
+
+def test_the_device_path_writes_the_range_even_when_told_not_to_compute_it(
+        dataset, tmp_path, raft_small_weights):
+    """``device.compute_range: false`` saves the node work it does not publish; the
+    command line writes range.npy, so it asks for the range whatever the file says."""
+    params = tmp_path / 'device.yaml'
+    params.write_text((dataset / 'rig.yaml').read_text().rstrip('\n') +
+                      '\n    pipeline: {path: device}\n    device: {compute_range: false}\n')
+    out = tmp_path / 'out'
+    assert main(_args(dataset, out, params=params) + [
+        '--backend', 'raft_small', '--weights', str(raft_small_weights), '--device', 'cpu',
+        '--iterations', '2']) == 0
+    disparity, range_m = np.load(out / 'disparity.npy'), np.load(out / 'range.npy')
+    assert range_m.shape == disparity.shape == (96, 96)
+    assert np.isfinite(range_m).any()
+    assert sorted(p.name for p in out.iterdir()) == [
+        'disparity.npy', 'disparity.png', 'erp0.png', 'erp1.png', 'range.npy']

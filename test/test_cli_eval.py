@@ -120,3 +120,61 @@ def test_bad_options(dataset, tmp_path, capsys):
     assert main(['eval', '--dataset', str(dataset), '--quiet', '--json',
                  str(tmp_path / 'no' / 'such' / 'dir.json')]) == 2
     _one_error_line(capsys, f'--json {tmp_path / "no" / "such" / "dir.json"}: cannot write it')
+
+
+def test_non_occluded_means_are_pooled_over_the_pixels_of_all_frames(dataset, tmp_path):
+    out = tmp_path / 'eval.json'
+    assert main(['eval', '--dataset', str(dataset), '--json', str(out), '--quiet']) == 0
+    summary = json.loads(out.read_text())
+    data = Dataset(dataset)
+    pipeline = StereoPipeline.from_params(flatten(rig_to_params(data.rig)))
+    errors, scored, truth = [], 0, 0
+    for index in range(len(data)):
+        frame = data.read_frame(index)
+        estimate = pipeline(frame.image0, frame.image1).disparity
+        noc = np.isfinite(frame.disparity) & ~frame.sky & ~frame.occluded
+        both = noc & np.isfinite(estimate)
+        errors.append(np.abs(estimate[both] - frame.disparity[both]))
+        scored, truth = scored + both.sum(), truth + noc.sum()
+    error = np.concatenate(errors)
+    mean = summary['mean']
+    assert mean['MAE_noc'] == pytest.approx(error.mean(), rel=1e-5)
+    assert mean['density_noc'] == pytest.approx(100 * scored / truth, rel=1e-5)
+    assert (mean['count_noc'], mean['gt_count_noc']) == (scored, truth)
+
+
+def test_the_rig_of_a_settings_file_never_replaces_the_datasets(dataset, tmp_path):
+    """Only flow and EACS settings come from --params: a rig key in the file (here a
+    reference direction, which would turn the rectification) is left out."""
+    settings = tmp_path / 'settings.yaml'
+    settings.write_text('disparity_node:\n  ros__parameters:\n'
+                        '    rig: {reference_direction: [0.0, -0.5, 1.0]}\n'
+                        '    erp: {width: 64, height: 64}\n'
+                        '    eacs: {consistency_px: 2.0}\n')
+    plain, with_file = tmp_path / 'plain.json', tmp_path / 'file.json'
+    two_px = tmp_path / 'two_px.yaml'
+    two_px.write_text('disparity_node:\n  ros__parameters:\n    eacs: {consistency_px: 2.0}\n')
+    assert main(['eval', '--dataset', str(dataset), '--json', str(plain), '--quiet',
+                 '--params', str(two_px)]) == 0
+    assert main(['eval', '--dataset', str(dataset), '--json', str(with_file), '--quiet',
+                 '--params', str(settings)]) == 0
+    assert json.loads(with_file.read_text())['frames'] == json.loads(plain.read_text())['frames']
+    # and the settings do apply: the 2 px check differs from the default 3 px one
+    default = tmp_path / 'default.json'
+    assert main(['eval', '--dataset', str(dataset), '--json', str(default), '--quiet']) == 0
+    assert json.loads(default.read_text())['mean']['density'] != \
+        json.loads(plain.read_text())['mean']['density']
+
+
+def test_json_has_no_nan(dataset, tmp_path):
+    """A figure with nothing scored is null, so strict JSON readers take the file."""
+    settings = tmp_path / 'far.yaml'  # every pixel rejected: nothing is scored
+    settings.write_text('disparity_node:\n  ros__parameters:\n'
+                        '    eacs: {negative_tolerance_px: 0.0, consistency_px: 0.0}\n'
+                        '    depth: {min_range_m: 1.0e+6}\n')
+    out = tmp_path / 'eval.json'
+    assert main(['eval', '--dataset', str(dataset), '--json', str(out), '--quiet',
+                 '--params', str(settings)]) == 0
+    text = out.read_text()
+    assert 'NaN' not in text and json.loads(text)['mean']['MAE'] is None
+    json.loads(text, parse_constant=lambda name: pytest.fail(f'{name} in the JSON'))

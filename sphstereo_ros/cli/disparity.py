@@ -39,7 +39,7 @@ def pipeline_from_args(params: dict, args):
             raise CliError(f'--{arg} applies to the raft backends, not {name!r}')
         params[f'flow.raft.{option}'] = value
     try:
-        return make_pipeline(params)
+        return make_pipeline(params, with_range=True)
     except (ConfigError, ValueError, OSError) as exc:
         raise CliError(str(exc)) from None
 
@@ -65,13 +65,23 @@ def run(args) -> int:
         raise CliError(f'--cam1 {args.cam1}: has {_channels(images[1])} channels, --cam0 has '
                        f'{_channels(images[0])}')
     result = pipeline(*(bgr_to_rgb(image) for image in images))
+    # Everything is computed before the first file is written: an error leaves no
+    # half-written output folder behind.
+    erps = [remap(image, pipeline.maps, cam, fixed_point=fixed_point_maps(pipeline.maps, cam))
+            for cam, image in enumerate(images)]  # as `sphstereo rectify` writes them
+    outputs = {'disparity.npy': result.disparity.astype(np.float32),
+               'range.npy': result.range_m.astype(np.float32),
+               'erp0.png': erps[0], 'erp1.png': erps[1],
+               'disparity.png': colour_disparity(result.disparity)}
     folder = out_dir(args.out)
-    np.save(folder / 'disparity.npy', result.disparity.astype(np.float32))
-    np.save(folder / 'range.npy', result.range_m.astype(np.float32))
-    for cam, image in enumerate(images):  # as `sphstereo rectify` writes them
-        erp = remap(image, pipeline.maps, cam, fixed_point=fixed_point_maps(pipeline.maps, cam))
-        write_image(folder / f'erp{cam}.png', erp)
-    write_image(folder / 'disparity.png', colour_disparity(result.disparity))
+    for name, array in outputs.items():
+        if name.endswith('.npy'):
+            try:
+                np.save(folder / name, array)
+            except OSError as exc:
+                raise CliError(f'{folder / name}: cannot write it ({exc.strerror})') from None
+        else:
+            write_image(folder / name, array)
     print(f'{pipeline.backend.name}: {100 * result.valid.mean():.1f} % valid, median disparity '
           f'{np.nanmedian(result.disparity):.2f} px, orthogonal residual median '
           f'{result.orthogonal_median:.3f} px, {1e3 * result.timings["total"]:.0f} ms; '

@@ -32,6 +32,12 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
+#: The per-frame figures over non-occluded pixels (``<key>_noc``).
+NOC_KEYS = ('MAE', 'D1_all', 'density')
+#: Parameter keys that describe the rig; ``eval`` takes them from the dataset alone.
+GEOMETRY_PREFIXES = ('rig.', 'cam0.', 'cam1.', 'erp.')
+
+
 def score_frame(result, frame) -> dict:
     """Metrics of one frame over ground-truth pixels that are not sky; plus the
     non-occluded share (``noc``) and the orthogonal residual."""
@@ -41,7 +47,7 @@ def score_frame(result, frame) -> dict:
     metrics = disparity_metrics(result.disparity, frame.disparity, scored)
     if frame.occluded is not None:
         noc = disparity_metrics(result.disparity, frame.disparity, scored & ~frame.occluded)
-        metrics.update({f'{k}_noc': noc[k] for k in ('MAE', 'D1_all', 'density')})
+        metrics.update({f'{k}_noc': noc[k] for k in NOC_KEYS + ('count', 'gt_count')})
     metrics['orthogonal_median'] = result.orthogonal_median
     metrics['orthogonal_p95'] = result.orthogonal_p95
     return metrics
@@ -76,25 +82,47 @@ def run(args) -> int:
         print(file=sys.stderr)
     mean = mean_metrics(per_frame)
     mean['fps'] = count / seconds if seconds > 0 else float('nan')
-    for key in ('MAE_noc', 'D1_all_noc', 'density_noc', 'orthogonal_median'):
-        values = [m[key] for m in per_frame if key in m]
-        if values:
-            mean[key] = float(np.nanmean(values))
+    noc = [{k: m.get(f'{k}_noc', float('nan')) for k in KEYS + ('count', 'gt_count')}
+           for m in per_frame if 'MAE_noc' in m]
+    if noc:  # pooled over the pixels of all frames, like the figures over all pixels
+        pooled = mean_metrics(noc)
+        mean.update({f'{k}_noc': pooled[k] for k in NOC_KEYS + ('count', 'gt_count')})
+    # A per-frame figure: the mean of the frames' medians (frames with no valid pixel
+    # have none).
+    values = [m['orthogonal_median'] for m in per_frame if np.isfinite(m['orthogonal_median'])]
+    mean['orthogonal_median'] = float(np.mean(values)) if values else float('nan')
     _print_table(per_frame, mean, pipeline.backend.name, dataset.path)
     if args.json:
         summary = {'dataset': str(dataset.path), 'backend': pipeline.backend.name,
                    'frames': per_frame, 'mean': mean}
         try:
-            Path(args.json).write_text(json.dumps(summary, indent=2, allow_nan=True))
+            Path(args.json).write_text(json.dumps(_finite_or_null(summary), indent=2,
+                                                  allow_nan=False))
         except OSError as exc:
             raise CliError(f'--json {args.json}: cannot write it ({exc.strerror})') from None
     return 0
 
 
+def _finite_or_null(value):
+    """``value`` with every NaN or infinite float replaced by None (JSON null): strict
+    JSON has no NaN, and a frame where nothing is scored has no MAE."""
+    if isinstance(value, dict):
+        return {k: _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite_or_null(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
 def _pipeline_params(args, dataset) -> dict:
+    """The settings of ``--params`` on the dataset's rig: every rig, camera and ERP key
+    of the settings file is left out (the ground truth belongs to the dataset's rig)."""
     settings = load_params_file(args.params) if args.params else {}
     geometry = flatten(rig_to_params(dataset.rig))
-    return {**settings, **geometry}
+    kept = {k: v for k, v in flatten(settings).items()
+            if not k.startswith(GEOMETRY_PREFIXES)}
+    return {**kept, **geometry}
 
 
 def _progress(done: int, total: int, metrics: dict) -> None:
