@@ -90,7 +90,12 @@ def load_params_file(path, node_name: str = NODE_NAME) -> dict:
         bare = str(key).lstrip('/')
         if key == '/**' or bare == node_name or bare.endswith('/' + node_name):
             if isinstance(section, Mapping):
-                merged.update(flatten(section.get('ros__parameters') or {}))
+                parameters = section.get('ros__parameters') or {}
+                if not isinstance(parameters, Mapping):
+                    raise ConfigError(f'params file {path}: {key}: ros__parameters must be a '
+                                      f'mapping of parameter names, got '
+                                      f'{type(parameters).__name__}')
+                merged.update(flatten(parameters))
     if not merged:
         raise ConfigError(f"params file {path}: no '{node_name}: ros__parameters:' section "
                           f'(found top-level keys {sorted(document)})')
@@ -143,7 +148,14 @@ def write_params(rig: Rig, path, extra: Mapping = None, node_name: str = NODE_NA
     """
     section = nest({**flatten(extra or {}), **flatten(rig_to_params(rig))})
     path = Path(path)
-    path.write_text(yaml.safe_dump({node_name: {'ros__parameters': section}}, sort_keys=False))
+    text = yaml.safe_dump({node_name: {'ros__parameters': section}}, sort_keys=False)
+    partial = path.with_name(path.name + '.partial')
+    try:  # written beside it, then renamed: never a half-written params file
+        partial.write_text(text)
+        partial.replace(path)
+    except OSError as exc:
+        partial.unlink(missing_ok=True)
+        raise ConfigError(f'{path}: cannot write the params file ({exc.strerror})') from None
     return path
 
 

@@ -126,6 +126,11 @@ class StereoPipeline:
         is ``raft`` for ``raft_small``/``raft_large`` and the backend name otherwise.
         """
         flat = {**DEFAULTS, **flatten(params)}
+        unknown = sorted(k for k in flat if k.startswith(('eacs.', 'depth.'))
+                         and k not in DEFAULTS)
+        if unknown:  # a misspelt setting would otherwise be ignored without a word
+            raise ConfigError(f'{unknown[0]}: unknown parameter; known are '
+                              f"{', '.join(k for k in DEFAULTS if k.startswith(('eacs.', 'depth.')))}")
         rig = rig_from_params(flat)
         name = str(flat['flow.backend'])
         family = 'raft' if name.startswith('raft') else name

@@ -161,6 +161,10 @@ def test_bad_params_files(tmp_path, capsys):
     _fails(['rectify', '--params', broken], capsys, f'params file {broken}: not valid YAML')
     absent = tmp_path / 'absent.yaml'
     _fails(['rectify', '--params', absent], capsys, f'params file {absent}: cannot read it')
+    listed = tmp_path / 'listed.yaml'
+    listed.write_text('disparity_node:\n  ros__parameters: [1, 2]\n')
+    _fails(['rectify', '--params', listed], capsys, f'params file {listed}: disparity_node: '
+           'ros__parameters must be a mapping of parameter names, got list')
 
 
 def test_incomplete_command_lines(tmp_path, rig_file, capsys):
@@ -259,6 +263,10 @@ def test_kalibr_errors(tmp_path, camchain, capsys):
     _fails(['rectify', '--kalibr', broken, '--write-params', out], capsys,
            f'kalibr file {broken}: not valid YAML')
     assert not out.exists()
+    nowhere = tmp_path / 'no_such_folder' / 'imported.yaml'
+    _fails(['rectify', '--kalibr', camchain, '--write-params', nowhere], capsys,
+           f'{nowhere}: cannot write the params file (No such file or directory)')
+    assert not nowhere.parent.exists()
 
 
 def _run_script(command, repo_root, cwd):

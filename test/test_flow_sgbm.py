@@ -86,3 +86,14 @@ def test_lines_shorter_than_search_range_are_refused():
         make_backend('sgbm', axis=0, num_disparities=16, block_size=5)(image[:, :18],
                                                                        image[:, :18])
     make_backend('sgbm', axis=1, num_disparities=16)(image, image)  # 100 rows suffice on axis 1
+
+
+def test_a_pipeline_too_short_for_the_search_range_stops_at_construction():
+    from sphstereo_ros.params import make_rig
+    from sphstereo_ros.pipeline import StereoPipeline
+    rig = make_rig(fisheye_size=96, erp_size=(64, 64))
+    with pytest.raises(ValueError, match=r"^flow backend 'sgbm' on the ERP grid: sgbm along "
+                                         r'axis 0 needs images of at least 99 pixels'):
+        StereoPipeline(rig=rig, backend=make_backend('sgbm', axis=0, num_disparities=96))
+    StereoPipeline(rig=rig, backend=make_backend('sgbm', axis=0, num_disparities=48))
+

@@ -144,6 +144,9 @@ def test_defaults_are_the_same_in_every_place(repo_root):
     ('flow.backend', 'farneback', "flow.backend 'farneback': flow backend must be one of"),
     ('flow.dis.blur_sigma', -0.5, 'blur_sigma must be finite and >= 0.0, got -0.5'),
     ('flow.dis.match_brightness', 'yes', "match_brightness must be a bool, got 'yes'"),
+    ('eacs.consistancy_px', 0.5, 'eacs.consistancy_px: unknown parameter; known are '
+     'eacs.consistency_check, eacs.consistency_px'),
+    ('depth.min_range', 5.0, 'depth.min_range: unknown parameter'),
     ('flow.dis.finest_scale', 9, "flow backend 'dis' on the ERP grid: finest_scale 9 is "
      'above the coarsest pyramid level'),
     ('flow.dis.backward_finest_scale', 9, 'backward_finest_scale 9 is above the coarsest'),

@@ -98,13 +98,18 @@ class SgbmFlow(FlowBackend):
         right = self._along_rows(image0)[:, ::-1]
         return self._as_flow(self._disparity(left, right)[:, ::-1])
 
-    def _along_rows(self, image: np.ndarray) -> np.ndarray:
-        """Grey uint8 image with the epipolar lines as rows, (H, W) or (W, H) for axis 1."""
-        if image.shape[1 - self.axis] < self.min_length:
+    def check_size(self, height: int, width: int) -> None:
+        """ValueError unless the images are long enough along the epipolar lines for
+        the search range."""
+        if (height, width)[1 - self.axis] < self.min_length:
             raise ValueError(f'sgbm along axis {self.axis} needs images of at least '
                              f'{self.min_length} pixels along it (min_disparity + '
                              'num_disparities + block_size // 2 + 1), got shape '
-                             f'{image.shape[:2]}')
+                             f'{(height, width)}')
+
+    def _along_rows(self, image: np.ndarray) -> np.ndarray:
+        """Grey uint8 image with the epipolar lines as rows, (H, W) or (W, H) for axis 1."""
+        self.check_size(*image.shape[:2])
         gray = to_gray(image)
         return gray.T if self.axis == 1 else gray
 
