@@ -11,7 +11,8 @@
 #         backward_finest_scale: 2
 # (or run with -p flow.dis.finest_scale:=1 -p flow.dis.backward_finest_scale:=2): less
 # accurate, see docs/benchmarks.md.
-disparity_node:
+# "/**/disparity_node" applies to the node in any namespace (-r __ns:=/rig).
+/**/disparity_node:
   ros__parameters:
     rig:
       orientation: top_bottom

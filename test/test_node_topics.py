@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
+from sphstereo_ros import params
 from sphstereo_ros.ros import conversions
 from sphstereo_ros.synthetic.groundtruth import compute_ground_truth
 from sphstereo_ros.synthetic.scenes import make_scene
@@ -295,3 +296,33 @@ def test_worker_process_rebuilds_from_camera_info_in_the_child(harness_of):
     status = harness.diagnostic_values(stamp_to_ns(msg.header.stamp))
     assert status['disparity_node: cameras'][2]['Map rebuilds'] == '1'
 
+
+
+def test_camera_info_arriving_during_a_failed_rebuild_is_not_lost(harness_of, monkeypatch):
+    """The worker's rebuild for CameraInfo A fails; meanwhile CameraInfo B (another image
+    size) arrives. The node must keep taking B's images and build B's rig next, not fall
+    back to the YAML sizes and refuse B's images forever."""
+    from sphstereo_ros.ros import disparity_node
+    harness = harness_of(small_rig(), 'use_camera_info:=true')
+    node = harness.node
+    rig_a = small_rig(fov_deg=185.0)
+    rig_b = params.make_rig(fisheye_size=176, erp_size=(96, 96))
+    real_rebuild = disparity_node.rebuilt_pipeline
+
+    def rebuild_while_b_arrives(*args, **kwargs):
+        for cam in (0, 1):  # the executor delivers B while the worker rebuilds for A
+            node._on_info(_camera_info(rig_b.cam0), cam)
+        raise ValueError('the rig of CameraInfo A is refused')
+    monkeypatch.setattr(disparity_node, 'rebuilt_pipeline', rebuild_while_b_arrives)
+    for cam in (0, 1):
+        node._on_info(_camera_info(rig_a.cam0), cam)
+    state = node._current_state()  # what the worker does before its next pair
+    assert state.pipeline.rig.cam0.width == 160  # the YAML rig stays in use
+    assert node._sizes == [(176, 176), (176, 176)]
+    monkeypatch.setattr(disparity_node, 'rebuilt_pipeline', real_rebuild)
+    image0, image1 = render(rig_b)
+    msg = harness.output(harness.send_pair(image0, image1))
+    intrinsics = {f'cam{c}.{k}': getattr(rig_b.cam0, k) for c in (0, 1)
+                  for k in ('width', 'height', 'intrinsics', 'distortion')}
+    expected = pipeline_of(harness.params_file, **intrinsics)(image0, image1)
+    np.testing.assert_array_equal(disparity_pixels(msg), expected_image(expected))

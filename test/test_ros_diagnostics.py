@@ -157,6 +157,37 @@ def test_no_pair_since_start_up():
     assert pairs.message == 'No stereo pair for 3.0 s since start-up'
 
 
+def test_pairs_that_never_become_disparity_are_an_error():
+    """Pairs keep arriving but every one is refused (no CameraInfo yet, a pipeline
+    error): the output status says so instead of 'Publishing disparity'."""
+    monitor = PipelineMonitor(node_name='n', hardware_id='h', device='cpu', backend='dis',
+                              start_s=START, limits=Limits(stale_s=2.0))
+    for k in range(1, 41):
+        monitor.pair_received(now_s=START + k * STEP, stamp_s=START + k * STEP)
+        monitor.rejected('no camera_info')
+    monitor.rejected('size')
+    pairs, output = diagnose(monitor, now_s=START + 1.5)
+    assert pairs.level == output.level == DiagnosticStatus.OK
+    pairs, output = diagnose(monitor)
+    assert pairs.level == DiagnosticStatus.OK
+    assert output.level == DiagnosticStatus.ERROR
+    assert output.message == ('Pairs arrive but no disparity for 5.0 s since start-up; '
+                              'most rejected: no camera_info (40)')
+    assert values_of(output)['Time since last disparity (s)'] == '5.000000'
+    # published again: OK at once
+    monitor.frame_published(now_s=START + 5.0, stamp_s=START + 4.9, stage_times_s={})
+    _, output = diagnose(monitor)
+    assert output.level == DiagnosticStatus.OK and output.message == 'Publishing disparity'
+
+
+def test_no_disparity_without_input_is_a_warning_beside_the_input_error():
+    monitor = running_monitor()  # pairs and frames up to START + 5 s
+    pairs, output = diagnose(monitor, now_s=START + 7.5)
+    assert pairs.level == DiagnosticStatus.ERROR
+    assert output.level == DiagnosticStatus.WARN
+    assert output.message == 'No disparity for 2.5 s: no input'
+
+
 def test_diagnostic_array_survives_serialisation():
     array = running_monitor(expected_rate_hz=10.0).to_diagnostics(now_s=START + 5.0,
                                                                   stamp=Time(sec=1))

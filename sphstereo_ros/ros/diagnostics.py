@@ -175,6 +175,7 @@ class PipelineMonitor:
         self._stages: dict[str, LatencyWindow] = {}
         self._rejected, self._replaced = Counter(), 0
         self._last_pair_s: float | None = None
+        self._last_frame_s: float | None = None
         self._lock = threading.Lock()
 
     def pair_received(self, *, now_s: float, stamp_s: float) -> None:
@@ -203,6 +204,7 @@ class PipelineMonitor:
         if orthogonal_median_px is not None:
             self._orthogonal.add(orthogonal_median_px)
         with self._lock:
+            self._last_frame_s = now_s
             for name, seconds in stage_times_s.items():
                 self._stages.setdefault(name, LatencyWindow(size=self._samples)).add(seconds)
 
@@ -240,7 +242,11 @@ class PipelineMonitor:
         latency, orthogonal = self._latency.snapshot(), self._orthogonal.snapshot()
         with self._lock:
             stages, replaced = dict(self._stages), self._replaced
+            last, last_pair = self._last_frame_s, self._last_pair_s
+            rejected = self._rejected.most_common(1)
+        silent_s = now_s - (self._start_s if last is None else last)
         values = _frequency_values(rate, limits.expected_rate_hz)
+        values.append(_kv('Time since last disparity (s)', float(silent_s)))
         values += _window_values('Latency', latency, 's')
         for name, window in stages.items():
             values += _window_values(f'Stage {name}', window.snapshot(), 's', ('mean', 'p95'))
@@ -256,7 +262,19 @@ class PipelineMonitor:
         if limits.max_orthogonal_px > 0 and residual_px > limits.max_orthogonal_px:
             warnings.append(f'Orthogonal residual {residual_px:.2f} px above '
                             f'{limits.max_orthogonal_px:.2f} px (calibration?)')
+        level = DiagnosticStatus.WARN if warnings else DiagnosticStatus.OK
+        if limits.stale_s > 0 and silent_s > limits.stale_s:
+            since = ' since start-up' if last is None else ''
+            if last_pair is not None and now_s - last_pair <= limits.stale_s:
+                # Pairs arrive, yet nothing goes out: every pair is refused or fails.
+                level = DiagnosticStatus.ERROR
+                reason = (f'; most rejected: {rejected[0][0]} ({rejected[0][1]})'
+                          if rejected else '')
+                warnings.insert(0, f'Pairs arrive but no disparity for {silent_s:.1f} s'
+                                f'{since}{reason}')
+            else:  # the input status reports the silence as its error
+                level = DiagnosticStatus.WARN
+                warnings.insert(0, f'No disparity for {silent_s:.1f} s{since}: no input')
         return DiagnosticStatus(
-            name=self._names[1], values=values,
-            level=DiagnosticStatus.WARN if warnings else DiagnosticStatus.OK,
+            name=self._names[1], values=values, level=level,
             message='; '.join(warnings) if warnings else 'Publishing disparity')

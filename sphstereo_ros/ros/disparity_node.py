@@ -350,10 +350,13 @@ class DisparityNode(Node):
             else:
                 pipe = rebuilt_pipeline(old.pipeline, flat, **self._needs())
         except Exception as exc:  # a rig the intrinsics make invalid, or out of memory
-            # Keep computing with the old rig, and take the images of its size again.
+            # Keep computing with the old rig, and take the images of its size again,
+            # unless newer CameraInfo came in meanwhile: its sizes stand, and the next
+            # pair tries the rig it gives.
             with self._lock:
-                self._sizes = [(c.width, c.height) for c in (old.pipeline.rig.cam0,
-                                                             old.pipeline.rig.cam1)]
+                if not self._info_pending:
+                    self._sizes = [(c.width, c.height) for c in (old.pipeline.rig.cam0,
+                                                                 old.pipeline.rig.cam1)]
             self._reject('camera_info', f'the rig with the CameraInfo intrinsics: {exc}; '
                          'the YAML rig stays in use')
             return old

@@ -243,8 +243,8 @@ NODE_SPECS = [
        low=0.0),
     _s('max_orthogonal_px', 'float', 1.0, 'WARN above this median orthogonal flow '
        '(calibration drift), pixels; 0: off', low=0.0),
-    _s('stale_s', 'float', 5.0, 'ERROR after this long without a pair, WARN for a silent '
-       'camera, seconds; 0: off', low=0.0),
+    _s('stale_s', 'float', 5.0, 'ERROR after this long without a pair, or with pairs but '
+       'no disparity; WARN for a silent camera, seconds; 0: off', low=0.0),
     *(_s(f'topics.{key}', 'str', topic, f'topic name of {what}') for key, topic, what in (
         ('cam0_image', 'cam0/image_raw', 'the cam0 images'),
         ('cam1_image', 'cam1/image_raw', 'the cam1 images'),
