@@ -7,6 +7,7 @@ on the same file and the same images.
 import math
 import os
 import signal
+import time
 
 import cv2
 import numpy as np
@@ -245,9 +246,33 @@ def test_diagnostics_and_warn_on_a_rotated_camera(harness_of, misalignment, leve
     assert {s.hardware_id for s in array.status} == {'test_rig'}
 
 
+def test_a_search_range_longer_than_the_erp_rows_stops_start_up(tmp_path):
+    path = write_small_params(tmp_path / 'params.yaml', small_rig(),
+                              flow={'backend': 'sgbm', 'sgbm': {'num_disparities': 112}})
+    with pytest.raises(ValueError, match="flow backend 'sgbm' on the ERP grid: sgbm along "
+                                         'axis 0 needs images of at least 115 pixels'):
+        Harness(path)
+
+
+class FailingPipeline:
+    """The node's own pipeline, except that every frame fails as an exhausted device
+    would: what the node must count and report, and survive."""
+
+    def __init__(self, pipeline):
+        self._pipeline = pipeline
+
+    def __getattr__(self, name):
+        return getattr(self._pipeline, name)
+
+    def __call__(self, image0, image1):
+        raise RuntimeError('out of memory')
+
+
 def test_a_failing_pipeline_is_counted_not_fatal(harness_of):
-    """SGBM with a search range longer than the ERP rows raises on every frame."""
-    harness = harness_of(small_rig(), flow={'backend': 'sgbm', 'sgbm': {'num_disparities': 112}})
+    import dataclasses
+    harness = harness_of(small_rig(), 'stale_s:=1.0')
+    working = harness.node._state
+    harness.node._state = dataclasses.replace(working, pipeline=FailingPipeline(working.pipeline))
     images = render(small_rig())
     for count in ('1', '2', '3'):  # one at a time: none is replaced in the slot
         stamp = harness.send_pair(*images)
@@ -255,6 +280,25 @@ def test_a_failing_pipeline_is_counted_not_fatal(harness_of):
             2].get('Rejected: pipeline error') == count)
     assert found['disparity_node: disparity output'][2]['Events since startup'] == '0'
     assert not harness.received['disparity']
+    # pairs keep coming, nothing goes out: the output status turns ERROR after stale_s
+    def output_status():
+        for array in reversed(list(harness.diagnostics)):
+            for status in array.status:
+                if status.name == 'disparity_node: disparity output':
+                    return ord(status.level), status.message
+        return None, ''
+    deadline = time.monotonic() + 10.0
+    while output_status()[0] != 2 and time.monotonic() < deadline:
+        harness.send_pair(*images)
+        time.sleep(0.2)
+    level, message = output_status()
+    assert level == 2, message
+    assert message.startswith('Pairs arrive but no disparity for ')
+    assert 'most rejected: pipeline error' in message
+    harness.node._state = working  # and the node goes on with a working pipeline
+    msg = harness.output(harness.send_pair(*images))
+    expected = pipeline_of(harness.params_file)(*images)
+    np.testing.assert_array_equal(disparity_pixels(msg), expected_image(expected))
 
 
 def test_worker_process_gives_the_same_outputs_and_survives_bad_input(harness_of):
