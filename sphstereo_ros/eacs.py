@@ -47,7 +47,8 @@ def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
         flow: ``(H, W, 2)`` float flow from the cam0 ERP image to the cam1 ERP
             image, pixels (``u1 - u0, v1 - v0``); NaN where the backend found no match.
         axis: disparity axis, 0 (u, ``left_right``) or 1 (v, ``top_bottom``).
-        in_view: ``(H, W)`` bool, True where both cameras see the ERP pixel.
+        in_view: ``(H, W)`` bool, True where both cameras see the ERP pixel. A pixel
+            whose match lies outside the image (:func:`inside_image`) is invalid too.
         negative_tolerance_px: disparities in ``[-tol, 0)`` are noise around a
             point at infinity and become 0; below ``-tol`` they are invalid.
         backward_flow: optional ``(H, W, 2)`` flow from cam1 back to cam0: a
@@ -70,7 +71,7 @@ def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
     if in_view.shape != flow.shape[:2]:
         raise ValueError(f'in_view: expected shape {flow.shape[:2]}, got {in_view.shape}')
     disparity = -flow[..., axis].astype(np.float32)
-    valid = in_view & np.isfinite(disparity) & np.isfinite(flow[..., 1 - axis])
+    valid = in_view & inside_image(flow)  # False for non-finite flow too
     valid &= (disparity >= -negative_tolerance_px) & (disparity <= max_disparity_px)
     disparity = np.maximum(disparity, 0.0)
     occluded = np.zeros_like(valid)
@@ -87,6 +88,20 @@ def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
     return EacsResult(disparity=np.where(valid, disparity, np.nan).astype(np.float32),
                       valid=valid, orthogonal_median=float(median), orthogonal_p95=float(p95),
                       occluded=occluded, speckles=speckles)
+
+
+def inside_image(flow: np.ndarray) -> np.ndarray:
+    """``(H, W)`` bool: the flow's target ``(u + flow_u, v + flow_v)`` lies inside the
+    image (pixel centres 0 .. W-1 and 0 .. H-1, with half a pixel either side). False
+    where the flow is not finite. A match outside the ERP grid is a point cam1 cannot
+    show there: never a measurement. It also bounds every disparity by the grid's length
+    along the axis."""
+    h, w = flow.shape[:2]
+    columns = np.arange(w, dtype=np.float32)[None, :]
+    rows = np.arange(h, dtype=np.float32)[:, None]
+    u, v = columns + flow[..., 0], rows + flow[..., 1]
+    with np.errstate(invalid='ignore'):
+        return (u >= -0.5) & (u <= w - 0.5) & (v >= -0.5) & (v <= h - 0.5)
 
 
 def percentiles(values: np.ndarray, q) -> np.ndarray:

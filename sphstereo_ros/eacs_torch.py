@@ -57,7 +57,7 @@ def select_disparity_torch(flow: torch.Tensor, *, axis: int, in_view: torch.Tens
                          f'got {tuple(in_view.shape)}')
     flow = flow.float()
     disparity, across = -flow[axis], flow[1 - axis]
-    valid = in_view & torch.isfinite(disparity) & torch.isfinite(across)
+    valid = in_view & inside_image_torch(flow)  # False for non-finite flow too
     valid &= (disparity >= -negative_tolerance_px) & (disparity <= max_disparity_px)
     disparity = disparity.clamp_min(0.0)
     occluded = torch.zeros_like(valid)
@@ -68,6 +68,16 @@ def select_disparity_torch(flow: torch.Tensor, *, axis: int, in_view: torch.Tens
     nan = torch.full_like(disparity, math.nan)
     return EacsTensors(disparity=torch.where(valid, disparity, nan), valid=valid,
                        occluded=occluded, orthogonal=orthogonal)
+
+
+def inside_image_torch(flow: torch.Tensor) -> torch.Tensor:
+    """``(H, W)`` bool: the target of the ``(2, H, W)`` flow lies inside the image, as
+    ``eacs.inside_image``."""
+    _, h, w = flow.shape
+    columns = torch.arange(w, device=flow.device, dtype=torch.float32)[None, :]
+    rows = torch.arange(h, device=flow.device, dtype=torch.float32)[:, None]
+    u, v = columns + flow[0], rows + flow[1]
+    return (u >= -0.5) & (u <= w - 0.5) & (v >= -0.5) & (v <= h - 0.5)
 
 
 def consistent_torch(forward: torch.Tensor, backward: torch.Tensor, *,

@@ -57,14 +57,21 @@ def test_validity_rules_on_a_constructed_flow():
     flow[0, 1, 0] = 0.3                 # d = -0.3: noise about infinity -> 0
     flow[0, 2, 0] = 2.0                 # d = -2: invalid
     flow[0, 3, 1] = np.inf              # non-finite orthogonal channel
-    flow[1, 0, 0] = -50.0               # beyond the maximum disparity
+    flow[0, 1, 0] = 0.3                 # d = -0.3: noise about infinity -> 0
+    flow[1, 5, 0] = -5.0                # beyond the maximum disparity, inside the image
+    flow[2, 2, 0] = -2.5                # the match at u = -0.5: the image's edge
+    flow[3, 3, 1] = 0.6                 # across the axis to v = 3.6: past the edge
+    flow[2, 4, 1] = -2.5                # across the axis to v = -0.5: the edge
     in_view = np.ones((4, 6), bool)
     in_view[3, 5] = False
-    r = select_disparity(flow, axis=0, in_view=in_view, max_disparity_px=10.0)
+    r = select_disparity(flow, axis=0, in_view=in_view, max_disparity_px=4.0)
     assert r.disparity[0, 1] == 0.0 and r.valid[0, 1]
-    for pixel in [(0, 0), (0, 2), (0, 3), (1, 0), (3, 5)]:
-        assert not r.valid[pixel] and np.isnan(r.disparity[pixel])
-    assert r.disparity[2, 2] == 3.0 and r.disparity.dtype == np.float32
+    # (r, u) with u < 3: d = 3 takes the match off the image's left edge
+    for pixel in [(0, 0), (0, 2), (0, 3), (1, 5), (3, 5), (1, 0), (3, 2), (3, 3)]:
+        assert not r.valid[pixel] and np.isnan(r.disparity[pixel]), pixel
+    assert r.disparity[2, 2] == 2.5 and r.disparity[2, 4] == 3.0
+    assert r.disparity[1, 3] == 3.0 and r.disparity.dtype == np.float32
+    assert r.valid.sum() == 10  # (0, 1), (0, 4), (0, 5), (1, 3), (1, 4), (2, 2..5), (3, 4)
     with pytest.raises(ValueError, match=r'flow: expected shape \(H, W, 2\)'):
         select_disparity(flow[..., 0], axis=0, in_view=in_view)
     with pytest.raises(ValueError, match='axis: expected 0 or 1'):
@@ -115,9 +122,10 @@ def test_speckle_filter_removes_small_isolated_regions_only():
 
 def test_speckle_filter_in_select_disparity():
     disparity, in_view = _plane_with_speckle()
+    in_view[:7], in_view[:, :7] = False, False  # where d > 6 px leads off the image
     flow = np.stack([-disparity, np.zeros_like(disparity)], axis=-1)
     off = select_disparity(flow, axis=0, in_view=in_view)
-    assert off.valid.all() and not off.speckles.any(), 'off by default'
+    assert (off.valid == in_view).all() and not off.speckles.any(), 'off by default'
     on = select_disparity(flow, axis=0, in_view=in_view, speckle_size=100,
                           speckle_range_px=0.5)
     assert on.speckles[10:13, 10:13].all() and on.speckles.sum() == 9
@@ -179,7 +187,7 @@ def test_orthogonal_figures_are_median_and_p95_of_valid_pixels():
     in_view = np.ones((30, 40), bool)
     in_view[:, :10] = False
     flow[5, 20, 0] = 5.0          # negative disparity: invalid, its orthogonal value unused
-    flow[6, 20, 1] = 40.0
+    flow[6, 20, 1] = 20.0         # far across the axis, yet inside the image: valid
     r = select_disparity(flow, axis=0, in_view=in_view)
     kept = np.abs(flow[..., 1][in_view])
     kept = np.delete(kept, np.flatnonzero(~r.valid[in_view]))

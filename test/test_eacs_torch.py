@@ -120,3 +120,19 @@ def test_bad_shapes_are_refused():
     with pytest.raises(ValueError, match='disparity_px'):
         range_from_disparity_torch(torch.zeros(3, 4), torch.zeros(4, 3), f_alpha=1.0,
                                    baseline=1.0)
+
+
+def test_inside_image_equals_numpy():
+    from sphstereo_ros.eacs import inside_image
+    from sphstereo_ros.eacs_torch import inside_image_torch
+    rng = np.random.default_rng(9)
+    flow = rng.uniform(-40, 40, (30, 50, 2)).astype(np.float32)
+    flow[3, 4] = np.nan
+    flow[0, 0] = (-0.5, -0.5)   # exactly on the edge: inside
+    flow[0, 1] = (48.5, 29.5)   # to (49.5, 29.5): inside
+    flow[0, 2] = (47.6, 0.0)    # to (49.6, 0): outside
+    expected = inside_image(flow)
+    got = inside_image_torch(torch.from_numpy(flow).permute(2, 0, 1)).numpy()
+    np.testing.assert_array_equal(got, expected)
+    assert expected[0, 0] and expected[0, 1] and not expected[0, 2] and not expected[3, 4]
+    assert 0.2 < expected.mean() < 0.8

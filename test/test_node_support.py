@@ -29,7 +29,8 @@ from sphstereo_ros.synthetic.scenes import make_scene
 TIMEOUT_S = 10.0
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 OUTPUTS = {'disparity': DisparityImage, 'depth': Image, 'points': PointCloud2,
-           'cam0/image_erp': Image, 'cam1/image_erp': Image, 'disparity/image': Image}
+           'cam0/image_erp': Image, 'cam1/image_erp': Image, 'disparity/image': Image,
+           'disparity/colour': Image}
 
 
 def small_rig(orientation='left_right', **kwargs):

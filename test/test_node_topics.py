@@ -58,8 +58,10 @@ def test_disparity_is_the_pipeline_output_bit_for_bit(harness_of, orientation):
     # The message's numbers are float32.
     assert (msg.f, msg.t) == (float32(f_alpha), 0.25)
     assert (msg.min_disparity, msg.delta_d) == (0.0, 0.0625)
-    # No minimum range: the bound is a point at twice the baseline, asin(1/2) * f.
-    assert msg.max_disparity == float32(math.pi / 6 * f_alpha)
+    # No minimum range: the bound is the grid's length along the axis (no match leaves
+    # the grid), and it holds.
+    assert msg.max_disparity == 96.0
+    assert disparity_pixels(msg).max() <= msg.max_disparity
     rows, cols = np.nonzero(pipeline_of(harness.params_file).maps.valid)
     window = msg.valid_window
     assert (window.x_offset, window.y_offset) == (cols.min(), rows.min())
@@ -91,10 +93,10 @@ def test_grey_pairs_and_configured_frame_and_min_range(harness_of):
 def test_optional_outputs(harness_of):
     rig = small_rig('top_bottom')
     topics = ('disparity', 'depth', 'points', 'cam0/image_erp', 'cam1/image_erp',
-              'disparity/image')
+              'disparity/image', 'disparity/colour')
     harness = harness_of(rig, 'publish_depth:=true', 'publish_points:=true',
                          'publish_erp:=true', 'publish_disparity_image:=true',
-                         outputs=topics)
+                         'publish_disparity_colour:=true', outputs=topics)
     image0, image1 = render(rig)
     stamp = harness.send_pair(image0, image1)
     got = {topic: harness.output(stamp, topic) for topic in topics}
@@ -114,11 +116,16 @@ def test_optional_outputs(harness_of):
         msg = got[f'cam{cam}/image_erp']
         assert msg.encoding == 'rgb8'
         np.testing.assert_array_equal(conversions.image_to_numpy(msg), erp)
-    view = conversions.image_to_numpy(got['disparity/image'])
-    assert got['disparity/image'].encoding == 'bgr8' and view.shape == (96, 96, 3)
+    plain = got['disparity/image']
+    assert (plain.encoding, plain.height, plain.width) == ('32FC1', 96, 96)
+    np.testing.assert_array_equal(conversions.image_to_numpy(plain), expected_image(result))
+    assert plain.header == got['disparity'].header
+    view = conversions.image_to_numpy(got['disparity/colour'])
+    assert got['disparity/colour'].encoding == 'bgr8' and view.shape == (96, 96, 3)
     assert np.all(view[~result.valid] == 0)
-    scale = np.clip(np.nan_to_num(result.disparity) * 255 / got['disparity'].max_disparity,
-                    0, 255).astype(np.uint8)
+    # hottest colour at the disparity of a point at twice the baseline (no minimum range)
+    hottest = math.asin(0.5) * rig.erp.f_alpha
+    scale = np.clip(np.nan_to_num(result.disparity) * 255 / hottest, 0, 255).astype(np.uint8)
     colours = cv2.applyColorMap(scale, cv2.COLORMAP_TURBO)
     np.testing.assert_array_equal(view[result.valid], colours[result.valid])
 

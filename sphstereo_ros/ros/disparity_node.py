@@ -72,6 +72,7 @@ class State:
     pipeline: object  # StereoPipeline, DevicePipeline (pipelines.make_pipeline) or
     # PipelineProcess (either of them in a child process: worker_process)
     max_disparity: float
+    colour_scale: float  # the disparity/colour view's hottest colour, pixels
     valid_window: object  # sensor_msgs/RegionOfInterest
     rays_cam0: np.ndarray | None = None  # for points, built once per rig
 
@@ -104,12 +105,21 @@ def image_for_pipeline(msg: Image, size: tuple[int, int]) -> np.ndarray:
 def max_disparity(rig, min_range_m: float) -> float:
     """DisparityImage.max_disparity, pixels: the disparity of a point at the minimum range.
 
-    With no minimum range (0) the bound is a point at twice the baseline,
-    ``asin(1/2) * f_alpha``; the pipeline then rejects nothing for being close.
+    With no minimum range (0) the bound is the length of the ERP grid along the
+    disparity axis: EACS refuses a match outside the grid (``eacs.inside_image``), so no
+    published disparity is larger.
     """
     if 0.0 < min_range_m <= rig.baseline:
         raise ConfigError(f'parameter depth.min_range_m: got {min_range_m!r}, expected 0 '
                           f'(no limit) or more than the baseline {rig.baseline:.6g} m')
+    if min_range_m == 0.0:
+        return float(rig.erp.width if rig.erp.disparity_axis == 0 else rig.erp.height)
+    return triangulation.max_disparity_px(rig.erp, rig.baseline, min_range_m)
+
+
+def colour_scale(rig, min_range_m: float) -> float:
+    """The disparity shown in the hottest colour of the colour view: that of a point at
+    the minimum range, or with none (0) of a point at twice the baseline."""
     return triangulation.max_disparity_px(rig.erp, rig.baseline, min_range_m or 2 * rig.baseline)
 
 
@@ -217,6 +227,7 @@ class DisparityNode(Node):
                 if self._values['publish_points'] else None)
         return State(pipeline=pipeline,
                      max_disparity=max_disparity(rig, pipeline.min_range_m),
+                     colour_scale=colour_scale(rig, pipeline.min_range_m),
                      valid_window=conversions.roi_from_mask(pipeline.maps.valid),
                      rays_cam0=rays)
 
@@ -227,7 +238,8 @@ class DisparityNode(Node):
             qos_overriding_options=overrides.with_default_policies())}
         optional = (('depth', Image, 'publish_depth'), ('points', PointCloud2, 'publish_points'),
                     ('cam0_erp', Image, 'publish_erp'), ('cam1_erp', Image, 'publish_erp'),
-                    ('disparity_image', Image, 'publish_disparity_image'))
+                    ('disparity_image', Image, 'publish_disparity_image'),
+                    ('disparity_colour', Image, 'publish_disparity_colour'))
         for key, kind, switch in optional:
             if values[switch]:
                 self._outputs[key] = self.create_publisher(
@@ -392,10 +404,13 @@ class DisparityNode(Node):
 
     def _messages(self, state: State, header: Header, result) -> list:
         rig, values, pubs = state.pipeline.rig, self._values, self._outputs
-        out = [(pubs['disparity'], conversions.disparity_to_message(
+        disparity = conversions.disparity_to_message(
             result.disparity, header=header, f=rig.erp.f_alpha, t=rig.baseline,
             min_disparity=0.0, max_disparity=state.max_disparity, delta_d=values['delta_d'],
-            valid_window=state.valid_window))]
+            valid_window=state.valid_window)
+        out = [(pubs['disparity'], disparity)]
+        if 'disparity_image' in pubs:  # the same pixels as a plain Image (-1 invalid)
+            out.append((pubs['disparity_image'], disparity.image))
         if 'depth' in pubs:
             out.append((pubs['depth'], conversions.numpy_to_image(
                 result.range_m, '32FC1', header=header)))
@@ -408,9 +423,9 @@ class DisparityNode(Node):
             out += [(pubs[f'cam{cam}_erp'], conversions.numpy_to_image(
                 erp, encoding, header=header)) for cam, erp in enumerate((result.erp0,
                                                                            result.erp1))]
-        if 'disparity_image' in pubs:
-            out.append((pubs['disparity_image'], conversions.numpy_to_image(
-                colour_view(result.disparity, state.max_disparity), 'bgr8', header=header)))
+        if 'disparity_colour' in pubs:
+            out.append((pubs['disparity_colour'], conversions.numpy_to_image(
+                colour_view(result.disparity, state.colour_scale), 'bgr8', header=header)))
         return out
 
     def _publish(self, state: State, header0: Header, result) -> bool:

@@ -123,8 +123,9 @@ PIPELINE_SPECS = [
     _s('eacs.speckle_range_px', 'float', DEFAULTS['eacs.speckle_range_px'],
        'largest disparity step between neighbours inside such a region, pixels', low=0.0),
     _s('depth.min_range_m', 'float', DEFAULTS['depth.min_range_m'],
-       'closer points are invalid; sets max_disparity; 0: no limit, else more than the '
-       'baseline', low=0.0),
+       'closer points are invalid; sets max_disparity; 0: no limit (max_disparity is '
+       'then the ERP length along the disparity axis), else more than the baseline',
+       low=0.0),
 ]
 
 DEVICE_SPECS = [
@@ -237,7 +238,11 @@ NODE_SPECS = [
     _s('publish_depth', 'bool', False, 'publish the range image on depth (32FC1, metres)'),
     _s('publish_points', 'bool', False, 'publish points (PointCloud2, cam0 frame)'),
     _s('publish_erp', 'bool', False, 'publish the rectified pair on camN/image_erp'),
-    _s('publish_disparity_image', 'bool', False, 'publish a colour view on disparity/image'),
+    _s('publish_disparity_image', 'bool', False, 'publish the disparity as a plain 32FC1 '
+       'Image on disparity/image (the DisparityImage pixels, -1 invalid)'),
+    _s('publish_disparity_colour', 'bool', False, 'publish a bgr8 colour view on '
+       'disparity/colour (turbo up to the disparity at depth.min_range_m, or at twice the '
+       'baseline without one; black invalid)'),
     _s('expected_rate_hz', 'float', 0.0, 'WARN below this output rate; 0: off', low=0.0),
     _s('max_latency_s', 'float', 1.0, 'WARN above this p95 stamp-to-publish latency; 0: off',
        low=0.0),
@@ -255,7 +260,8 @@ NODE_SPECS = [
         ('points', 'points', 'the point cloud'),
         ('cam0_erp', 'cam0/image_erp', 'the rectified cam0 image'),
         ('cam1_erp', 'cam1/image_erp', 'the rectified cam1 image'),
-        ('disparity_image', 'disparity/image', 'the colour disparity view'))),
+        ('disparity_image', 'disparity/image', 'the disparity as a plain Image'),
+        ('disparity_colour', 'disparity/colour', 'the colour disparity view'))),
 ]
 
 SPECS = [*RIG_SPECS, *PIPELINE_SPECS, *DEVICE_SPECS, *FLOW_SPECS, *NODE_SPECS]
