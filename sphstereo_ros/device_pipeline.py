@@ -26,7 +26,7 @@ from .erp import build_maps
 from .erp_torch import TorchRemapper
 from .flow.base import check_option, make_backend
 from .flow.raft import PRECISIONS, RaftFlow, pad_to_multiple, unpad
-from .flow.raft_inference import RaftInference, full_pyramid_bytes
+from .flow.raft_inference import CORR_BLOCKS, RaftInference, full_pyramid_bytes
 from .params import flatten, rig_from_params
 from .pipeline import DEFAULTS as PIPELINE_DEFAULTS
 from .pipeline import check_min_range, check_pair
@@ -165,8 +165,8 @@ class DevicePipeline:
             raise ConfigError(f'device path: {exc}') from None
 
     def _choose_corr(self, corr: str) -> str:
-        if corr not in ('auto', 'full', 'lowmem'):
-            raise ValueError(f"corr must be 'auto', 'full' or 'lowmem', got {corr!r}")
+        if corr not in ('auto', *CORR_BLOCKS):
+            raise ValueError(f"corr must be one of {('auto', *CORR_BLOCKS)}, got {corr!r}")
         if corr != 'auto':
             return corr
         return 'full' if self.full_pyramid_bytes() <= self.corr_budget_mb * 2 ** 20 else 'lowmem'

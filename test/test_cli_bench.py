@@ -70,6 +70,7 @@ def test_frames_helpers():
     (['--runs', '0'], '--runs must be >= 1'),
     (['--variant', 'x:speed=1'], "KEY one of"),
     (['--variant', 'x'], "expected 'device', 'pipeline' or NAME:KEY=VALUE"),
+    (['--variant', 'x:iterations=abc'], "'iterations=abc': 'abc' is not a valid value of iterations"),
     (['--backend', 'raft_small', '--device', 'cuda'], 'not present on this machine'),
     (['--erp', '8'], 'sizes must be >= 16'),
 ])

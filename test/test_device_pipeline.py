@@ -163,7 +163,7 @@ def test_from_params_reads_flow_raft_and_device_keys(rig, raft_small_weights):
     ({'eacs': {'speckle_size': 100}}, 'eacs.speckle_size: the device path has no speckle'),
     ({'device': {'cuda_graphs': True}}, 'cuda_graphs needs a CUDA device'),
     ({'device': {'channels_last': 'yes'}}, 'channels_last must be a bool'),
-    ({'device': {'corr': 'sparse'}}, "corr must be 'auto', 'full' or 'lowmem'"),
+    ({'device': {'corr': 'sparse'}}, r"corr must be one of \('auto', 'full', 'lowmem'\)"),
     ({'flow': {'backend': 'raft_small', 'raft': {'precision': 'fp16', 'device': 'cpu'}}},
      'needs a CUDA device'),
 ])

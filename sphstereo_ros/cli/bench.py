@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from .. import bench
+from ..erp import ORIENTATIONS
 from ..flow.base import available_backends
 from ..params import make_rig
 from .bench_cases import RANDOM_NOTE, build_path
@@ -27,7 +28,7 @@ def add_parser(subparsers) -> None:
                         help='ERP sizes N (N x N grids; default 640 1600)')
     parser.add_argument('--fisheye', type=int,
                         help='fisheye image size (default: 4/5 of each ERP size)')
-    parser.add_argument('--orientation', choices=('left_right', 'top_bottom'),
+    parser.add_argument('--orientation', choices=ORIENTATIONS,
                         default='left_right')
     parser.add_argument('--backend', nargs='+', choices=available_backends(),
                         help='flow backends (default: all)')
@@ -125,7 +126,11 @@ def _parse_variant(spec: str) -> dict:
     for item in body.split(','):
         key, _, value = item.partition('=')
         parse = VARIANT_KEYS.get(key)
-        parsed = parse(value.lower() if parse is _BOOL.get else value) if parse else None
+        try:
+            parsed = parse(value.lower() if parse is _BOOL.get else value) if parse else None
+        except ValueError:
+            raise CliError(f'--variant {spec!r}: {item!r}: {value!r} is not a valid '
+                           f'value of {key}') from None
         if parsed is None:
             raise CliError(f'--variant {spec!r}: {item!r} is not KEY=VALUE with KEY one of '
                            f'{sorted(VARIANT_KEYS)} (booleans: on/off)')

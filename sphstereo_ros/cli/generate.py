@@ -5,6 +5,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..erp import ORIENTATIONS
 from ..synthetic.benchmark import BENCHMARKS, benchmark_dataset
 from ..synthetic.dataset import PHOTOMETRIC_PRESETS, generate_dataset, write_dataset
 from ..synthetic.scenes import SCENE_KINDS
@@ -19,7 +20,7 @@ def add_parser(subparsers) -> None:
         'built from the options below, any rig of a --params YAML, or one of the '
         'standard benchmark sets (--benchmark).')
     parser.add_argument('--out', help='new (or empty) output folder')
-    parser.add_argument('--orientation', choices=('left_right', 'top_bottom'),
+    parser.add_argument('--orientation', choices=ORIENTATIONS,
                         default='left_right', help='rig orientation (default left_right)')
     parser.add_argument('--frames', type=int, default=8, help='number of frames (default 8)')
     parser.add_argument('--seed', type=int, default=0, help='seed; same seed, same bytes '

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..erp import build_maps, fixed_point_maps, remap
+from ..erp import ORIENTATIONS, build_maps, fixed_point_maps, remap
 from ..kalibr import params_from_camchain, read_camchain
 from ..params import flatten, load_params_file, nest, rig_from_params, write_params
 from ..rig import ConfigError
@@ -23,7 +23,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument('--write-params', help='with --kalibr: write the rig as parameter YAML')
     parser.add_argument('--fov-deg', type=float, help='with --kalibr: lens field of view '
                         '(default: the template\'s camN.fov_deg, else 180)')
-    parser.add_argument('--orientation', choices=('left_right', 'top_bottom'),
+    parser.add_argument('--orientation', choices=ORIENTATIONS,
                         help='with --kalibr: rig orientation (default: from the baseline)')
     parser.set_defaults(func=run)
 

@@ -40,14 +40,13 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Image
 from stereo_msgs.msg import DisparityImage
 
-from ..erp import build_maps, remap
+from ..erp import ORIENTATIONS, build_maps, remap
 from ..metrics import disparity_metrics
 from ..params import load_params_file, rig_from_params
 from ..visualize import overview
 from . import conversions
 from .sync import stamp_to_ns
 
-ORIENTATIONS = ('left_right', 'top_bottom')
 SHARED_WEIGHTS = Path('..') / 'shared' / 'models' / 'raft-small.pth'
 RELIABLE = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 #: Ground-truth stamps and unscored disparities kept (at most) while they await each

@@ -134,7 +134,7 @@ DEVICE_SPECS = [
        'a RAFT backend when CUDA is present)', choices=PATHS),
     _s('device.corr', 'str', DEVICE_DEFAULTS['device.corr'], 'device path: RAFT correlation, '
        'full (all-pairs pyramid), lowmem (per lookup) or auto (full if it fits the budget)',
-       choices=('auto', 'full', 'lowmem')),
+       choices=('auto', 'full', 'lowmem')),  # CORR_BLOCKS, without importing torch
     _s('device.corr_budget_mb', 'float', float(DEVICE_DEFAULTS['device.corr_budget_mb']),
        'device path: largest full correlation pyramid for corr auto, MiB', low=0.0),
     _s('device.corr_chunk_mb', 'float', float(DEVICE_DEFAULTS['device.corr_chunk_mb']),
