@@ -77,10 +77,12 @@ class State:
     rays_cam0: np.ndarray | None = None  # for points, built once per rig
 
 
-def image_for_pipeline(msg: Image, size: tuple[int, int]) -> np.ndarray:
+def image_for_pipeline(msg: Image, size: tuple[int, int], bit_depth: int = 16) -> np.ndarray:
     """uint8 (H, W) grey or (H, W, 3) RGB pixels of ``msg`` (a view where possible).
 
-    mono16/16UC1 keep their 8 most significant bits (the flow backends take uint8).
+    mono16/16UC1 keep the 8 most significant of their ``bit_depth`` significant bits
+    (the flow backends take uint8): a 12-bit camera's values 0 .. 4095 become 0 .. 255;
+    larger values saturate at 255.
 
     Raises:
         Rejected: ``encoding`` (unsupported), ``size`` (not ``size = (width, height)``),
@@ -96,7 +98,10 @@ def image_for_pipeline(msg: Image, size: tuple[int, int]) -> np.ndarray:
         if msg.encoding in _GREY:
             return conversions.image_to_numpy(msg)
         if msg.encoding in _GREY16:
-            return (conversions.image_to_numpy(msg) >> 8).astype(np.uint8)
+            shifted = conversions.image_to_numpy(msg) >> (bit_depth - 8)
+            if bit_depth < 16:
+                np.minimum(shifted, 255, out=shifted)
+            return shifted.astype(np.uint8)
         return conversions.image_to_numpy(msg, want='rgb')
     except conversions.ImageConversionError as exc:
         raise Rejected('data', str(exc)) from None
@@ -278,7 +283,7 @@ class DisparityNode(Node):
         self._last_seen_s[cam] = self._now_s()
         start = time.perf_counter()
         try:
-            image = image_for_pipeline(msg, self._sizes[cam])
+            image = image_for_pipeline(msg, self._sizes[cam], self._values['image_bit_depth'])
         except Rejected as exc:
             self._reject(exc.reason, f'cam{cam}: {exc}')
             return

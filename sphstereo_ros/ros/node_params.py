@@ -230,6 +230,8 @@ NODE_SPECS = [
        'restarts the pairing (bag loop, simulator reset); 0: never', low=0.0),
     _s('image_reliability', 'str', 'best_effort', 'reliability of the image subscriptions',
        choices=('best_effort', 'reliable')),
+    _s('image_bit_depth', 'int', 16, 'significant bits of mono16 / 16UC1 images (12 for a '
+       '12-bit camera whose values reach 4095); the top 8 of them are used', low=9, high=16),
     _s('worker_process', 'bool', False, 'run the pipeline in a child process fed through '
        'shared memory, so that taking images does not hold up its Python steps (GIL); '
        'false: a worker thread'),
