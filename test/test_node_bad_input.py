@@ -192,19 +192,6 @@ def test_sixteen_bit_images_of_fewer_significant_bits():
                                   np.array([[0, 0, 0, 15, 16, 255]], np.uint8))
 
 
-def test_image_bit_depth_reaches_the_conversion(tmp_path):
-    rig = small_rig()
-    harness = Harness(write_small_params(tmp_path / 'params.yaml', rig), 'image_bit_depth:=12')
-    try:
-        grey = [cv2.cvtColor(im, cv2.COLOR_RGB2GRAY) for im in render(rig)]
-        raw = [(g.astype(np.uint16) << 4) | 0x7 for g in grey]
-        msg = harness.output(harness.send_pair(*raw, encoding='mono16'))
-        np.testing.assert_array_equal(disparity_pixels(msg),
-                                      expected_image(pipeline_of(harness.params_file)(*grey)))
-    finally:
-        harness.close()
-
-
 def test_refusals_name_the_problem():
     msg = _image('mono16', width=10, height=4, step=20)
     assert image_for_pipeline(msg, (10, 4)).dtype == np.uint8

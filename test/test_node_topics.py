@@ -197,6 +197,17 @@ def test_camera_info_from_sim_node_drives_the_node_without_a_rebuild(harness_of)
     assert 'Rejected: camera_info' not in status['disparity_node: input pairs'][2]
 
 
+def test_image_bit_depth_reaches_the_conversion(harness_of):
+    """A 12-bit camera in mono16 with image_bit_depth 12: the top 8 of its 12 bits."""
+    rig = small_rig()
+    harness = harness_of(rig, 'image_bit_depth:=12')
+    grey = [cv2.cvtColor(im, cv2.COLOR_RGB2GRAY) for im in render(rig)]
+    raw = [(g.astype(np.uint16) << 4) | 0x7 for g in grey]
+    msg = harness.output(harness.send_pair(*raw, encoding='mono16'))
+    np.testing.assert_array_equal(disparity_pixels(msg),
+                                  expected_image(pipeline_of(harness.params_file)(*grey)))
+
+
 def test_approximate_sync_pairs_close_stamps(harness_of):
     rig = small_rig()
     harness = harness_of(rig, 'approximate_sync:=true', 'sync_tolerance_s:=0.02')
