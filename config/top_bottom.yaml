@@ -1,7 +1,7 @@
 # sphstereo_ros parameters for a top_bottom rig: two forward-looking 195 degree
 # equidistant (Kannala-Brandt) fisheyes, 1024 x 1024 pixels, cam1 0.25 m below cam0 (+y of cam0's optical frame).
 # Replace the calibration with your own (see README, "Bring your own rig");
-# conventions in GEOMETRY.md: T_cam1_cam0 maps cam0 points to cam1, X1 = R X0 + t.
+# conventions in docs/conventions.md: T_cam1_cam0 maps cam0 points to cam1, X1 = R X0 + t.
 # Speed: the flow settings are the package's defaults, which favour accuracy (about 6
 # disparity images per second at this ERP size on two CPU cores). For about 14-17 Hz
 # there, add under ros__parameters

@@ -1,7 +1,7 @@
 """Fisheye and 360 camera models as pure functions over arrays.
 
 Every model is a pair ``project(points_in_camera, params) -> (pixels, valid)`` and
-``unproject(pixels, params) -> (unit_rays, valid)`` (GEOMETRY.md, "Camera models").
+``unproject(pixels, params) -> (unit_rays, valid)`` (docs/conventions.md, "Camera models").
 Arrays may have any leading batch shape; the last axis holds the coordinates.
 The camera frame is the ROS optical frame (x right, y down, z forward, metres);
 pixel coordinates put integer values at pixel centres (the ``cv2.remap``

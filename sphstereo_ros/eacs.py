@@ -1,6 +1,6 @@
 """Epipolar-aligned channel selection (EACS): optical flow -> disparity.
 
-GEOMETRY.md, "Disparity, sign and EACS": on the rectified ERP pair, flow from
+docs/conventions.md, "Disparity and range": on the rectified ERP pair, flow from
 cam0 to cam1 moves only along the disparity axis, by ``-d``. EACS keeps that
 channel with its sign flipped; the other channel should be zero, and its
 magnitude over valid pixels is the per-frame health figure of the calibration.

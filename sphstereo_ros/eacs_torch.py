@@ -1,6 +1,6 @@
 """EACS on tensors on a device: the semantics of :func:`sphstereo_ros.eacs.select_disparity`.
 
-GEOMETRY.md, "Disparity, sign and EACS". Every step is a fixed-shape tensor
+docs/conventions.md, "Disparity and range". Every step is a fixed-shape tensor
 operation (no boolean indexing, no ``.item()``): the result stays on the device
 and the whole frame can be replayed as a CUDA graph. Imported only where torch
 is wanted.

@@ -1,6 +1,6 @@
 """The baseline-aligned equirectangular (ERP) grid and the remap maps onto it.
 
-GEOMETRY.md, "ERP grid": for a unit ray ``d`` in the rect frame the baseline
+docs/conventions.md, "ERP grid": for a unit ray ``d`` in the rect frame the baseline
 angle is ``alpha = asin(d . e_axis)`` and the epipolar angle ``beta`` its
 rotation about the baseline. ``left_right`` puts alpha on the columns (u) and
 beta on the rows (v); ``top_bottom`` the other way round. Pixel ``i`` of ``n``

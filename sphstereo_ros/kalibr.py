@@ -5,7 +5,7 @@ Kalibr writes, per camera ``camN``: ``camera_model`` (``pinhole`` | ``omni`` |
 ``ds`` prepends ``xi, alpha``), ``distortion_model`` (``equidistant`` |
 ``radtan`` | ``none`` ...), ``distortion_coeffs``, ``resolution`` ``[w, h]`` and,
 from the second camera on, ``T_cn_cnm1``: the 4 x 4 transform from the previous
-camera to this one, which for ``cam1`` is exactly ``T_cam1_cam0`` (GEOMETRY.md).
+camera to this one, which for ``cam1`` is exactly ``T_cam1_cam0`` (docs/conventions.md).
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Disparity accuracy against ground truth (GEOMETRY.md, "Metrics").
+"""Disparity accuracy against ground truth (docs/conventions.md, "Metrics").
 
 Errors are taken over pixels valid in the ground truth (finite, not sky) and
 marked valid by the estimate; ``density`` is the share of ground-truth-valid

@@ -232,7 +232,7 @@ def check_pair(rig: Rig, image0: np.ndarray, image1: np.ndarray) -> None:
 
 def check_min_range(rig: Rig, min_range_m: float) -> None:
     """``ValueError`` unless ``min_range_m`` is 0 (no limit) or more than the baseline
-    (a closer limit has no disparity: GEOMETRY.md's range needs ``r0 > B`` there)."""
+    (a closer limit has no disparity: docs/conventions.md's range needs ``r0 > B`` there)."""
     if 0.0 < min_range_m <= rig.baseline:
         raise ValueError(f'min_range_m: got {min_range_m!r}, expected 0 (no limit) or more '
                          f'than the baseline {rig.baseline:.6g} m')

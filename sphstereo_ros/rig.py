@@ -1,6 +1,6 @@
 """The stereo rig: two cameras, their extrinsics and the rect rotations.
 
-GEOMETRY.md, "Frames and rig" and "Rectified (baseline-aligned) frame":
+docs/conventions.md, "Frames and rig" and "Rect frame":
 ``T_cam1_cam0 = (R, t)`` maps cam0 points to cam1 (``X1 = R @ X0 + t``); cam1's
 centre in cam0 is ``c1 = -R.T @ t``; the baseline direction ``e_b = c1 / |c1|``
 becomes the rect x axis (``left_right``) or y axis (``top_bottom``), and the rect
@@ -75,7 +75,7 @@ class Rig:
         return self.cam1_centre / self.baseline
 
     @property
-    def R_rect0(self) -> np.ndarray:  # noqa: N802 (the name of GEOMETRY.md)
+    def R_rect0(self) -> np.ndarray:  # noqa: N802 (the name of docs/conventions.md)
         """``(3, 3)``: ``rays_in_rect = R_rect0 @ rays_in_cam0``."""
         return self._rect
 

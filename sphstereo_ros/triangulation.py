@@ -1,6 +1,6 @@
 """Range and 3-D points from an ERP disparity map (spherical triangulation).
 
-GEOMETRY.md, "Depth and points": a pixel at baseline angle ``alpha0`` with
+docs/conventions.md, "Disparity and range": a pixel at baseline angle ``alpha0`` with
 angular disparity ``delta = d / f_alpha > 0`` was seen from cam1 at
 ``alpha1 = alpha0 - delta``; the law of sines in the triangle (cam0, cam1,
 point) gives the range from cam0 ``r0 = B * cos(alpha1) / sin(delta)``.

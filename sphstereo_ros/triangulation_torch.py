@@ -1,6 +1,6 @@
 """Range from an ERP disparity on a device, as ``triangulation.range_from_disparity``.
 
-GEOMETRY.md, "Depth and points": ``r0 = B cos(alpha0 - delta) / sin(delta)`` with
+docs/conventions.md, "Disparity and range": ``r0 = B cos(alpha0 - delta) / sin(delta)`` with
 ``delta = d / f_alpha``. Fixed-shape tensor operations only (CUDA-graph safe).
 """
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Camera models: OpenCV agreement, round trips over the whole field of view,
-batch shapes and validity (GEOMETRY.md, "Camera models")."""
+batch shapes and validity (docs/conventions.md, "Camera models")."""
 import math
 
 import cv2

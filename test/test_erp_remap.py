@@ -1,5 +1,5 @@
 """Applying the ERP maps: cv2 float vs fixed-point maps, cv2 vs torch grid_sample,
-360 sources across the seam (GEOMETRY.md, "ERP grid")."""
+360 sources across the seam (docs/conventions.md, "ERP grid")."""
 import math
 
 import cv2

@@ -3,7 +3,7 @@
 The camchain texts follow Kalibr's documented layout: per camera
 ``camera_model``, ``intrinsics``, ``distortion_model``, ``distortion_coeffs``,
 ``resolution``, ``rostopic``, ``cam_overlaps`` and, for cam1, ``T_cn_cnm1``
-(cam0 -> cam1, i.e. ``T_cam1_cam0`` of GEOMETRY.md).
+(cam0 -> cam1, i.e. ``T_cam1_cam0`` of docs/conventions.md).
 """
 import re
 

@@ -52,7 +52,7 @@ def render(rig, seed=3, kind='room'):
 
 
 def expected_image(result) -> np.ndarray:
-    """The DisparityImage pixels GEOMETRY.md prescribes for a pipeline result."""
+    """The DisparityImage pixels docs/conventions.md prescribes for a pipeline result."""
     return np.where(np.isfinite(result.disparity), result.disparity, np.float32(-1.0))
 
 

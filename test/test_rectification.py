@@ -1,5 +1,5 @@
 """Baseline-aligned rectification: epipolar lines become ERP rows / columns for a
-misaligned rig, disparity is positive and gives back the range (GEOMETRY.md)."""
+misaligned rig, disparity is positive and gives back the range (docs/conventions.md)."""
 import math
 
 import numpy as np

@@ -1,7 +1,7 @@
 """Validation of the rig configuration (params.py, rig.py, camera_models.py).
 
 Every rejected value must come with a message that names the key, the value
-and what is allowed (GEOMETRY.md, "Frames and rig"; params.py schema table).
+and what is allowed (docs/conventions.md, "Frames and rig"; params.py schema table).
 """
 import math
 import re

@@ -1,5 +1,5 @@
 """Ground truth from geometry: disparity, range, sky, occlusion and field of view
-(GEOMETRY.md, "ERP grid", "Disparity" and "Depth and points")."""
+(docs/conventions.md, "ERP grid" and "Disparity and range")."""
 import math
 
 import numpy as np
@@ -20,7 +20,7 @@ def centres(rig):
 
 
 def rect_ray(orientation, alpha, beta):
-    """Unit rect ray of baseline angle alpha and epipolar angle beta (GEOMETRY.md)."""
+    """Unit rect ray of baseline angle alpha and epipolar angle beta (docs/conventions.md)."""
     ca = np.cos(alpha)
     if orientation == 'left_right':
         return np.stack([np.sin(alpha), ca * np.sin(beta), ca * np.cos(beta)], axis=-1)
@@ -28,7 +28,7 @@ def rect_ray(orientation, alpha, beta):
 
 
 def rect_angles(orientation, rays):
-    """(alpha, beta) of rect rays, written from GEOMETRY.md's definitions."""
+    """(alpha, beta) of rect rays, written from docs/conventions.md's definitions."""
     unit = rays / np.linalg.norm(rays, axis=-1, keepdims=True)
     x, y, z = np.moveaxis(unit, -1, 0)
     if orientation == 'left_right':

@@ -1,7 +1,7 @@
 """The interface every optical-flow backend offers, and the registry that builds one by name.
 
 A backend turns a pair of images into dense flow from the first image to the second,
-``flow = (u1 - u0, v1 - v0)`` in pixels (GEOMETRY.md, "Disparity, sign and EACS"). It knows
+``flow = (u1 - u0, v1 - v0)`` in pixels (docs/conventions.md, "Disparity and range"). It knows
 nothing of rigs or ROS. Adding a backend means writing one module with a `FlowBackend`
 subclass and adding one line to `_BACKENDS` below.
 """

@@ -1,6 +1,6 @@
 """OpenCV semi-global block matching (Hirschmueller 2008) on a baseline-aligned ERP pair.
 
-In the ERP images of GEOMETRY.md the epipolar lines are rows (axis 0, left_right rig) or
+In the ERP images of docs/conventions.md the epipolar lines are rows (axis 0, left_right rig) or
 columns (axis 1, top_bottom rig), so a classic 1-D stereo matcher applies. image0 plays
 OpenCV's "left" image: a point at u0 in image0 sits at u1 = u0 - d in image1 with d >= 0
 (d = min_disparity .. min_disparity + num_disparities - 1). For axis 1 both images are

@@ -199,7 +199,7 @@ def disparity_to_message(disparity: np.ndarray, *, header: Header, f: float, t: 
 
     NaN and infinite values are written as ``min(-1, min_disparity - 1)``, below
     ``min_disparity`` as the message definition asks for invalid pixels (-1.0 with
-    GEOMETRY.md's ``min_disparity = 0``). ``f`` is in pixels per radian (``f_alpha``),
+    docs/conventions.md's ``min_disparity = 0``). ``f`` is in pixels per radian (``f_alpha``),
     ``t`` the baseline in metres, ``delta_d`` the sub-pixel resolution in pixels;
     ``valid_window`` must lie inside the image. ``header`` goes on the message and
     on its image.

@@ -43,7 +43,7 @@ SIM_NODE_NAME = 'sim_node'
 PACKAGE = 'sphstereo_ros'
 DEFAULT_RIG = 'left_right.yaml'
 ENCODINGS = ('rgb8', 'bgr8', 'mono8')
-#: The value of invalid ground-truth pixels (GEOMETRY.md: -1.0, below min_disparity 0).
+#: The value of invalid ground-truth pixels (docs/conventions.md: -1.0, below min_disparity 0).
 GT_INVALID = -1.0
 _s = node_params.Spec
 

@@ -1,6 +1,6 @@
 """Exact ground truth on cam0's ERP grid, from the scene geometry (not images).
 
-For every ERP pixel of cam0 (GEOMETRY.md, "ERP grid" and "Disparity"):
+For every ERP pixel of cam0 (docs/conventions.md, "ERP grid" and "Disparity and range"):
 
 - the rect ray d_rect of the pixel centre is turned into cam0 (= world) by
   R_rect0^T and traced from the origin: range r0 and scene point P;

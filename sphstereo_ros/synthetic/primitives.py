@@ -1,7 +1,7 @@
 """Analytic scene primitives and the material each one carries.
 
 All coordinates are world coordinates in metres. The world frame is cam0's
-optical frame (x right, y down, z forward; see GEOMETRY.md), so a scene is
+optical frame (x right, y down, z forward; see docs/conventions.md), so a scene is
 built directly around the rig. Primitives are frozen dataclasses with
 keyword-only fields; vectors are stored as tuples of floats so that a scene
 is hashable and cheap to compare.
