@@ -66,3 +66,12 @@ def test_a_short_demo_run_streams_scores_and_draws(repo_root, tmp_path):
     picture = cv2.imread(str(tmp_path / 'out' / 'demo_top_bottom.png'))
     assert picture is not None and picture.shape[1] == 2 * 384
     assert 'Traceback' not in run.stdout + run.stderr
+
+
+def test_more_images_received_than_published_is_a_crosstalk_warning():
+    from sphstereo_ros.ros.demo import crosstalk_warning
+    assert crosstalk_warning('205', {'cam0': '205', 'cam1': '203'}, '7') is None
+    assert crosstalk_warning('?', {'cam0': '300', 'cam1': '300'}, '7') is None
+    warning = crosstalk_warning('205', {'cam0': '206', 'cam1': '205'}, '7')
+    assert 'cam0: 1 more' in warning and 'cam1' not in warning
+    assert 'ROS_DOMAIN_ID 7' in warning

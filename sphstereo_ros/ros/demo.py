@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import re
 import signal
 import subprocess
@@ -289,6 +290,22 @@ def published_pairs(log_path: Path) -> str:
     return found[-1] if found else '?'
 
 
+def crosstalk_warning(published: str, received: dict, domain: str | None) -> str | None:
+    """A warning when disparity_node counted more images of a camera than sim_node sent
+    (``received``: 'Received camN' -> count): another ROS graph on the same domain is
+    publishing on the same topics, and the figures mix both."""
+    if not published.isdigit():
+        return None
+    extra = {cam: int(n) - int(published) for cam, n in received.items()
+             if str(n).isdigit() and int(n) > int(published)}
+    if not extra:
+        return None
+    return (f'[demo] warning: disparity_node received more images than sim_node published '
+            f"({', '.join(f'{cam}: {n} more' for cam, n in extra.items())}): another ROS "
+            f'graph on ROS_DOMAIN_ID {domain or 0} publishes on the same topics, so the '
+            'figures above mix both; run again with another ROS_DOMAIN_ID')
+
+
 def summary(scores: Scores, choice: BackendChoice, duration_s: float, codes: dict,
             published: str = '?') -> str:
     with scores.lock:
@@ -409,7 +426,14 @@ def main(argv=None) -> int:
         context.try_shutdown()
     duration = max(time.monotonic() - begin, 1e-3)
     print()
-    print(summary(scores, choice, duration, codes, published_pairs(out / 'sim_node.log')))
+    published = published_pairs(out / 'sim_node.log')
+    print(summary(scores, choice, duration, codes, published))
+    with scores.lock:
+        cameras = scores.diagnostics.get('disparity_node: cameras', {})
+    warning = crosstalk_warning(published, {f'cam{c}': cameras.get(f'Received cam{c}', '?')
+                                            for c in (0, 1)}, os.environ.get('ROS_DOMAIN_ID'))
+    if warning:
+        print(warning, file=sys.stderr)
     title = (f'sphstereo_ros demo: {args.orientation}, {choice.name}, '
              f'{args.scene} scene')
     picture = make_picture(scores, rig, title)
