@@ -63,8 +63,13 @@ def choose_path(params: Mapping) -> str:
     return path
 
 
-def make_pipeline(params: Mapping, *, with_erp: bool = False, with_range: bool = False):
+def make_pipeline(params: Mapping, *, with_erp: bool = False, with_range: bool = False,
+                  random_weights: bool = False):
     """The pipeline of ``params`` on the path :func:`choose_path` picks.
+
+    A RAFT backend needs ``flow.raft.checkpoint`` or ``flow.raft.weights``
+    (``ConfigError`` otherwise) unless ``random_weights`` is True: random weights are
+    for shape and timing tests only.
 
     ``with_erp`` / ``with_range``: the caller needs the rectified pair / the range in
     every result (the device path then computes and downloads them whatever
@@ -72,6 +77,14 @@ def make_pipeline(params: Mapping, *, with_erp: bool = False, with_range: bool =
     itself is not passed on.
     """
     flat = {k: v for k, v in flatten(params).items() if k != 'pipeline.path'}
+    backend = str(flat.get('flow.backend', 'dis'))
+    if backend.startswith('raft') and not random_weights and not (
+            flat.get('flow.raft.checkpoint') or flat.get('flow.raft.weights')):
+        raise ConfigError(
+            f'flow.backend {backend!r} needs weights: set flow.raft.checkpoint to a weights '
+            f'file (--weights on the command line) or flow.raft.weights to torchvision\'s '
+            "named weights (e.g. 'DEFAULT'; downloaded with flow.raft.download: true); "
+            'with random weights its flow is meaningless')
     if choose_path(params) == 'device':
         from .device_pipeline import DevicePipeline
         if with_erp:

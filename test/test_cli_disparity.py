@@ -95,6 +95,14 @@ def test_images_that_do_not_match_the_rig(dataset, tmp_path, capsys):
     _one_error_line(capsys, f'--cam1 {grey}: has 1 channels, --cam0 has 3')
 
 
+def test_raft_without_weights_is_refused_not_run_with_random_weights(dataset, tmp_path,
+                                                                      capsys):
+    assert main(_args(dataset, tmp_path / 'out') + ['--backend', 'raft_small']) == 2
+    _one_error_line(capsys, "flow.backend 'raft_small' needs weights",
+                    '--weights on the command line', 'meaningless')
+    assert not (tmp_path / 'out').exists()
+
+
 def test_backend_options_are_checked(dataset, tmp_path, capsys):
     assert main(_args(dataset, tmp_path / 'out') + ['--iterations', '4']) == 2
     _one_error_line(capsys, "--iterations applies to the raft backends, not 'dis'")

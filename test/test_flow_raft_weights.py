@@ -94,7 +94,8 @@ def test_random_tensor_dict_is_refused_naming_file_and_variant(tmp_path):
     message = str(error.value)
     assert str(path) in message and 'raft_small' in message
     assert "neither the original layout ('module.fnet.conv1.weight')" in message
-    assert "point 'checkpoint' at a raft_small file" in message and "'C_T_V2'" in message
+    assert 'oint flow.raft.checkpoint (--weights on the command line) at a raft_small file' \
+        in message and "'C_T_V2'" in message
 
 
 def test_wrong_shapes_are_listed(tmp_path):

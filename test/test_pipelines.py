@@ -117,3 +117,13 @@ def test_declared_choices_are_the_backends_own():
     choices = {spec.name: spec.choices for spec in SPECS}
     assert set(choices['flow.raft.precision']) == set(PRECISIONS)
     assert set(choices['device.corr']) == {'auto', *CORR_BLOCKS}
+
+
+def test_a_raft_backend_without_weights_is_refused_unless_random_weights_are_asked_for():
+    params = flat_params(**{'flow.backend': 'raft_small', 'flow.raft.device': 'cpu'})
+    with pytest.raises(ConfigError, match="flow.backend 'raft_small' needs weights: set "
+                                          'flow.raft.checkpoint'):
+        pipelines.make_pipeline(params)
+    pipeline = pipelines.make_pipeline(params, random_weights=True)
+    assert pipeline.backend.random_init
+

@@ -83,7 +83,7 @@ def run(args) -> int:
         else:
             write_image(folder / name, array)
     print(f'{pipeline.backend.name}: {100 * result.valid.mean():.1f} % valid, median disparity '
-          f'{np.nanmedian(result.disparity):.2f} px, orthogonal residual median '
+          f'{_median(result.disparity):.2f} px, orthogonal residual median '
           f'{result.orthogonal_median:.3f} px, {1e3 * result.timings["total"]:.0f} ms; '
           f'wrote {folder}')
     return 0
@@ -91,3 +91,10 @@ def run(args) -> int:
 
 def _channels(image) -> int:
     return 1 if image.ndim == 2 else image.shape[2]
+
+
+def _median(disparity: np.ndarray) -> float:
+    """Median of the valid (finite) disparities; NaN, without a warning, when none is."""
+    valid = disparity[np.isfinite(disparity)]
+    return float(np.median(valid)) if valid.size else float('nan')
+

@@ -37,9 +37,9 @@ class WeightsError(ValueError):
 
 
 _ADVICE = {
-    variant: (f"point 'checkpoint' at a raft_{variant} file (original princeton-vl or torchvision "
-              f"layout), or set 'weights' to one of {tuple(_ENUMS[variant].__members__)} "
-              "(torchvision's pretrained weights)")
+    variant: (f'point flow.raft.checkpoint (--weights on the command line) at a raft_{variant} '
+              'file (original princeton-vl or torchvision layout), or set flow.raft.weights to '
+              f"one of {tuple(_ENUMS[variant].__members__)} (torchvision's pretrained weights)")
     for variant in VARIANTS}
 
 
@@ -145,7 +145,8 @@ def to_torchvision(state: Mapping[str, torch.Tensor], variant: str,
         if _fits(state, layout, other):
             hint = f" The file holds raft_{other} weights: use backend 'raft_{other}'."
         raise WeightsError(f'{source} does not match raft_{variant} ({layout} layout): '
-                           f'{problems}.{hint} {_ADVICE[variant]}')
+                           f'{problems}.{hint} {_ADVICE[variant][0].upper()}'
+                           f'{_ADVICE[variant][1:]}')
     return converted
 
 
@@ -232,8 +233,8 @@ def read_named(variant: str, name: str, *, download: bool) -> dict[str, torch.Te
     if cached.is_file():
         return read_checkpoint(cached, variant)
     remedy = (f'copy {url} to {cached} (or set TORCH_HOME to a folder holding '
-              f"hub/checkpoints/{cached.name}), or point 'checkpoint' at a local "
-              f'raft_{variant} file')
+              f"hub/checkpoints/{cached.name}), or point flow.raft.checkpoint (--weights on the "
+              f'command line) at a local raft_{variant} file')
     if not download:
         raise WeightsError(f'weights {name!r} for raft_{variant} are not in the torch cache '
                            f'({cached}) and download is off: {remedy}')
