@@ -90,8 +90,8 @@ def test_missing_dataset_folder(tmp_path, capsys):
 @pytest.mark.parametrize('remove, fragment', [
     ('rig.yaml', 'missing rig.yaml'),
     ('gt_disparity', 'missing folder gt_disparity/'),
-    ('cam1/000001.png', "missing 1 frame(s) of cam0, e.g. ['000001.png']"),
-    ('gt_range/000000.npy', "missing 1 frame(s) of cam0, e.g. ['000000.npy']"),
+    ('cam1/000001.png', '1 of the frames in cam0/ have no file here, e.g. 000001.png'),
+    ('gt_range/000000.npy', '1 of the frames in cam0/ have no file here, e.g. 000000.npy'),
 ])
 def test_dataset_folder_missing_pieces(dataset, tmp_path, capsys, remove, fragment):
     copy = shutil.copytree(dataset, tmp_path / 'copy')

@@ -23,6 +23,7 @@ def test_generate_writes_what_the_library_writes(tmp_path, capsys):
     assert main(argv) == 0
     out, err = capsys.readouterr()
     assert 'wrote 2 frame(s)' in out and 'frame 2/2' in err
+    assert '\r' not in err and 'frame 1/2' in err.splitlines()[0], 'a line per frame in a log'
     data = Dataset(tmp_path / 'cli')
     assert len(data) == 2 and data.rig.orientation == 'top_bottom'
     assert data.rig.baseline == pytest.approx(0.3)

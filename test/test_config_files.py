@@ -26,3 +26,16 @@ def test_the_config_files_reach_the_node_in_any_namespace(repo_root, name, names
     assert got['rig.orientation'] == name.split('.')[0]
     assert {k: got.get(k) for k in expected} == {
         k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in expected.items()}
+
+
+def test_a_node_without_a_params_file_says_to_give_one():
+    from sphstereo_ros.rig import ConfigError
+    from sphstereo_ros.ros.disparity_node import DisparityNode
+    context = Context()
+    rclpy.init(context=context, args=[])
+    try:
+        with pytest.raises(ConfigError, match=r'^rig.orientation: missing \(required parameter\):'
+                                              r' .*--params-file config/left_right.yaml'):
+            DisparityNode(context=context)
+    finally:
+        rclpy.shutdown(context=context)

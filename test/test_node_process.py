@@ -225,6 +225,15 @@ def test_a_bad_params_file_stops_the_console_script_with_one_line(tmp_path):
     assert 'left_right | top_bottom' in lines[0] and 'Traceback' not in lines[0]
 
 
+def test_sim_node_without_the_ament_index_says_what_to_set_in_one_line():
+    env = {k: v for k, v in dds_env().items() if k != 'AMENT_PREFIX_PATH'}
+    done = subprocess.run([str(console_script('sim_node'))], env=env, capture_output=True,
+                          text=True, timeout=START_S, stdin=subprocess.DEVNULL)
+    lines = [line for line in (done.stdout + done.stderr).splitlines() if line.strip()]
+    assert done.returncode == 1 and len(lines) == 1, (done.returncode, lines)
+    assert 'rig_params_file' in lines[0] and 'AMENT_PREFIX_PATH' in lines[0]
+
+
 def test_sim_node_feeds_disparity_node_and_both_exit_cleanly(tmp_path, client_of):
     """sim_node -> disparity_node, both processes: the images are the rendered scene,
     /disparity is the pipeline's output for them and close to sim_node's ground truth."""

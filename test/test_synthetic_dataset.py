@@ -81,7 +81,8 @@ def test_reader_names_what_is_missing(small_dataset, tmp_path):
     broken = tmp_path / 'broken'
     shutil.copytree(small_dataset, broken)
     (broken / 'gt_range' / '000001.npy').unlink()
-    with pytest.raises(DatasetError, match=r'gt_range: missing 1 frame.*000001\.npy'):
+    with pytest.raises(DatasetError, match=r'gt_range: 1 of the frames in cam0/ have no file '
+                                           r'here, e.g. 000001\.npy'):
         Dataset(broken)
     shutil.rmtree(broken / 'cam1')
     with pytest.raises(DatasetError, match='missing folder cam1/'):

@@ -55,11 +55,15 @@ def add_parser(subparsers) -> None:
 def _progress(quiet: bool):
     start = time.perf_counter()
 
+    terminal = sys.stderr.isatty()
+
     def report(done: int, total: int) -> None:
-        if not quiet:
+        if not quiet:  # one updated line on a terminal, a line per frame in a log
             elapsed = time.perf_counter() - start
-            print(f'\rframe {done}/{total}, {elapsed:.1f} s', end='\n' if done == total
-                  else '', file=sys.stderr, flush=True)
+            print(f'\rframe {done}/{total}, {elapsed:.1f} s' if terminal else
+                  f'frame {done}/{total}, {elapsed:.1f} s',
+                  end='\n' if done == total or not terminal else '', file=sys.stderr,
+                  flush=True)
     return report
 
 

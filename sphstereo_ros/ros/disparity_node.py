@@ -179,10 +179,17 @@ class DisparityNode(Node):
     def _configure(self) -> None:
         self._values = values = node_params.declare(self)
         self._flat = node_params.pipeline_params(values)
-        if values['worker_process']:
-            pipeline = PipelineProcess(self._flat, **self._needs())
-        else:
-            pipeline = make_pipeline(self._flat, **self._needs())
+        try:
+            if values['worker_process']:
+                pipeline = PipelineProcess(self._flat, **self._needs())
+            else:
+                pipeline = make_pipeline(self._flat, **self._needs())
+        except ConfigError as exc:
+            if 'missing (required parameter)' not in str(exc):
+                raise
+            raise ConfigError(f"{exc}: the rig's calibration comes from a parameter file, "
+                              '--ros-args --params-file config/left_right.yaml (or your '
+                              "own rig's file)") from None
         try:
             self._configure_with(pipeline)
         except BaseException:

@@ -88,9 +88,11 @@ def default_rig_file() -> Path:
     """
     try:
         share = Path(get_package_share_directory(PACKAGE))
-    except PackageNotFoundError:
+    except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH not set at all
         raise ConfigError('parameter rig_params_file: empty and sphstereo_ros is not in the '
-                          'ament index (AMENT_PREFIX_PATH); give a file') from None
+                          'ament index (set AMENT_PREFIX_PATH to the prefix it is installed '
+                          'in, e.g. the virtual environment); or give a file: '
+                          '-p rig_params_file:=config/left_right.yaml') from None
     return share / 'config' / DEFAULT_RIG
 
 

@@ -79,8 +79,8 @@ class Dataset:
             missing = [n + _suffix(folder) for n in self.names
                        if not (self.path / folder / (n + _suffix(folder))).is_file()]
             if missing:
-                raise DatasetError(f'{self.path / folder}: missing {len(missing)} frame(s) '
-                                   f'of cam0, e.g. {missing[:3]}')
+                raise DatasetError(f'{self.path / folder}: {len(missing)} of the frames in '
+                                   f'cam0/ have no file here, e.g. {", ".join(missing[:3])}')
 
     def __len__(self) -> int:
         return len(self.names)
