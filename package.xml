@@ -14,6 +14,8 @@
   <buildtool_depend>ament_python</buildtool_depend>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>stereo_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
@@ -24,6 +26,7 @@
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-torchvision</exec_depend>
 
+  <test_depend>builtin_interfaces</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

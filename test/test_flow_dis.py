@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sphstereo_ros.flow.base import make_backend
-from sphstereo_ros.flow.dis import pyramid_levels
+from sphstereo_ros.flow.dis import HAS_COARSEST_SCALE, pyramid_levels
 from test_flow_texture import shifted_pair
 
 # Border strip left out of the comparisons: there image1 shows content image0 never had.
@@ -114,13 +114,16 @@ def test_image_too_small_for_patches_is_refused():
 def test_pyramid_levels_are_the_levels_opencv_uses(height, width, patch_size, coarsest):
     """At the level pyramid_levels gives, OpenCV keeps the finest scale asked for; one
     level above it, it replaces the setting (what check_size refuses)."""
+    if coarsest != -1 and not HAS_COARSEST_SCALE:
+        pytest.skip(f'OpenCV {cv2.__version__} has no DISOpticalFlow.setCoarsestScale')
     image = np.zeros((height, width), np.uint8)
     levels = pyramid_levels(height, width, patch_size, coarsest)
     kept = {}
     for finest in (levels, levels + 1):
         dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
         dis.setPatchSize(patch_size)
-        dis.setCoarsestScale(coarsest)
+        if HAS_COARSEST_SCALE:
+            dis.setCoarsestScale(coarsest)
         dis.setFinestScale(finest)
         dis.calc(image, image, None)
         kept[finest] = (dis.getFinestScale(), dis.getPatchSize()) == (finest, patch_size)
@@ -139,6 +142,15 @@ def test_a_finest_level_above_the_pyramid_is_refused_before_opencv_changes_it(op
             call(image, image)
     assert backend.params[option] == 3  # OpenCV never saw it
     assert make_backend('dis', **{option: 2})(image, image).shape == (128, 128, 2)
+
+
+def test_coarsest_scale_where_opencv_has_it_and_a_clear_error_where_not():
+    if HAS_COARSEST_SCALE:
+        assert make_backend('dis', coarsest_scale=2).params['coarsest_scale'] == 2
+    else:
+        with pytest.raises(ValueError, match='coarsest_scale needs OpenCV 4.13 or newer'):
+            make_backend('dis', coarsest_scale=2)
+        assert 'coarsest_scale' not in make_backend('dis').params
 
 
 def test_backward_finest_scale_coarsens_only_the_backward_flow():
@@ -169,7 +181,8 @@ def test_backward_flow_of_its_own_level_keeps_the_other_options():
     assert backward is not forward and backward.getFinestScale() == 3
     for getter in ('getPatchSize', 'getPatchStride', 'getGradientDescentIterations',
                    'getVariationalRefinementIterations', 'getUseSpatialPropagation',
-                   'getUseMeanNormalization', 'getCoarsestScale'):
+                   'getUseMeanNormalization') + (('getCoarsestScale',) if HAS_COARSEST_SCALE
+                                                 else ()):
         assert getattr(backward, getter)() == getattr(forward, getter)(), getter
 
 

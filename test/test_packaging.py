@@ -161,6 +161,35 @@ def test_manifest_matches_setup_py(repo_root, fresh_prefix):
     assert (repo_root / 'resource' / PACKAGE).is_file()
 
 
+def _imported_top_names(folder: Path) -> set:
+    import ast
+    names = set()
+    for path in folder.rglob('*.py'):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names |= {alias.name.split('.')[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split('.')[0])
+    return names
+
+
+def test_every_ros_package_imported_is_declared(repo_root):
+    """A ROS package the code imports (one the ament index knows) is an exec_depend of
+    package.xml, and one the tests import a test_depend (or exec_depend): rosdep installs
+    nothing else."""
+    from ament_index_python.packages import get_packages_with_prefixes
+    ros_packages = set(get_packages_with_prefixes()) - {PACKAGE}
+    root = ET.parse(repo_root / 'package.xml').getroot()
+    declared = {tag: {e.text for e in root.iter(tag)} for tag in
+                ('exec_depend', 'depend', 'test_depend')}
+    run = declared['exec_depend'] | declared['depend']
+    code = _imported_top_names(repo_root / PACKAGE) & ros_packages
+    tests = _imported_top_names(repo_root / 'test') & ros_packages
+    assert {'rclpy', 'std_msgs', 'rcl_interfaces'} <= code, code  # the scan finds them
+    assert code <= run, sorted(code - run)
+    assert tests <= run | declared['test_depend'], sorted(tests - run - declared['test_depend'])
+
+
 def _colcon():
     """Path of the colcon executable of this interpreter's environment, or skip."""
     exe = Path(sys.executable).with_name('colcon')

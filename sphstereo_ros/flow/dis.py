@@ -38,10 +38,14 @@ PRESETS = {
     'medium': cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
 }
 
+#: OpenCV builds before 4.13 have no DISOpticalFlow.setCoarsestScale: there the coarsest
+#: level always follows the image size, and the option coarsest_scale is refused.
+HAS_COARSEST_SCALE = hasattr(cv2.DISOpticalFlow, 'setCoarsestScale')
+
 # option name -> (cv2 setter suffix, python type, smallest allowed value)
 _PARAMETERS = {
     'finest_scale': ('FinestScale', int, 0),
-    'coarsest_scale': ('CoarsestScale', int, -1),
+    **({'coarsest_scale': ('CoarsestScale', int, -1)} if HAS_COARSEST_SCALE else {}),
     'patch_size': ('PatchSize', int, 1),
     'patch_stride': ('PatchStride', int, 1),
     'gradient_descent_iterations': ('GradientDescentIterations', int, 1),
@@ -116,6 +120,10 @@ class DisFlow(FlowBackend):
                  seed_search_px: int = 96, seed_texture: float = 50.0, axis: int = 0):
         if preset not in PRESETS:
             raise ValueError(f'preset must be one of {tuple(PRESETS)}, got {preset!r}')
+        if coarsest_scale is not None and not HAS_COARSEST_SCALE:
+            raise ValueError(f'coarsest_scale needs OpenCV 4.13 or newer '
+                             f'(DISOpticalFlow.setCoarsestScale); this is OpenCV '
+                             f'{cv2.__version__}: leave it unset')
         overrides = {k: v for k, v in locals().items() if k in _PARAMETERS and v is not None}
         if seed not in SEEDS:
             raise ValueError(f'seed must be one of {SEEDS}, got {seed!r}')
@@ -181,14 +189,15 @@ class DisFlow(FlowBackend):
         if min(height, width) < 2 * patch:  # OpenCV's own error for this is cryptic
             raise ValueError(f'dis with patch_size {patch} needs images of at least '
                              f'{2 * patch}x{2 * patch} pixels, got {height}x{width}')
-        levels = pyramid_levels(height, width, patch, self._dis.getCoarsestScale())
+        coarsest = self._dis.getCoarsestScale() if HAS_COARSEST_SCALE else -1
+        levels = pyramid_levels(height, width, patch, coarsest)
         for option, dis in (('finest_scale', self._dis),
                             ('backward_finest_scale', self._dis_backward)):
             if dis.getFinestScale() > levels:
                 raise ValueError(
                     f'{option} {dis.getFinestScale()} is above the coarsest pyramid level '
                     f'{levels} of DIS on {width} x {height} images (patch_size {patch}, '
-                    f'coarsest_scale {self._dis.getCoarsestScale()}); use at most {levels}')
+                    f'coarsest_scale {coarsest}); use at most {levels}')
         if self._sgbm is not None and (height, width)[1 - self.axis] < self._sgbm.min_length:
             raise ValueError(f'dis with seed sgbm and seed_search_px {self.seed_search_px} '
                              f'needs images of at least {self._sgbm.min_length} pixels along '
