@@ -57,6 +57,10 @@ class CameraParams:
 
     def __post_init__(self):
         check_params(self)
+        # Tuples of floats whatever sequence was given: cameras compare equal by value
+        # (a YAML list and a CameraInfo tuple alike) and can be cache keys.
+        for name in ('intrinsics', 'distortion'):
+            object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
 
 
 def check_params(params: CameraParams) -> None:

@@ -183,3 +183,15 @@ def test_bad_array_shapes_are_rejected():
         project(np.zeros((4, 2)), MODELS['unified'])
     with pytest.raises(ValueError, match=r'pixels: expected shape \(\.\.\., 2\)'):
         unproject(np.zeros((4, 3)), MODELS['unified'])
+
+
+def test_camera_params_compare_by_value_and_hash_whatever_sequences_they_got():
+    from sphstereo_ros.camera_models import CameraParams
+    from_yaml = CameraParams(model='equidistant', width=64, height=64,
+                             intrinsics=[20, 20, 31.5, 31.5], distortion=[0, 0, 0, 0])
+    from_info = CameraParams(model='equidistant', width=64, height=64,
+                             intrinsics=(20.0, 20.0, 31.5, 31.5),
+                             distortion=(0.0, 0.0, 0.0, 0.0))
+    assert from_yaml == from_info and hash(from_yaml) == hash(from_info)
+    assert from_yaml.intrinsics == (20.0, 20.0, 31.5, 31.5)
+    assert all(type(v) is float for v in from_yaml.intrinsics + from_yaml.distortion)

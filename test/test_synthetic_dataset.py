@@ -117,6 +117,44 @@ def test_writer_refuses_bad_arguments(small_dataset, tmp_path):
     assert not (tmp_path / 'new').exists()
 
 
+def test_an_interrupted_write_leaves_nothing_behind(small_dataset, tmp_path):
+    rig = Dataset(small_dataset).rig
+
+    def interrupt(done, total):
+        if done == 1:
+            raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset(tmp_path / 'new', rig, frames=2, seed=0, supersampling=np.int64(1),
+                      progress=interrupt)
+    assert list(tmp_path.iterdir()) == [], 'no dataset and no hidden partial folder'
+    # numpy integers are fine all the way to dataset.yaml; an empty target folder too
+    (tmp_path / 'empty').mkdir()
+    folder = write_dataset(tmp_path / 'empty', rig, frames=1, seed=0,
+                           supersampling=np.int64(1))
+    assert len(Dataset(folder)) == 1 and Dataset(folder).meta['supersampling'] == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['empty']
+
+
+def test_reader_refuses_frames_of_another_run_but_takes_a_subset(small_dataset, tmp_path):
+    import shutil
+    mixed = tmp_path / 'mixed'
+    shutil.copytree(small_dataset, mixed)
+    for folder in ('cam0', 'cam1', 'occlusion', 'in_fov', 'sky'):
+        shutil.copy(mixed / folder / '000002.png', mixed / folder / '000009.png')
+    for folder in ('gt_disparity', 'gt_range'):
+        shutil.copy(mixed / folder / '000002.npy', mixed / folder / '000009.npy')
+    with pytest.raises(DatasetError, match=r"1 frame\(s\) that dataset.yaml does not list, "
+                                           r'e.g. 000009'):
+        Dataset(mixed)
+    subset = tmp_path / 'subset'
+    shutil.copytree(small_dataset, subset)
+    for folder in ('cam0', 'cam1', 'occlusion', 'in_fov', 'sky'):
+        (subset / folder / '000001.png').unlink()
+    for folder in ('gt_disparity', 'gt_range'):
+        (subset / folder / '000001.npy').unlink()
+    assert Dataset(subset).names == ['000000', '000002']
+
+
 def test_standard_benchmarks_cover_both_orientations_and_sizes():
     specs = BENCHMARKS.values()
     for orientation in ('left_right', 'top_bottom'):

@@ -8,6 +8,9 @@ folder is a pure function of the arguments: same arguments, same bytes.
 from __future__ import annotations
 
 import hashlib
+import os
+import shutil
+import uuid
 from pathlib import Path
 from typing import Sequence
 
@@ -69,14 +72,19 @@ def photometric_pair(preset, seed: int, index: int) -> tuple[Photometric, Photom
             Photometric(gain=1.0 + gain * draw[0], offset=offset * draw[1], noise_sigma=sigma))
 
 
+def _imwrite(path: Path, image: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), image):  # OpenCV reports a failed write by returning False
+        raise OSError(f'{path}: could not write the image')
+
+
 def _write_mask(path: Path, mask: np.ndarray) -> None:
-    cv2.imwrite(str(path), np.where(mask, 255, 0).astype(np.uint8))
+    _imwrite(path, np.where(mask, 255, 0).astype(np.uint8))
 
 
 def write_frame(out_dir: Path, name: str, images, ground_truth) -> None:
     """Write one frame's images (RGB uint8) and ground truth into `out_dir`."""
     for folder, image in zip(IMAGE_FOLDERS, images):
-        cv2.imwrite(str(out_dir / folder / f'{name}.png'), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        _imwrite(out_dir / folder / f'{name}.png', cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
     np.save(out_dir / 'gt_disparity' / f'{name}.npy', ground_truth.disparity.astype(np.float32))
     np.save(out_dir / 'gt_range' / f'{name}.npy', ground_truth.range.astype(np.float32))
     for folder, mask in zip(MASK_FOLDERS, (ground_truth.occluded, ground_truth.in_fov,
@@ -92,7 +100,9 @@ def write_dataset(out_dir, rig, *, frames: int, seed: int, scene='mixed',
 
     scene: 'mixed' | a kind of SCENE_KINDS | a sequence of kinds (cycled).
     photometric: one of PHOTOMETRIC_PRESETS or a pair of render.Photometric.
-    Returns the folder. Raises ValueError for bad arguments or a non-empty folder.
+    Returns the folder. Raises ValueError for bad arguments or a non-empty folder. The
+    frames are written into a hidden folder beside `out_dir` that is renamed to it at
+    the end: an error or an interruption leaves no partial dataset behind.
     """
     if not isinstance(frames, (int, np.integer)) or frames < 1:
         raise ValueError(f'frames: expected a positive integer, got {frames!r}')
@@ -101,9 +111,27 @@ def write_dataset(out_dir, rig, *, frames: int, seed: int, scene='mixed',
     kinds = scene_kinds(scene)
     photometric_pair(photometric, seed, 0)
     sample_offsets(supersampling)
+    supersampling = int(supersampling)
     out_dir = Path(out_dir)
     if out_dir.exists() and any(out_dir.iterdir()):
         raise ValueError(f'out_dir: expected a new or empty folder, got {out_dir} (not empty)')
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    staging = out_dir.parent / f'.{out_dir.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.partial'
+    staging.mkdir()  # the usual permissions (a temporary folder would be private)
+    try:
+        _write_into(staging, rig, frames=frames, seed=seed, kinds=kinds,
+                    photometric=photometric, supersampling=supersampling, progress=progress)
+        if out_dir.exists():
+            out_dir.rmdir()  # empty, checked above
+        staging.rename(out_dir)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return out_dir
+
+
+def _write_into(out_dir: Path, rig, *, frames, seed, kinds, photometric, supersampling,
+                progress) -> None:
     for folder in IMAGE_FOLDERS + ARRAY_FOLDERS + MASK_FOLDERS:
         (out_dir / folder).mkdir(parents=True, exist_ok=True)
     write_params(rig, out_dir / 'rig.yaml')
@@ -124,7 +152,6 @@ def write_dataset(out_dir, rig, *, frames: int, seed: int, scene='mixed',
     meta = {'generator': generator_stamp(), 'seed': int(seed), 'supersampling': supersampling,
             'frames': records}
     (out_dir / 'dataset.yaml').write_text(yaml.safe_dump(meta, sort_keys=False))
-    return out_dir
 
 
 def generate_dataset(out_dir, *, orientation: str = 'left_right', frames: int = 8,

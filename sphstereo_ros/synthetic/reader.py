@@ -1,14 +1,15 @@
-"""Reading and validating a dataset folder (ARCHITECTURE.md, "Dataset folder").
+"""Reading and validating a dataset folder (docs/synthetic.md, "Dataset folder").
 
     rig.yaml                 the rig's ROS parameter YAML (params.write_params)
     dataset.yaml             how the frames were made (optional for reading)
     cam0/000000.png ...      fisheye images, RGB colours in the PNG
     cam1/000000.png ...
     gt_disparity/000000.npy  float32 ERP disparity, pixels, NaN where undefined
-    gt_range/000000.npy      float32 ERP range from cam0, metres, inf for sky
+    gt_range/000000.npy      float32 ERP range from cam0, metres, inf for sky, NaN
+                             outside a field of view
     occlusion/000000.png     optional masks, uint8 0 / 255 (255 = True):
     in_fov/000000.png          cam1 cannot see the point; both lenses see it;
-    sky/000000.png             the ray meets no surface
+    sky/000000.png             the ray meets no surface (inside both fields of view)
 """
 from __future__ import annotations
 
@@ -81,6 +82,13 @@ class Dataset:
             if missing:
                 raise DatasetError(f'{self.path / folder}: {len(missing)} of the frames in '
                                    f'cam0/ have no file here, e.g. {", ".join(missing[:3])}')
+        listed = {f.get('name') for f in (self.meta.get('frames') or [])
+                  if isinstance(f, dict)}
+        unlisted = [n for n in self.names if listed and n not in listed]
+        if unlisted:  # a subset of the frames is fine, frames of another run are not
+            raise DatasetError(f'{self.path}: cam0/ holds {len(unlisted)} frame(s) that '
+                               f'dataset.yaml does not list, e.g. {", ".join(unlisted[:3])} '
+                               '(frames of another run mixed in?)')
 
     def __len__(self) -> int:
         return len(self.names)
