@@ -126,11 +126,7 @@ class StereoPipeline:
         is ``raft`` for ``raft_small``/``raft_large`` and the backend name otherwise.
         """
         flat = {**DEFAULTS, **flatten(params)}
-        unknown = sorted(k for k in flat if k.startswith(('eacs.', 'depth.'))
-                         and k not in DEFAULTS)
-        if unknown:  # a misspelt setting would otherwise be ignored without a word
-            raise ConfigError(f'{unknown[0]}: unknown parameter; known are '
-                              f"{', '.join(k for k in DEFAULTS if k.startswith(('eacs.', 'depth.')))}")
+        check_eacs_keys(flat)
         rig = rig_from_params(flat)
         name = str(flat['flow.backend'])
         family = 'raft' if name.startswith('raft') else name
@@ -228,6 +224,15 @@ def check_pair(rig: Rig, image0: np.ndarray, image1: np.ndarray) -> None:
     if image0.ndim != image1.ndim:
         raise ValueError(f'image1: expected as many channels as image0, got shapes '
                          f'{image0.shape} and {image1.shape}')
+
+
+def check_eacs_keys(flat: Mapping) -> None:
+    """``ConfigError`` for an ``eacs.*`` or ``depth.*`` key the pipelines do not read: a
+    misspelt setting would otherwise be ignored without a word."""
+    known = [k for k in DEFAULTS if k.startswith(('eacs.', 'depth.'))]
+    unknown = sorted(k for k in flat if k.startswith(('eacs.', 'depth.')) and k not in known)
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: unknown parameter; known are {', '.join(known)}")
 
 
 def check_min_range(rig: Rig, min_range_m: float) -> None:

@@ -59,7 +59,8 @@ def choose_path(params: Mapping) -> str:
     if path == 'auto':
         raft_device = str(flat.get('flow.raft.device') or 'auto')
         on_cuda = raft_device.startswith('cuda') or raft_device == 'auto'
-        return 'device' if raft and on_cuda and _cuda_present() else 'host'
+        speckles = bool(flat.get('eacs.speckle_size', 0))  # a filter of the host path only
+        return 'device' if raft and on_cuda and not speckles and _cuda_present() else 'host'
     return path
 
 

@@ -81,6 +81,9 @@ def test_a_dis_node_never_imports_torch(repo_root):
 
 def test_auto_keeps_a_cpu_raft_on_the_host_path(monkeypatch):
     monkeypatch.setattr(pipelines, '_cuda_present', lambda: True)
+    # the speckle filter exists on the host path only: auto takes it there
+    assert pipelines.choose_path({'flow.backend': 'raft_small',
+                                  'eacs.speckle_size': 100}) == 'host'
     assert pipelines.choose_path({'flow.backend': 'raft_small',
                                   'flow.raft.device': 'cpu'}) == 'host'
     assert pipelines.choose_path({'flow.backend': 'raft_small',
@@ -126,4 +129,10 @@ def test_a_raft_backend_without_weights_is_refused_unless_random_weights_are_ask
         pipelines.make_pipeline(params)
     pipeline = pipelines.make_pipeline(params, random_weights=True)
     assert pipeline.backend.random_init
+
+
+def test_the_device_path_refuses_misspelt_eacs_and_depth_keys_as_the_host_path_does():
+    for key in ('eacs.consistancy_px', 'depth.min_range'):
+        with pytest.raises(ConfigError, match=f'{key}: unknown parameter'):
+            DevicePipeline.from_params(flat_params(**{'flow.backend': 'raft_small', key: 1.0}))
 
