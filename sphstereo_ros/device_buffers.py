@@ -69,6 +69,7 @@ class StageClock:
 
     def __init__(self, device: torch.device):
         self.cuda = device.type == 'cuda'
+        self._device = device
         self._marks: list = []
 
     def start(self) -> None:
@@ -81,8 +82,8 @@ class StageClock:
         if not self.cuda:
             return time.perf_counter()
         event = torch.cuda.Event(enable_timing=True)
-        event.record()
-        return event
+        event.record(torch.cuda.current_stream(self._device))  # the work's device, not
+        return event                                            # the current one
 
     def finish(self) -> dict:
         if not self.cuda:

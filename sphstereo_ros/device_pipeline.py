@@ -186,7 +186,26 @@ class DevicePipeline:
         check_pair(self.rig, image0, image1)
 
     def __call__(self, image0: np.ndarray, image1: np.ndarray) -> DeviceResult:
-        """Disparity of one fisheye pair: uint8 ``(H, W)`` grey or ``(H, W, 3)`` RGB images."""
+        """Disparity of one fisheye pair: uint8 ``(H, W)`` grey or ``(H, W, 3)`` RGB images.
+
+        Raises:
+            ValueError: images of the wrong type or size.
+            RuntimeError: the device ran out of memory (the message says what to lower).
+        """
+        # cuda:N is made the current device for the frame, so that streams, events and
+        # a graph capture all belong to it (not to cuda:0).
+        device = (torch.cuda.device(self.device) if self.device.type == 'cuda'
+                  else contextlib.nullcontext())
+        try:
+            with device:
+                return self._frame(image0, image1)
+        except torch.cuda.OutOfMemoryError as exc:
+            raise RuntimeError(
+                f'{self.device} ran out of memory ({str(exc).splitlines()[0]}); lower the '
+                'need: device.corr lowmem (or a smaller device.corr_budget_mb), '
+                'flow.raft.precision fp16, or a smaller ERP grid') from None
+
+    def _frame(self, image0: np.ndarray, image1: np.ndarray) -> DeviceResult:
         start = time.perf_counter()
         self.check_images(image0, image1)
         buffers = self._buffers_for(image0.shape, image1.shape)
@@ -208,10 +227,12 @@ class DevicePipeline:
 
     def _buffers_for(self, shape0, shape1) -> FrameBuffers:
         if self._buffers is None or not self._buffers.matches((shape0, shape1)):
-            self._buffers = FrameBuffers((shape0, shape1), self._out_numel(len(shape0)),
-                                         self.device)
+            self._buffers = None  # a failed capture must not leave half-built buffers
+            buffers = FrameBuffers((shape0, shape1), self._out_numel(len(shape0)),
+                                   self.device)
             if self.cuda_graphs:
-                self._capture(self._buffers)
+                self._capture(buffers)
+            self._buffers = buffers
         return self._buffers
 
     def _out_numel(self, ndim: int) -> int:

@@ -62,9 +62,11 @@ class TorchRemapper:
             raise ValueError(f'cam: expected 0 or 1, got {cam!r}')
         if image.dim() == 3:
             image = image[None]
-        if image.dim() != 4 or not image.is_floating_point():
-            raise ValueError(f'image: expected a float (B, C, h, w) tensor, got '
-                             f'{tuple(image.shape)} {image.dtype}')
+        if image.dim() != 4 or image.dtype not in (torch.float32, torch.float64):
+            # not half precision either: its sampling grid would be off by up to 0.8 px
+            # at 1600 columns (a step of 2**-10 near the edges)
+            raise ValueError(f'image: expected a float32 or float64 (B, C, h, w) tensor, '
+                             f'got {tuple(image.shape)} {image.dtype}')
         grid = self._grids[cam].to(image.dtype).expand(image.shape[0], -1, -1, -1)
         if self._wrap[cam]:
             image = torch.cat([image[..., -1:], image, image[..., :1]], dim=-1)

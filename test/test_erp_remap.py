@@ -64,8 +64,11 @@ def test_torch_grid_sample_agrees_with_cv2_within_one_grey_level(rig):
 
 def test_torch_remapper_rejects_bad_input(rig):
     remapper = TorchRemapper(maps=build_maps(rig), source_sizes=[(240, 240), (240, 240)])
-    with pytest.raises(ValueError, match='expected a float'):
+    with pytest.raises(ValueError, match='expected a float32 or float64'):
         remapper(torch.zeros(3, 240, 240, dtype=torch.uint8), 0)
+    with pytest.raises(ValueError, match=r'expected a float32 or float64 .* torch.float16'):
+        remapper(torch.zeros(3, 240, 240, dtype=torch.float16), 0)
+    assert remapper(torch.zeros(3, 240, 240, dtype=torch.float64), 0).dtype == torch.float64
     with pytest.raises(ValueError, match='cam: expected 0 or 1'):
         remapper(torch.zeros(3, 240, 240), 2)
 
