@@ -388,3 +388,51 @@ def test_camera_info_arriving_during_a_failed_rebuild_is_not_lost(harness_of, mo
                   for k in ('width', 'height', 'intrinsics', 'distortion')}
     expected = pipeline_of(harness.params_file, **intrinsics)(image0, image1)
     np.testing.assert_array_equal(disparity_pixels(msg), expected_image(expected))
+
+
+def test_simulated_time_starting_late_and_going_back(harness_of):
+    """use_sim_time: /clock starts after the node (at a bag's epoch) and later jumps
+    back (the bag played again). Silence is counted from when the clock ran, never
+    from time 0 and never negative."""
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+    rig = small_rig()
+    harness = harness_of(rig, 'use_sim_time:=true', 'stale_s:=2.0')
+    clock = harness.tester.create_publisher(Clock, '/clock', 10)
+    images = render(rig)
+    epoch = 1_700_000_000.0
+
+    def play(start_s, seconds, pairs):
+        """Clock ticks of 0.1 s from start_s (and a pair every 0.2 s if ``pairs``)."""
+        for k in range(int(round(seconds * 10))):
+            t = start_s + 0.1 * k
+            stamp = Time(sec=int(t), nanosec=int(round((t % 1) * 1e9)) % 10**9)
+            clock.publish(Clock(clock=stamp))
+            if pairs and k % 2 == 0:
+                harness.send_pair(*images, stamp=stamp)
+            time.sleep(0.03)
+
+    def statuses_between(low_s, high_s):
+        """{name: (level, message, values)} of the last array stamped in [low, high)."""
+        for array in reversed(list(harness.diagnostics)):
+            t = array.header.stamp.sec + array.header.stamp.nanosec * 1e-9
+            if low_s <= t < high_s:
+                return {st.name: (ord(st.level), st.message,
+                                  {kv.key: kv.value for kv in st.values})
+                        for st in array.status}
+        raise AssertionError(f'no diagnostics stamped in [{low_s}, {high_s})')
+
+    play(epoch, 1.6, pairs=False)  # the clock runs, no camera yet
+    first = statuses_between(epoch, epoch + 1.6)
+    level, message, values = first['disparity_node: input pairs']
+    assert level == 0 and float(values['Time since last pair (s)']) < 2.0, message
+    assert first['disparity_node: cameras'][0] == 0, first['disparity_node: cameras'][1]
+    play(epoch + 1.6, 2.4, pairs=True)
+    play(epoch - 100.0, 1.6, pairs=False)  # the bag again, its cameras a moment later
+    level, message, values = statuses_between(epoch - 100.0, epoch - 98.0)[
+        'disparity_node: input pairs']
+    assert level == 0 and 0.0 <= float(values['Time since last pair (s)']) < 2.0, values
+    play(epoch - 98.4, 1.0, pairs=True)
+    before = stamp_to_ns(Time(sec=int(epoch) - 50))
+    wait_until(lambda: any(stamp < before for stamp in list(harness.received['disparity'])),
+               15.0, 'a disparity of the bag played again')

@@ -194,3 +194,19 @@ def test_diagnostic_array_survives_serialisation():
     back = deserialize_message(serialize_message(array), DiagnosticArray)
     assert [s.level for s in back.status] == [DiagnosticStatus.OK, DiagnosticStatus.WARN]
     assert values_of(back.status[1]) == values_of(array.status[1])
+
+
+def test_restart_counts_silence_and_rates_from_the_new_start():
+    """Simulated time: the clock began (or went back) at START + 100 s."""
+    monitor = running_monitor()  # pairs and frames up to START + 5 s
+    later = START + 100.0
+    monitor.restart(later)
+    pairs, output = diagnose(monitor, now_s=later + 1.0)
+    assert pairs.level == output.level == DiagnosticStatus.OK
+    assert values_of(pairs)['Time since last pair (s)'] == '1.000000'
+    assert values_of(pairs)['Events in window'] == '0'
+    assert values_of(pairs)['Events since startup'] == '0'
+    assert values_of(output)['Latency p95 (s)'] == '0.050000'  # samples are kept
+    pairs, _ = diagnose(monitor, now_s=later + 3.0)
+    assert pairs.level == DiagnosticStatus.ERROR
+    assert pairs.message == 'No stereo pair for 3.0 s since start-up'

@@ -167,6 +167,7 @@ class PipelineMonitor:
         self._names = (f'{node_name}: input pairs', f'{node_name}: disparity output')
         self._hardware_id, self._device, self._backend = hardware_id, device, backend
         self._limits, self._start_s, self._samples = limits, start_s, samples
+        self._window_s = window_s
         self._pairs_in = RateWindow(window_s=window_s, start_s=start_s)
         self._frames_out = RateWindow(window_s=window_s, start_s=start_s)
         self._stamp_delay = LatencyWindow(size=samples)
@@ -177,6 +178,16 @@ class PipelineMonitor:
         self._last_pair_s: float | None = None
         self._last_frame_s: float | None = None
         self._lock = threading.Lock()
+
+    def restart(self, now_s: float) -> None:
+        """Start the rate windows and the silence clocks again at ``now_s``: the ROS clock
+        began only now (simulated time, ``/clock`` arriving after start-up) or jumped
+        back (a bag played again). Counts and latency samples are kept."""
+        window_s = self._window_s
+        with self._lock:
+            self._start_s, self._last_pair_s, self._last_frame_s = now_s, None, None
+            self._pairs_in = RateWindow(window_s=window_s, start_s=now_s)
+            self._frames_out = RateWindow(window_s=window_s, start_s=now_s)
 
     def pair_received(self, *, now_s: float, stamp_s: float) -> None:
         """A stereo pair stamped ``stamp_s`` was accepted at ``now_s``."""

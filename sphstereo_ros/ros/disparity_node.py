@@ -209,7 +209,8 @@ class DisparityNode(Node):
         self._sync = StereoSync(approximate=values['approximate_sync'],
                                 tolerance_s=values['sync_tolerance_s'],
                                 queue_size=values['queue_size'])
-        self._start_s = self._now_s()
+        self._start_s = self._now_s()  # 0 under simulated time before /clock arrives
+        self._last_diagnostics_s = self._start_s
         self._monitor = PipelineMonitor(
             node_name=self.get_name(), hardware_id=values['hardware_id'],
             device=pipeline.backend.device, backend=pipeline.backend.name,
@@ -479,6 +480,12 @@ class DisparityNode(Node):
     def _publish_diagnostics(self) -> None:
         now = self.get_clock().now()
         now_s = now.nanoseconds * 1e-9
+        if now_s < self._last_diagnostics_s or self._start_s <= 0.0 < now_s:
+            # Simulated time: /clock began after start-up, or went back (a bag played
+            # again). Silence and rates count from now, not from another epoch.
+            self._start_s, self._last_seen_s = now_s, [None, None]
+            self._monitor.restart(now_s)
+        self._last_diagnostics_s = now_s
         array = self._monitor.to_diagnostics(now_s=now_s, stamp=now.to_msg(),
                                              sync=self._sync.stats)
         array.status.append(self._cameras_status(now_s))
