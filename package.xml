@@ -27,6 +27,7 @@
   <exec_depend>python3-torchvision</exec_depend>
 
   <test_depend>builtin_interfaces</test_depend>
+  <test_depend>rosgraph_msgs</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>
