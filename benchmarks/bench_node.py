@@ -32,10 +32,18 @@ both figures alike; reported are the ratio of every phase, their median and rang
 the ratio of the totals. Memory is sampled after each node phase, and "after 1 minute"
 means after 60 s of load.
 
+``--bare-beside-publisher`` adds, after each bare phase on the idle machine, a second
+bare phase beside the camera stream alone: a second sim_node, started with the first and
+paused outside these phases, publishes the same pairs at the same rate into a namespace
+nobody subscribes to, so the machine carries the camera's rendering and serialisation
+but nobody's taking of the images. (It does not pause disparity_node instead: with its
+reader stopped, Fast DDS in sim_node used about 0.4 instead of 0.13 of a core.) Each
+node phase is then also set against the mean of these phases on either side of it.
+
 Usage (from the checkout):
     .venv/bin/python benchmarks/bench_node.py [--duration 120] [--rate-hz 30]
         [--params config/left_right.yaml] [--set flow.dis.preset=ultrafast ...]
-        [--interleave [--node-phase-s 30] [--bare-phase-s 8]]
+        [--interleave [--node-phase-s 30] [--bare-phase-s 8] [--bare-beside-publisher]]
 
 """
 from __future__ import annotations
@@ -78,6 +86,10 @@ def parse_args():
                         help='with --interleave: seconds of each node phase (default 30)')
     parser.add_argument('--bare-phase-s', type=float, default=8.0,
                         help='with --interleave: seconds of each bare phase (default 8)')
+    parser.add_argument('--bare-beside-publisher', action='store_true',
+                        help='with --interleave: after each bare phase on the idle machine, '
+                             'a second one beside the same camera stream, published by a '
+                             'second sim_node into a namespace nobody subscribes to')
     parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                         help='a parameter for disparity_node and the bare pipeline alike')
     return parser.parse_args()
@@ -179,9 +191,10 @@ def checkout_commit() -> str:
     return f'checkout {done.stdout.strip()}' if done.returncode == 0 else 'checkout unknown'
 
 
-def start(name: str, args: list, env: dict, log_dir: Path) -> subprocess.Popen:
+def start(name: str, args: list, env: dict, log_dir: Path,
+          log_name: str | None = None) -> subprocess.Popen:
     exe = Path(sys.prefix) / 'lib' / 'sphstereo_ros' / name
-    with open(log_dir / f'{name}.log', 'wb') as log:
+    with open(log_dir / f'{log_name or name}.log', 'wb') as log:
         return subprocess.Popen([str(exe), '--ros-args', *args], env=env,
                                 stdin=subprocess.DEVNULL, stdout=log, stderr=log)
 
@@ -431,10 +444,19 @@ def load_interleaved(args, env, log_dir: Path, node_args: list, pipeline, images
     probe = Probe()
     procs = {'disparity_node': start('disparity_node', node_args, env, log_dir)}
     procs['sim_node'] = start('sim_node', sim_args(args), env, log_dir)
-    sim_pid = procs['sim_node'].pid
-    bares, phases, rss, load_1min, paused = [], [], [], [], False
+    sim_pid, idle_pid = procs['sim_node'].pid, None
+    bares, bares_pub, phases, rss, load_1min, paused = [], [], [], [], [], set()
     try:
+        if args.bare_beside_publisher:
+            procs['sim_node_unsubscribed'] = start(
+                'sim_node', sim_args(args) + ['-r', '__ns:=/bench_unsubscribed',
+                                              '-r', '__node:=sim_node_unsubscribed'],
+                env, log_dir, 'sim_node_unsubscribed')
+            idle_pid = procs['sim_node_unsubscribed'].pid
         wait_for_output(probe, procs)
+        if idle_pid is not None:
+            os.kill(idle_pid, signal.SIGSTOP)
+            paused.add(idle_pid)
         time.sleep(args.warmup_s)
         loaded_s = args.warmup_s
         cpu0 = {name: cpu_s(p.pid) for name, p in procs.items()}
@@ -443,22 +465,40 @@ def load_interleaved(args, env, log_dir: Path, node_args: list, pipeline, images
         node_time = 0.0
         while True:
             os.kill(sim_pid, signal.SIGSTOP)
-            paused = True
+            paused.add(sim_pid)
             wait_quiet(probe)
             bares.append(bare_for_seconds(pipeline, images, args.bare_phase_s))
             print(f"bare phase {len(bares)}: {bares[-1]['rate_hz']:.2f} Hz", flush=True)
+            if args.bare_beside_publisher:
+                # A second sim_node, the same stream into a namespace nobody subscribes
+                # to: the camera's cost on the machine without anyone taking the images.
+                # (Pausing disparity_node instead is no good: with its reader stopped,
+                # Fast DDS in sim_node spends three times the processor time.)
+                os.kill(idle_pid, signal.SIGCONT)
+                paused.discard(idle_pid)
+                time.sleep(1.0)
+                sim_cpu0, t0 = cpu_s(idle_pid), time.perf_counter()
+                bares_pub.append(bare_for_seconds(pipeline, images, args.bare_phase_s))
+                bares_pub[-1]['sim_node_cores'] = (cpu_s(idle_pid) - sim_cpu0) / (
+                    time.perf_counter() - t0)
+                os.kill(idle_pid, signal.SIGSTOP)
+                paused.add(idle_pid)
+                print(f"bare phase {len(bares_pub)} beside the publisher: "
+                      f"{bares_pub[-1]['rate_hz']:.2f} Hz (sim_node "
+                      f"{bares_pub[-1]['sim_node_cores']:.3f} cores)", flush=True)
             if node_time >= args.duration - 1e-6:
                 break
             os.kill(sim_pid, signal.SIGCONT)
-            paused = False
+            paused.discard(sim_pid)
             for name, proc in procs.items():
                 if proc.poll() is not None:
                     raise SystemExit(f'{name} exited with {proc.returncode} during the run')
             time.sleep(settle_s)
-            begin_ns = time.time_ns()
+            begin_ns, sim_cpu0 = time.time_ns(), cpu_s(sim_pid)
             phase_s = min(args.node_phase_s, args.duration - node_time)
             time.sleep(phase_s)
             end_ns = time.time_ns()
+            sim_cores = (cpu_s(sim_pid) - sim_cpu0) / ((end_ns - begin_ns) * 1e-9)
             node_time += phase_s
             loaded_s += settle_s + phase_s
             rss.append((round(loaded_s, 1), tree_rss_kb(procs['disparity_node'].pid)))
@@ -466,7 +506,8 @@ def load_interleaved(args, env, log_dir: Path, node_args: list, pipeline, images
             received = np.array([r for r, _ in probe.snapshot()[0]], dtype=np.int64)
             count = int(((received >= begin_ns) & (received < end_ns)).sum())
             phases.append({'begin_ns': begin_ns, 'end_ns': end_ns, 'frames': count,
-                           'rate_hz': count / ((end_ns - begin_ns) * 1e-9)})
+                           'rate_hz': count / ((end_ns - begin_ns) * 1e-9),
+                           'sim_node_cores': sim_cores})
             print(f"node phase {len(phases)}: {phases[-1]['rate_hz']:.2f} Hz, VmRSS "
                   f'{rss[-1][1] / 1024:.0f} MiB after {loaded_s:.0f} s of load', flush=True)
         outputs, diagnostics = probe.snapshot()
@@ -475,13 +516,16 @@ def load_interleaved(args, env, log_dir: Path, node_args: list, pipeline, images
                    thread_cpu_s(procs['disparity_node'].pid).items()}
         cpu_per_frame = cpu_seconds['disparity_node'] / max(len(outputs) - outputs_before, 1)
     finally:
-        if paused:
-            os.kill(sim_pid, signal.SIGCONT)
+        for pid in paused:
+            os.kill(pid, signal.SIGCONT)
         codes = {name: interrupt(p) for name, p in procs.items()}
         probe.close()
     for i, phase in enumerate(phases):
         phase['bare_hz'] = 0.5 * (bares[i]['rate_hz'] + bares[i + 1]['rate_hz'])
         phase['ratio'] = phase['rate_hz'] / phase['bare_hz']
+        if bares_pub:
+            phase['bare_pub_hz'] = 0.5 * (bares_pub[i]['rate_hz'] + bares_pub[i + 1]['rate_hz'])
+            phase['ratio_pub'] = phase['rate_hz'] / phase['bare_pub_hz']
     in_phase = [(r, s) for r, s in outputs
                 if any(p['begin_ns'] <= r < p['end_ns'] for p in phases)]
     latency = np.array([(r - s) * 1e-9 for r, s in in_phase])
@@ -490,7 +534,16 @@ def load_interleaved(args, env, log_dir: Path, node_args: list, pipeline, images
     node_total = sum(p['frames'] for p in phases) / sum(
         (p['end_ns'] - p['begin_ns']) * 1e-9 for p in phases)
     at_60 = min(rss, key=lambda item: abs(item[0] - 60.0))
-    return {'phases': phases, 'bare_phases': bares,
+    beside = {}
+    if bares_pub:
+        ratios_pub = np.array([p['ratio_pub'] for p in phases])
+        pub_total = sum(b['frames'] for b in bares_pub) / sum(b['seconds'] for b in bares_pub)
+        beside = {'bare_pub_phases': bares_pub, 'bare_pub_rate_hz': pub_total,
+                  'ratio_pub': {'median': float(np.median(ratios_pub)),
+                                'min': float(ratios_pub.min()),
+                                'max': float(ratios_pub.max()),
+                                'of_totals': node_total / pub_total}}
+    return {'phases': phases, 'bare_phases': bares, **beside,
             'ratio': {'median': float(np.median(ratios)), 'min': float(ratios.min()),
                       'max': float(ratios.max()), 'of_totals': node_total / bare_total},
             'node_rate_hz': node_total, 'bare_rate_hz': bare_total,
@@ -513,6 +566,17 @@ def report_interleaved(args, figures: dict, logs: dict) -> None:
           f"{100 * r['of_totals']:.0f} %")
     print('per phase (node Hz / bare Hz around it): ' + ', '.join(
         f"{p['rate_hz']:.1f}/{p['bare_hz']:.1f}" for p in phases))
+    if 'ratio_pub' in figures:
+        rp = figures['ratio_pub']
+        print(f"bare pipeline beside the unsubscribed publisher: "
+              f"{figures['bare_pub_rate_hz']:.2f} Hz; node rate / that rate, per phase: "
+              f"median {100 * rp['median']:.0f} %, range {100 * rp['min']:.0f}-"
+              f"{100 * rp['max']:.0f} %; ratio of the totals {100 * rp['of_totals']:.0f} %")
+        print('per phase (node Hz / bare Hz beside the publisher around it): ' + ', '.join(
+            f"{p['rate_hz']:.1f}/{p['bare_pub_hz']:.1f}" for p in phases))
+        print(f"sim_node cores: {np.mean([p['sim_node_cores'] for p in phases]):.3f} in the "
+              f"node phases, {np.mean([b['sim_node_cores'] for b in figures['bare_pub_phases']]):.3f}"
+              ' in the bare phases beside it')
     print('latency stamp -> receipt in the node phases: ' + ', '.join(
         f'{k} {v * 1e3:.0f} ms' for k, v in figures['latency_s'].items()))
     diag = figures['diagnostics'] or {}
