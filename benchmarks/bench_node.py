@@ -90,6 +90,9 @@ def parse_args():
                         help='with --interleave: after each bare phase on the idle machine, '
                              'a second one beside the same camera stream, published by a '
                              'second sim_node into a namespace nobody subscribes to')
+    parser.add_argument('--input-nice-ab', type=int, default=0, metavar='N',
+                        help='with --interleave: every other node phase with the niceness of '
+                             "disparity_node's input threads (executor, Fast DDS) raised by N")
     parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                         help='a parameter for disparity_node and the bare pipeline alike')
     return parser.parse_args()
@@ -265,6 +268,19 @@ def thread_cpu_s(pid: int) -> dict:
         groups[key] += seconds
     groups['children'] = max(0.0, cpu_s(pid) - _stat_cpu_s(Path(f'/proc/{pid}/stat')))
     return groups
+
+
+def input_threads(pid: int) -> list[int]:
+    """Thread ids of a node's executor (its main thread) and Fast DDS threads."""
+    found = []
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            name = (task / 'comm').read_text().strip()
+        except OSError:
+            continue
+        if task.name == str(pid) or name.startswith('dds.'):
+            found.append(int(task.name))
+    return found
 
 
 class Probe:
@@ -488,6 +504,10 @@ def load_interleaved(args, env, log_dir: Path, node_args: list, pipeline, images
                       f"{bares_pub[-1]['sim_node_cores']:.3f} cores)", flush=True)
             if node_time >= args.duration - 1e-6:
                 break
+            if args.input_nice_ab:
+                nice = args.input_nice_ab * (len(phases) % 2)
+                for tid in input_threads(procs['disparity_node'].pid):
+                    os.setpriority(os.PRIO_PROCESS, tid, nice)
             os.kill(sim_pid, signal.SIGCONT)
             paused.discard(sim_pid)
             for name, proc in procs.items():
@@ -505,7 +525,8 @@ def load_interleaved(args, env, log_dir: Path, node_args: list, pipeline, images
             load_1min.append(os.getloadavg()[0])
             received = np.array([r for r, _ in probe.snapshot()[0]], dtype=np.int64)
             count = int(((received >= begin_ns) & (received < end_ns)).sum())
-            phases.append({'begin_ns': begin_ns, 'end_ns': end_ns, 'frames': count,
+            phases.append({'nice': args.input_nice_ab * (len(phases) % 2),
+                           'begin_ns': begin_ns, 'end_ns': end_ns, 'frames': count,
                            'rate_hz': count / ((end_ns - begin_ns) * 1e-9),
                            'sim_node_cores': sim_cores})
             print(f"node phase {len(phases)}: {phases[-1]['rate_hz']:.2f} Hz, VmRSS "
@@ -564,6 +585,16 @@ def report_interleaved(args, figures: dict, logs: dict) -> None:
     print(f"node rate / bare rate around it, per phase: median {100 * r['median']:.0f} %, "
           f"range {100 * r['min']:.0f}-{100 * r['max']:.0f} %; ratio of the totals "
           f"{100 * r['of_totals']:.0f} %")
+    if args.input_nice_ab:
+        for nice in (0, args.input_nice_ab):
+            ratios = [p['ratio'] for p in phases if p['nice'] == nice]
+            extra = ''
+            if 'ratio_pub' in figures:
+                pub = [p['ratio_pub'] for p in phases if p['nice'] == nice]
+                extra = f", beside the publisher median {100 * np.median(pub):.0f} %"
+            print(f"input threads at nice {nice}: {len(ratios)} phases, "
+                  f"{np.mean([p['rate_hz'] for p in phases if p['nice'] == nice]):.2f} Hz, "
+                  f"ratio median {100 * np.median(ratios):.0f} %" + extra)
     print('per phase (node Hz / bare Hz around it): ' + ', '.join(
         f"{p['rate_hz']:.1f}/{p['bare_hz']:.1f}" for p in phases))
     if 'ratio_pub' in figures:
