@@ -39,11 +39,15 @@ nobody subscribes to, so the machine carries the camera's rendering and serialis
 but nobody's taking of the images. (It does not pause disparity_node instead: with its
 reader stopped, Fast DDS in sim_node used about 0.4 instead of 0.13 of a core.) Each
 node phase is then also set against the mean of these phases on either side of it.
+``--input-nice-ab N`` raises the niceness of disparity_node's executor and Fast DDS
+threads by N in every other node phase (the worker and OpenCV's pool unchanged; lowering
+it again needs root) and reports the two sets of phases apart.
 
 Usage (from the checkout):
     .venv/bin/python benchmarks/bench_node.py [--duration 120] [--rate-hz 30]
         [--params config/left_right.yaml] [--set flow.dis.preset=ultrafast ...]
-        [--interleave [--node-phase-s 30] [--bare-phase-s 8] [--bare-beside-publisher]]
+        [--interleave [--node-phase-s 30] [--bare-phase-s 8] [--bare-beside-publisher]
+                      [--input-nice-ab N]]
 
 """
 from __future__ import annotations
