@@ -1,5 +1,6 @@
 """CPU cost of receiving large images in Python, with glibc's malloc defaults and with
-``sphstereo_ros.memory.reuse_freed_memory``.
+``sphstereo_ros.memory.reuse_freed_memory``, and with the latter taking the serialized
+bytes (``raw=True``) instead of messages.
 
 ``sim_node`` publishes the fisheye pair of ``config/left_right.yaml`` (1024 x 1024 rgb8)
 at ``--rate-hz`` with the Fast DDS profile config/fastdds_large_images.xml. For each case
@@ -26,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'benchmarks'))
 from bench_node import interrupt, ros_env, start  # noqa: E402
 
-CASES = ('glibc defaults', 'reuse_freed_memory')
+CASES = ('glibc defaults', 'reuse_freed_memory', 'raw, reuse_freed_memory')
 
 
 def subscriber(case: str, seconds: float) -> None:
@@ -39,18 +40,19 @@ def subscriber(case: str, seconds: float) -> None:
     from sphstereo_ros.memory import reuse_freed_memory
     from sphstereo_ros.ros.disparity_node import image_qos
     from sphstereo_ros.ros.spin import shutting_down
-    applied = reuse_freed_memory() if case == 'reuse_freed_memory' else False
+    applied = reuse_freed_memory() if case.endswith('reuse_freed_memory') else False
+    raw = case.startswith('raw')
     rclpy.init()
     node = rclpy.create_node('bench_receive')
     count = [0]
 
-    def on_image(msg: Image) -> None:
-        np.frombuffer(msg.data, np.uint8)
+    def on_image(msg) -> None:
+        np.frombuffer(msg if raw else msg.data, np.uint8)
         count[0] += 1
 
     for cam in (0, 1):
         node.create_subscription(Image, f'cam{cam}/image_raw', on_image,
-                                 image_qos('best_effort'))
+                                 image_qos('best_effort'), raw=raw)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     begin = time.monotonic()
