@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sphstereo_ros.flow.base import make_backend
-from sphstereo_ros.flow.dis import HAS_COARSEST_SCALE, pyramid_levels
+from sphstereo_ros.flow.dis import HAS_COARSEST_SCALE, match_brightness, pyramid_levels
 from test_flow_texture import shifted_pair
 
 # Border strip left out of the comparisons: there image1 shows content image0 never had.
@@ -59,6 +59,33 @@ def test_options_reach_opencv_and_preset_fills_the_rest():
     default = make_backend('dis')
     assert default.preset == 'ultrafast' and default.params['patch_stride'] == 3
     assert default.match_brightness and default.blur_sigma == 0.0
+
+
+@pytest.mark.parametrize('gain, offset', [(0.6, 30.0), (1.7, -40.0), (3.0, 10.0), (0.0, 90.0)])
+def test_match_brightness_maps_mean_and_spread_pixel_for_pixel(gain, offset):
+    rng = np.random.default_rng(3)
+    reference = rng.integers(40, 200, (37, 53), dtype=np.uint8)
+    image = np.clip(gain * reference.astype(np.float64) + offset + rng.normal(0, 3, (37, 53)),
+                    0, 255).astype(np.uint8)
+    mapped = match_brightness(image, reference)
+    # per pixel: the linear map of image's mean and spread onto reference's, rounded half
+    # up and clipped (the computation the table replaces)
+    g = reference.std() / image.std() if image.std() > 0 else 1.0
+    b = reference.mean() - g * image.mean()
+    expected = np.clip(image.astype(np.float32) * np.float32(g) + np.float32(b + 0.5), 0, 255)
+    assert mapped.dtype == np.uint8 and mapped.shape == image.shape
+    assert np.array_equal(mapped, expected.astype(np.uint8))
+    assert abs(float(mapped.mean()) - float(reference.mean())) < 1.5
+    strided = match_brightness(image[:, ::2], reference[:, ::2])  # a non-contiguous view
+    assert np.array_equal(strided, match_brightness(image[:, ::2].copy(), reference[:, ::2]))
+
+
+
+def test_match_brightness_only_shifts_a_flat_image():
+    reference = np.random.default_rng(4).integers(40, 200, (20, 30), dtype=np.uint8)
+    flat = np.full((20, 30), 17, np.uint8)
+    assert np.array_equal(match_brightness(flat, reference),
+                          np.full((20, 30), int(reference.mean() + 0.5), np.uint8))
 
 
 def test_matched_brightness_recovers_a_shift_between_cameras_of_different_gain():

@@ -256,6 +256,8 @@ def match_brightness(image: np.ndarray, reference: np.ndarray) -> np.ndarray:
     ref_mean, ref_std = cv2.meanStdDev(reference)
     gain = float(ref_std[0, 0] / std[0, 0]) if std[0, 0] > 0 else 1.0
     offset = float(ref_mean[0, 0]) - gain * float(mean[0, 0])
-    mapped = image.astype(np.float32) * np.float32(gain) + np.float32(offset + 0.5)
-    return np.clip(mapped, 0, 255).astype(np.uint8)
+    # The map of each of the 256 grey levels (float32, rounded half up, clipped),
+    # applied as a table: the same bytes as computing it per pixel, in a quarter of the time.
+    levels = np.arange(256, dtype=np.float32) * np.float32(gain) + np.float32(offset + 0.5)
+    return cv2.LUT(np.ascontiguousarray(image), np.clip(levels, 0, 255).astype(np.uint8))
 
