@@ -74,11 +74,13 @@ step 'bench speed' 300 "$out/bench_speed.txt" \
   --variant fp16-channels-last:precision=fp16,channels_last=on \
   --variant fp16-graphs:precision=fp16,cuda_graphs=on \
   --variant fp16-lowmem:precision=fp16,corr=lowmem \
-  --variant fp16-8-iterations:precision=fp16,iterations=8
+  --variant fp16-8-iterations:precision=fp16,iterations=8 \
+  --variant fp16-no-cudnn-benchmark:precision=fp16,cudnn_benchmark=off
 # 3. torch.compile (its compilation time is not part of the timed runs).
 step 'bench compile' 240 "$out/bench_compile.txt" \
   "${bench[@]}" --erp 1600 --backend raft_large --no-accuracy --warmup 3 --runs 10 \
   --json "$out/bench_compile.json" \
+  --variant fp16:precision=fp16 \
   --variant fp16-compile:precision=fp16,compile=on \
   --variant fp16-compile-graphs:precision=fp16,compile=on,cuda_graphs=on
 # 4. Accuracy on rendered scenes with ground truth: the same pretrained weights in

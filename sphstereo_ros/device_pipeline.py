@@ -162,8 +162,8 @@ class DevicePipeline:
                         min_range_m=flat['depth.min_range_m'], **overrides)
         try:
             return cls(rig=rig, raft=raft, **keywords)
-        except ValueError as exc:
-            raise ConfigError(f'device path: {exc}') from None
+        except ValueError as exc:  # name the parameter, not the argument
+            raise ConfigError(f'device path: {parameter_named(str(exc))}') from None
 
     def _choose_corr(self, corr: str) -> str:
         if corr not in ('auto', *CORR_BLOCKS):
@@ -333,3 +333,20 @@ class DevicePipeline:
         return DeviceResult(disparity=disparity, valid=np.isfinite(disparity), range_m=range_m,
                             orthogonal_median=median, orthogonal_p95=p95, erp0=erps[0],
                             erp1=erps[1], occluded=occluded, timings=timings)
+
+
+#: Constructor arguments of :class:`DevicePipeline` that are not ``device.<name>``.
+_ARGUMENT_KEYS = {'consistency_check': 'eacs.consistency_check',
+                  'consistency_px': 'eacs.consistency_px',
+                  'negative_tolerance_px': 'eacs.negative_tolerance_px',
+                  'min_range_m': 'depth.min_range_m'}
+
+
+def parameter_named(text: str) -> str:
+    """A constructor's error text with its leading argument name (``corr_chunk_mb must
+    be ...``) replaced by the parameter a user sets (``device.corr_chunk_mb must be ...``)."""
+    keys = {**{k[len('device.'):]: k for k in DEVICE_DEFAULTS}, **_ARGUMENT_KEYS}
+    for argument in sorted(keys, key=len, reverse=True):  # corr_chunk_mb before corr
+        if text.startswith((f'{argument} ', f'{argument}:')):
+            return keys[argument] + text[len(argument):]
+    return text

@@ -84,7 +84,7 @@ def make_pipeline(params: Mapping, *, with_erp: bool = False, with_range: bool =
         raise ConfigError(
             f'flow.backend {backend!r} needs weights: set flow.raft.checkpoint to a weights '
             f'file (--weights on the command line) or flow.raft.weights to torchvision\'s '
-            "named weights (e.g. 'DEFAULT'; downloaded with flow.raft.download: true); "
+            "named weights (e.g. 'DEFAULT'; downloaded unless flow.raft.download is false); "
             'with random weights its flow is meaningless')
     if choose_path(params) == 'device':
         from .device_pipeline import DevicePipeline

@@ -72,6 +72,8 @@ def test_more_images_received_than_published_is_a_crosstalk_warning():
     from sphstereo_ros.ros.demo import crosstalk_warning
     assert crosstalk_warning('205', {'cam0': '205', 'cam1': '203'}, '7') is None
     assert crosstalk_warning('?', {'cam0': '300', 'cam1': '300'}, '7') is None
-    warning = crosstalk_warning('205', {'cam0': '206', 'cam1': '205'}, '7')
-    assert 'cam0: 1 more' in warning and 'cam1' not in warning
+    # a Ctrl-C between sim_node's two publishes: cam0's image of an uncounted pair
+    assert crosstalk_warning('205', {'cam0': '206', 'cam1': '205'}, '7') is None
+    warning = crosstalk_warning('205', {'cam0': '207', 'cam1': '205'}, '7')
+    assert 'cam0: 2 more' in warning and 'cam1' not in warning
     assert 'ROS_DOMAIN_ID 7' in warning

@@ -47,7 +47,8 @@ def add_parser(subparsers) -> None:
                         help='generate (if missing or stale) a standard benchmark set into '
                         'the cache and print its folder')
     parser.add_argument('--cache', help='with --benchmark: the cache folder (default '
-                        '$SPHSTEREO_CACHE/bench or ~/.cache/sphstereo_ros/bench)')
+                        '$SPHSTEREO_CACHE/bench, else $XDG_CACHE_HOME or ~/.cache, then '
+                        'sphstereo_ros/bench)')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
     parser.set_defaults(func=run)
 

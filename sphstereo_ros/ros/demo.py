@@ -293,11 +293,14 @@ def published_pairs(log_path: Path) -> str:
 def crosstalk_warning(published: str, received: dict, domain: str | None) -> str | None:
     """A warning when disparity_node counted more images of a camera than sim_node sent
     (``received``: 'Received camN' -> count): another ROS graph on the same domain is
-    publishing on the same topics, and the figures mix both."""
+    publishing on the same topics, and the figures mix both.
+
+    One image more than the pairs counted is no sign of that: sim_node counts a pair
+    once both images are out, and a Ctrl-C can land between its two publishes."""
     if not published.isdigit():
         return None
     extra = {cam: int(n) - int(published) for cam, n in received.items()
-             if str(n).isdigit() and int(n) > int(published)}
+             if str(n).isdigit() and int(n) > int(published) + 1}
     if not extra:
         return None
     return (f'[demo] warning: disparity_node received more images than sim_node published '

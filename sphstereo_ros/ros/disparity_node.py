@@ -1,6 +1,6 @@
 """disparity_node: synchronized fisheye pairs in, stereo_msgs/DisparityImage out.
 
-ARCHITECTURE.md, "The node at run time": subscription callbacks only convert
+docs/node.md, "Threading model": subscription callbacks only convert
 (numpy views or one OpenCV call, no per-pixel Python) and pair by stamp; a pair
 goes into a latest-wins slot; one worker thread owns the pipeline, runs it and
 publishes (with ``worker_process`` the pipeline computes in a child process while the

@@ -131,7 +131,8 @@ PIPELINE_SPECS = [
 DEVICE_SPECS = [
     _s('pipeline.path', 'str', PATH_DEFAULT, 'per-frame path: host (OpenCV remap, any backend), '
        'device (upload, remap, RAFT, EACS on the RAFT device; docs/gpu.md), auto (device for '
-       'a RAFT backend when CUDA is present, unless eacs.speckle_size is set)', choices=PATHS),
+       'a RAFT backend when CUDA is present and flow.raft.device is not cpu, unless '
+       'eacs.speckle_size is set)', choices=PATHS),
     _s('device.corr', 'str', DEVICE_DEFAULTS['device.corr'], 'device path: RAFT correlation, '
        'full (all-pairs pyramid), lowmem (per lookup) or auto (full if it fits the budget)',
        choices=('auto', 'full', 'lowmem')),  # CORR_BLOCKS, without importing torch
