@@ -212,6 +212,28 @@ def test_sigint_while_pairs_stream_in_and_frames_go_out_exits_cleanly(tmp_path, 
                 sender.join(timeout=2.0)
 
 
+@pytest.mark.parametrize('gap_s', [0.01, 0.3])
+def test_a_second_sigint_during_shutdown_still_exits_cleanly(tmp_path, client_of, gap_s):
+    """A double Ctrl-C (or a launcher forwarding the terminal's SIGINT as well): the
+    second signal lands in the worker's stop (10 ms) or after it (0.3 s); either way
+    exit code 0 and no traceback, as after one."""
+    rig = small_rig()
+    params_file = write_small_params(tmp_path / 'params.yaml', rig)
+    client = client_of({'disparity': DisparityImage})
+    with running('disparity_node', ['--ros-args', '--params-file', str(params_file)],
+                 tmp_path) as node:
+        round_trip(client, rig, params_file, lambda: node.stderr)
+        node.popen.send_signal(signal.SIGINT)
+        time.sleep(gap_s)
+        if node.popen.poll() is None:
+            node.popen.send_signal(signal.SIGINT)
+        try:
+            code = node.popen.wait(timeout=STOP_S)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f'still running {STOP_S} s after SIGINT') from None
+        assert code == 0 and 'Traceback' not in node.stderr, (code, node.stderr)
+
+
 def test_a_bad_params_file_stops_the_console_script_with_one_line(tmp_path):
     path = write_small_params(tmp_path / 'bad.yaml', small_rig())
     path.write_text(path.read_text().replace('orientation: left_right', 'orientation: diagonal'))

@@ -5,7 +5,9 @@ Shared by ``disparity_node`` and ``sim_node`` (the Jazzy ``main(args=None)`` idi
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 import time
 from typing import Callable
 
@@ -30,6 +32,15 @@ def shutting_down(grace_s: float = SHUTDOWN_GRACE_S, context=None) -> bool:
         if time.monotonic() >= deadline:
             return False
         time.sleep(0.01)
+    return True
+
+
+def ignore_interrupts() -> bool:
+    """From now on SIGINT does nothing in this process (SIGTERM and SIGKILL still end
+    it); only from the main thread, where Python handles signals. True if set."""
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     return True
 
 
@@ -66,9 +77,14 @@ def spin_node(make_node: Callable[[], object], name: str, args=None, *,
         # KeyboardInterrupt landed inside a take or publish, where pybind11 turns it into
         # a RuntimeError: part of shutting down, not an error.
     finally:
+        # Shutting down takes at most about a second (the worker's stop); a second
+        # Ctrl-C meanwhile (an impatient user, a launcher forwarding the terminal's
+        # SIGINT) must not break it off with a KeyboardInterrupt traceback.
+        ignore_interrupts()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        ignore_interrupts()  # rclpy's shutdown puts back the handler it found
     if node is not None and still_busy(node):
         sys.stdout.flush()
         sys.stderr.flush()
