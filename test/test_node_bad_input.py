@@ -69,6 +69,7 @@ def _image(encoding, width=160, height=160, step=None, size=None):
     ('encoding', lambda h, im: h.image_message(im[0].astype(np.float32)[..., 0], '32FC1')),
     ('encoding', lambda h, im: _image('yuv422')),
     ('size', lambda h, im: h.image_message(im[0][:120, :120].copy())),
+    ('size', lambda h, im: _image('rgb8', width=0, height=0, step=0)),  # zero size
     ('data', lambda h, im: _torn(h.image_message(im[0]))),
     ('data', lambda h, im: _image('rgb8', step=100)),  # step shorter than a row
 ])

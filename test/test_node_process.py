@@ -247,6 +247,43 @@ def test_a_bad_params_file_stops_the_console_script_with_one_line(tmp_path):
     assert 'left_right | top_bottom' in lines[0] and 'Traceback' not in lines[0]
 
 
+@pytest.mark.parametrize('override, expected', [
+    ('topics.disparity:=""', "parameter topics.disparity: got '', expected a valid ROS topic"),
+    ('topics.cam0_image:=bad//name', "topics.cam0_image: got 'bad//name', expected a valid ROS "
+                                     "topic name (topic name must not contain repeated '/')"),
+    ('qos_overrides./cam0/image_raw.subscription.reliability:=bogus',
+     'parameter qos_overrides./cam0/image_raw.subscription.*: cannot create the subscription '
+     'of /cam0/image_raw with these QoS overrides: Unexpected QoS override for policy '
+     '`reliability`: `bogus`'),
+    ('qos_overrides./disparity.publisher.history:=7',
+     "qos_overrides./disparity.publisher.*: cannot create the publisher of /disparity with "
+     "these QoS overrides: Trying to set parameter 'qos_overrides./disparity.publisher.history'"),
+])
+def test_a_bad_topic_name_or_qos_override_stops_start_up_with_one_line(tmp_path, override,
+                                                                       expected):
+    path = write_small_params(tmp_path / 'params.yaml', small_rig())
+    done = subprocess.run([str(console_script('disparity_node')), '--ros-args',
+                           '--params-file', str(path), '-p', override], env=dds_env(),
+                          capture_output=True, text=True, timeout=START_S,
+                          stdin=subprocess.DEVNULL)
+    lines = [line for line in (done.stdout + done.stderr).splitlines() if line.strip()]
+    assert done.returncode == 1 and len(lines) == 1, (done.returncode, lines)
+    assert expected in lines[0] and 'Traceback' not in lines[0], lines[0]
+    assert ', at /' not in lines[0]  # no C source locations
+
+
+def test_sim_node_refuses_a_bad_qos_override_with_one_line(tmp_path):
+    path = write_small_params(tmp_path / 'params.yaml', small_rig())
+    done = subprocess.run([str(console_script('sim_node')), '--ros-args', '-p',
+                           f'rig_params_file:={path}', '-p',
+                           'qos_overrides./cam0/image_raw.publisher.reliability:=bogus'],
+                          env=dds_env(), capture_output=True, text=True, timeout=START_S,
+                          stdin=subprocess.DEVNULL)
+    lines = [line for line in (done.stdout + done.stderr).splitlines() if line.strip()]
+    assert done.returncode == 1 and len(lines) == 1, (done.returncode, lines)
+    assert 'qos_overrides./cam0/image_raw.publisher.*' in lines[0], lines[0]
+
+
 def test_sim_node_without_the_ament_index_says_what_to_set_in_one_line():
     env = {k: v for k, v in dds_env().items() if k != 'AMENT_PREFIX_PATH'}
     done = subprocess.run([str(console_script('sim_node'))], env=env, capture_output=True,

@@ -160,7 +160,7 @@ def image_qos(reliability: str) -> QoSProfile:
                       else ReliabilityPolicy.BEST_EFFORT)
 
 
-class DisparityNode(Node):
+class DisparityNode(node_params.StartupQosErrors, Node):
     """The node; keyword arguments go to ``rclpy.node.Node`` (``context``, overrides ...).
 
     Raises:

@@ -15,6 +15,7 @@ which the ROS YAML parser turns into "not set") reads as an empty list.
 from __future__ import annotations
 
 import array
+import contextlib
 import math
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -323,7 +324,60 @@ def declare(node, specs=SPECS) -> dict:
     for spec in specs:
         parameter = node.declare_parameter(spec.name, spec.default, descriptor(spec))
         values[spec.name] = check(spec, parameter.value)
+        if spec.name.startswith('topics.') and values[spec.name] is not None:
+            check_topic_name(node, spec.name, values[spec.name])
     return values
+
+
+def check_topic_name(node, name: str, topic: str) -> str:
+    """The fully qualified name of ``topic`` for ``node`` (its namespace, ``~`` and
+    substitutions expanded).
+
+    Raises:
+        ConfigError: naming the parameter ``name`` when rclpy would refuse the topic.
+    """
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.expand_topic_name import expand_topic_name
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+    try:
+        full = expand_topic_name(topic, node.get_name(), node.get_namespace())
+        validate_full_topic_name(full)
+    except (InvalidTopicNameException, ValueError) as exc:
+        reason = str(exc).splitlines()[0].split(', at /')[0]  # no C source location
+        reason = reason.removeprefix('Invalid topic name: ').rstrip(':')
+        raise ConfigError(f'parameter {name}: got {topic!r}, expected a valid ROS topic '
+                          f'name ({reason})') from None
+    return full
+
+
+class StartupQosErrors:
+    """Node mixin: a publisher or subscription that rclpy cannot create with the QoS
+    overrides given (``qos_overrides.<topic>.*`` parameters, REP-2003) is a
+    ``ConfigError`` naming the topic's overrides, so that start-up ends with one line
+    instead of rclpy's traceback."""
+
+    def create_publisher(self, msg_type, topic, qos_profile, **kwargs):
+        with self._qos_overrides_of(topic, 'publisher', kwargs):
+            return super().create_publisher(msg_type, topic, qos_profile, **kwargs)
+
+    def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
+        with self._qos_overrides_of(topic, 'subscription', kwargs):
+            return super().create_subscription(msg_type, topic, callback, qos_profile,
+                                               **kwargs)
+
+    @contextlib.contextmanager
+    def _qos_overrides_of(self, topic: str, entity: str, kwargs: dict):
+        if kwargs.get('qos_overriding_options') is None:
+            yield
+            return
+        from rclpy.exceptions import ParameterException
+        try:
+            yield
+        except (RuntimeError, ParameterException) as exc:  # RCLError is a RuntimeError
+            full = self.resolve_topic_name(topic)
+            text = ' '.join(str(exc).split(', at /')[0].split())
+            raise ConfigError(f'parameter qos_overrides.{full}.{entity}.*: cannot create the '
+                              f'{entity} of {full} with these QoS overrides: {text}') from None
 
 
 def pipeline_params(values: Mapping) -> dict:

@@ -126,7 +126,7 @@ def encode(image_rgb: np.ndarray, encoding: str) -> np.ndarray:
     return cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR) if encoding == 'bgr8' else image_rgb
 
 
-class SimNode(Node):
+class SimNode(node_params.StartupQosErrors, Node):
     """Publishes a rendered pair (and ground truth) at ``rate_hz``; kwargs go to ``Node``.
 
     Raises:
