@@ -87,12 +87,39 @@ def check_params(params: CameraParams) -> None:
             raise ValueError(f'{name}: got {list(values)}, expected finite numbers')
     if params.intrinsics and (params.intrinsics[0] <= 0 or params.intrinsics[1] <= 0):
         raise ValueError(f'intrinsics: got fx, fy = {params.intrinsics[:2]}, expected > 0')
+    if params.intrinsics:
+        _check_plausible(params)
     if params.model != 'equirectangular':
         if isinstance(params.fov_deg, bool) or \
                 not isinstance(params.fov_deg, (int, float, np.number)) or \
                 not (0.0 < float(params.fov_deg) <= 360.0):
             raise ValueError(f'fov_deg: got {params.fov_deg!r}, expected 0 < fov_deg <= 360')
     _fe.check_model_terms(params.model, tuple(params.distortion))
+
+
+#: fx and fy, in multiples of half the image's shorter side, that a lens can have:
+#: about 0.6 for a 195 degree fisheye whose circle fills the image, 1 for 90 degrees
+#: across, 2-3 for a unified-model camera; far outside, the calibration is a mistake
+#: (the whole field of view on a few pixels, or a few pixels of it on the image).
+FOCAL_RANGE = (0.02, 50.0)
+
+
+def _check_plausible(params: CameraParams) -> None:
+    """``ValueError`` for intrinsics no lens on this image size can have: a principal
+    point outside the image, or a focal length outside :data:`FOCAL_RANGE`."""
+    fx, fy, cx, cy = (float(v) for v in params.intrinsics[:4])
+    w, h = params.width, params.height
+    if not (0.0 <= cx <= w and 0.0 <= cy <= h):
+        raise ValueError(f'intrinsics: the principal point (cx, cy) = ({cx:g}, {cy:g}) lies '
+                         f'outside the {w} x {h} image')
+    half = min(w, h) / 2.0
+    low, high = FOCAL_RANGE[0] * half, FOCAL_RANGE[1] * half
+    for name, f in (('fx', fx), ('fy', fy)):
+        if not low <= f <= high:
+            raise ValueError(f'intrinsics: {name} = {f:g} px is no focal length of a lens on a '
+                             f'{w} x {h} image: expected {low:g} .. {high:g} px '
+                             f'({FOCAL_RANGE[0]:g} to {FOCAL_RANGE[1]:g} times half its '
+                             'shorter side)')
 
 
 def project(points_in_camera: np.ndarray, params: CameraParams):

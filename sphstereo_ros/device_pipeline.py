@@ -22,7 +22,7 @@ import torch
 
 from .device_buffers import FrameBuffers, StageClock
 from .eacs_torch import select_disparity_torch
-from .erp import build_maps
+from .erp import build_maps, check_overlap
 from .erp_torch import TorchRemapper
 from .flow.base import check_option, make_backend
 from .flow.raft import PRECISIONS, RaftFlow, pad_to_multiple, unpad
@@ -109,6 +109,7 @@ class DevicePipeline:
         self.max_disparity_px = (max_disparity_px(rig.erp, rig.baseline, self.min_range_m)
                                  if self.min_range_m > rig.baseline else math.inf)
         self.maps = build_maps(rig)
+        check_overlap(self.maps)
         sizes = [(c.width, c.height) for c in (rig.cam0, rig.cam1)]
         self._remap = TorchRemapper(maps=self.maps, source_sizes=sizes, device=self.device)
         self._in_view = torch.from_numpy(self.maps.valid).to(self.device)

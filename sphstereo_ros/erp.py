@@ -148,6 +148,15 @@ class ErpMaps:
             (self.map1, self.valid1, self.wrap1)
 
 
+def check_overlap(maps: ErpMaps) -> None:
+    """``ValueError`` when no ERP pixel is seen by both cameras: every disparity would
+    be invalid (intrinsics or extrinsics that cannot be the rig's)."""
+    if not maps.valid.any():
+        raise ValueError('no pixel of the ERP grid is seen by both cameras: check the '
+                         'intrinsics (focal length, principal point, distortion), the field '
+                         'of view and the extrinsics')
+
+
 def build_maps(rig) -> ErpMaps:
     """Precompute the float32 maps of both cameras of ``rig`` onto ``rig.erp``.
 

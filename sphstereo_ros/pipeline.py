@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from .eacs import select_disparity
-from .erp import build_maps, fixed_point_maps, remap
+from .erp import build_maps, check_overlap, fixed_point_maps, remap
 from .flow.base import FlowBackend, make_backend
 from .params import flatten, rig_from_params
 from .rig import ConfigError, Rig
@@ -116,6 +116,7 @@ class StereoPipeline:
         self.max_disparity_px = (max_disparity_px(rig.erp, rig.baseline, min_range_m)
                                  if min_range_m > rig.baseline else math.inf)
         self.maps = build_maps(rig)
+        check_overlap(self.maps)
         self._fixed = [fixed_point_maps(self.maps, cam) for cam in (0, 1)]
 
     @classmethod

@@ -169,6 +169,15 @@ def test_equirectangular_axes_and_pixel_centres():
     (dict(width=0), r'width: got 0'),
     (dict(fov_deg=0.0), r'fov_deg: got 0.0'),
     (dict(intrinsics=(-1.0, 100.0, 50.0, 50.0)), r'fx, fy'),
+    # finite but impossible (a CameraInfo with K garbled): the whole field of view on a
+    # pixel, a few pixels of it on the image, a principal point far off the image
+    (dict(intrinsics=(1e-9, 1e-9, 49.5, 49.5)), r'fx = 1e-09 px is no focal length of a lens '
+                                                r'on a 100 x 100 image: expected 1 \.\. 2500 px'),
+    (dict(intrinsics=(1e12, 50.0, 49.5, 49.5)), r'fx = 1e\+12 px is no focal length'),
+    (dict(intrinsics=(50.0, 1e12, 49.5, 49.5)), r'fy = 1e\+12 px is no focal length'),
+    (dict(intrinsics=(50.0, 50.0, -1e9, 49.5)), r'principal point \(cx, cy\) = \(-1e\+09, '
+                                                r'49.5\) lies outside the 100 x 100 image'),
+    (dict(intrinsics=(50.0, 50.0, 49.5, 100.5)), r'principal point'),
 ])
 def test_bad_parameters_are_named(kwargs, match):
     base = dict(model='equidistant', width=100, height=100, intrinsics=(50.0, 50.0, 49.5, 49.5),
@@ -176,6 +185,18 @@ def test_bad_parameters_are_named(kwargs, match):
     base.update(kwargs)
     with pytest.raises(ValueError, match=match):
         CameraParams(**base)
+
+
+@pytest.mark.parametrize('model, focal, distortion', [
+    ('equidistant', 0.59, (0.0, 0.0, 0.0, 0.0)),   # 195 degrees filling the image
+    ('equidistant', 0.3, (0.0, 0.0, 0.0, 0.0)),    # a small image circle
+    ('double_sphere', 1.45, (-0.2, 0.59)),         # Kalibr's double-sphere example
+    ('unified', 2.9, (1.0,)),
+])
+def test_real_lenses_pass_the_plausibility_check(model, focal, distortion):
+    camera = CameraParams(model=model, width=752, height=480, distortion=distortion,
+                          intrinsics=(focal * 240, focal * 240, 376.0, 240.0), fov_deg=180.0)
+    assert camera.intrinsics[0] == focal * 240
 
 
 def test_bad_array_shapes_are_rejected():

@@ -181,6 +181,31 @@ def test_camera_info_replaces_intrinsics_and_rebuilds_only_on_change(harness_of)
     assert status['disparity_node: input pairs'][2]['Rejected: camera_info'] == '1'
 
 
+@pytest.mark.parametrize('garble, reason', [
+    (lambda info: info.k.__setitem__(0, 1e12), 'fx = 1e+12 px is no focal length'),
+    (lambda info: info.k.__setitem__(2, -1e9), 'principal point'),
+    (lambda info: info.d.__setitem__(0, 1e6), 'no pixel of the ERP grid is seen by both'),
+])
+def test_camera_info_no_lens_can_have_is_refused_and_the_yaml_rig_stays(harness_of, capfd,
+                                                                        garble, reason):
+    rig = small_rig()
+    harness = harness_of(rig, 'use_camera_info:=true')
+    image0, image1 = render(rig)
+    msg = _infos_then_pair(harness, rig, image0, image1, wait=True)  # the YAML's own values
+    bad = _camera_info(rig.cam0)
+    garble(bad)
+    bad.header.stamp = harness.stamp()
+    harness.infos[0].publish(bad)
+    stamp = harness.send_pair(image0, image1)
+    msg = harness.output(stamp)
+    _assert_intrinsics_used(harness, msg, rig, image0, image1)
+    status = harness.diagnostic_values(stamp, until=lambda d: 'Rejected: camera_info' in
+                                       d['disparity_node: input pairs'][2])
+    assert status['disparity_node: cameras'][2]['Map rebuilds'] == '0'
+    logged = capfd.readouterr().err  # the node's log lines (rcutils writes to stderr)
+    assert reason in logged, logged
+
+
 def test_camera_info_from_sim_node_drives_the_node_without_a_rebuild(harness_of):
     """sim_node's CameraInfo holds the YAML's intrinsics: the node takes it, pairs flow,
     and no map is rebuilt."""

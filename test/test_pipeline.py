@@ -155,3 +155,15 @@ def test_bad_pipeline_parameters_name_the_key(room, key, value, message):
     params, _ = room
     with pytest.raises((ValueError, ConfigError), match=message):
         StereoPipeline.from_params({**params, key: value})
+
+
+def test_a_rig_whose_cameras_share_no_erp_pixel_is_refused():
+    import dataclasses
+    from sphstereo_ros import params as params_module
+    from sphstereo_ros.flow.base import make_backend
+    rig = params_module.make_rig(fisheye_size=160, erp_size=(96, 96))
+    StereoPipeline(rig=rig, backend=make_backend('dis'))  # the rig itself is fine
+    thrown = dataclasses.replace(rig, cam0=dataclasses.replace(rig.cam0,
+                                                               distortion=(1e6, 0, 0, 0)))
+    with pytest.raises(ValueError, match='no pixel of the ERP grid is seen by both cameras'):
+        StereoPipeline(rig=thrown, backend=make_backend('dis'))
