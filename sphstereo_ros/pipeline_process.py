@@ -95,8 +95,17 @@ class _Segment:
 
 
 def _serve(conn, params: dict, needs: dict) -> None:
-    """Child process: build the pipeline, then answer ``run`` / ``rebuild`` / ``stop``."""
+    """Child process: build the pipeline, then answer ``run`` / ``rebuild`` / ``stop``;
+    end quietly when the caller has gone (a Ctrl-C while the pipeline was being built, or
+    the node stopping while a frame computed)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        _answer(conn, params, needs)
+    except (BrokenPipeError, ConnectionResetError, EOFError):
+        pass
+
+
+def _answer(conn, params: dict, needs: dict) -> None:
     from .pipelines import make_pipeline, rebuilt_pipeline
     try:
         pipeline = make_pipeline(params, **needs)

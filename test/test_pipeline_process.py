@@ -157,3 +157,19 @@ def test_submit_then_collect_and_results_without_the_parts_left_out(process_of):
     np.testing.assert_array_equal(result.disparity, expected.disparity)
     np.testing.assert_array_equal(result.valid, expected.valid)
     assert result.orthogonal_median == expected.orthogonal_median
+
+
+def test_the_child_ends_quietly_when_its_caller_has_gone():
+    """A Ctrl-C while the child builds its pipeline: the node is gone when the child
+    reports 'ready'; the child returns instead of dying with a BrokenPipeError."""
+    import multiprocessing
+    import signal as signals
+    from sphstereo_ros.pipeline_process import _serve
+    caller, child = multiprocessing.Pipe()
+    caller.close()
+    before = signals.getsignal(signals.SIGINT)
+    try:
+        _serve(child, flat_of(small_rig()), {'with_erp': False, 'with_range': False})
+    finally:
+        signals.signal(signals.SIGINT, before)  # _serve ignores SIGINT, as a child does
+        child.close()
