@@ -146,6 +146,21 @@ def test_no_pair_for_stale_s_is_an_error():
     assert values_of(pairs)['Events in window'] == '20'
 
 
+def test_stamps_ahead_of_the_clock_warn_until_they_leave_the_window():
+    monitor = running_monitor()
+    monitor.pair_received(now_s=START + 5.0, stamp_s=START + 5.5)  # within the 1 s
+    pairs, _ = diagnose(monitor)
+    assert pairs.level == DiagnosticStatus.OK
+    monitor.pair_received(now_s=START + 5.0, stamp_s=2.0 ** 31)  # a stamp of 2038
+    pairs, _ = diagnose(monitor)
+    assert pairs.level == DiagnosticStatus.WARN
+    assert pairs.message.startswith("Stamps up to 2.15e+09 s ahead of this node's clock")
+    for k in range(1, 101):  # the delay window holds the last 100 samples
+        monitor.pair_received(now_s=START + 5.0 + k * STEP, stamp_s=START + 5.0 + k * STEP)
+    pairs, _ = diagnose(monitor, now_s=START + 5.0 + 100 * STEP)
+    assert pairs.level == DiagnosticStatus.OK and pairs.message == 'Pairs arriving'
+
+
 def test_no_pair_since_start_up():
     monitor = PipelineMonitor(node_name='n', hardware_id='h', device='cpu', backend='dis',
                               start_s=START, limits=Limits(stale_s=2.0))
@@ -199,6 +214,7 @@ def test_diagnostic_array_survives_serialisation():
 def test_restart_counts_silence_and_rates_from_the_new_start():
     """Simulated time: the clock began (or went back) at START + 100 s."""
     monitor = running_monitor()  # pairs and frames up to START + 5 s
+    monitor.pair_received(now_s=START + 5.0, stamp_s=START + 60.0)  # the old time line
     later = START + 100.0
     monitor.restart(later)
     pairs, output = diagnose(monitor, now_s=later + 1.0)
@@ -207,6 +223,7 @@ def test_restart_counts_silence_and_rates_from_the_new_start():
     assert values_of(pairs)['Events in window'] == '0'
     assert values_of(pairs)['Events since startup'] == '0'
     assert values_of(output)['Latency p95 (s)'] == '0.050000'  # samples are kept
+    assert values_of(pairs)['Earliest timestamp delay:'] == 'nan'  # delays start again
     pairs, _ = diagnose(monitor, now_s=later + 3.0)
     assert pairs.level == DiagnosticStatus.ERROR
     assert pairs.message == 'No stereo pair for 3.0 s since start-up'

@@ -100,6 +100,11 @@ class LatencyWindow:
                            float(p95), float(values.min()), float(values.max()))
 
 
+#: A stamp this far ahead of the node's clock (seconds) makes the input status WARN,
+#: diagnostic_updater's TimeStampStatus default (its ``min_acceptable`` of -1 s).
+FUTURE_STAMP_S = 1.0
+
+
 @dataclass(frozen=True)
 class Limits:
     """Thresholds of the diagnostic levels; 0 switches a check off.
@@ -182,12 +187,15 @@ class PipelineMonitor:
     def restart(self, now_s: float) -> None:
         """Start the rate windows and the silence clocks again at ``now_s``: the ROS clock
         began only now (simulated time, ``/clock`` arriving after start-up) or jumped
-        back (a bag played again). Counts and latency samples are kept."""
+        back (a bag played again). Counts and latency samples are kept; the stamp delays
+        of the input, measured against the old time line (before ``/clock``: against 0),
+        start again."""
         window_s = self._window_s
         with self._lock:
             self._start_s, self._last_pair_s, self._last_frame_s = now_s, None, None
             self._pairs_in = RateWindow(window_s=window_s, start_s=now_s)
             self._frames_out = RateWindow(window_s=window_s, start_s=now_s)
+            self._stamp_delay = LatencyWindow(size=self._samples)
 
     def pair_received(self, *, now_s: float, stamp_s: float) -> None:
         """A stereo pair stamped ``stamp_s`` was accepted at ``now_s``."""
@@ -241,6 +249,10 @@ class PipelineMonitor:
         values += [_kv(f'Rejected: {reason}', n) for reason, n in rejected]
         status = DiagnosticStatus(name=self._names[0], values=values,
                                   level=DiagnosticStatus.OK, message='Pairs arriving')
+        if delay and delay.min < -FUTURE_STAMP_S:  # as TimeStampStatus, "too far in future"
+            status.level = DiagnosticStatus.WARN
+            status.message = (f'Stamps up to {-delay.min:.3g} s ahead of this node\'s clock '
+                              '(clocks not synchronised, or a bad stamp): latencies are off')
         if self._limits.stale_s > 0 and silent_s > self._limits.stale_s:
             status.level = DiagnosticStatus.ERROR
             status.message = (f'No stereo pair for {silent_s:.1f} s'
