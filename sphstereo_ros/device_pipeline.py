@@ -29,7 +29,8 @@ from .flow.raft import PRECISIONS, RaftFlow, pad_to_multiple, unpad
 from .flow.raft_inference import CORR_BLOCKS, RaftInference, full_pyramid_bytes
 from .params import flatten, rig_from_params
 from .pipeline import DEFAULTS as PIPELINE_DEFAULTS
-from .pipeline import check_eacs_keys, check_min_range, check_pair
+from .pipeline import (ARGUMENT_KEYS, check_eacs_keys, check_min_range, check_pair,
+                       parameter_named)
 from .pipelines import DEVICE_DEFAULTS
 from .rig import ConfigError, Rig
 from .triangulation import max_disparity_px
@@ -164,7 +165,8 @@ class DevicePipeline:
         try:
             return cls(rig=rig, raft=raft, **keywords)
         except ValueError as exc:  # name the parameter, not the argument
-            raise ConfigError(f'device path: {parameter_named(str(exc))}') from None
+            keys = {**{k[len('device.'):]: k for k in DEVICE_DEFAULTS}, **ARGUMENT_KEYS}
+            raise ConfigError(f'device path: {parameter_named(str(exc), keys)}') from None
 
     def _choose_corr(self, corr: str) -> str:
         if corr not in ('auto', *CORR_BLOCKS):
@@ -334,20 +336,3 @@ class DevicePipeline:
         return DeviceResult(disparity=disparity, valid=np.isfinite(disparity), range_m=range_m,
                             orthogonal_median=median, orthogonal_p95=p95, erp0=erps[0],
                             erp1=erps[1], occluded=occluded, timings=timings)
-
-
-#: Constructor arguments of :class:`DevicePipeline` that are not ``device.<name>``.
-_ARGUMENT_KEYS = {'consistency_check': 'eacs.consistency_check',
-                  'consistency_px': 'eacs.consistency_px',
-                  'negative_tolerance_px': 'eacs.negative_tolerance_px',
-                  'min_range_m': 'depth.min_range_m'}
-
-
-def parameter_named(text: str) -> str:
-    """A constructor's error text with its leading argument name (``corr_chunk_mb must
-    be ...``) replaced by the parameter a user sets (``device.corr_chunk_mb must be ...``)."""
-    keys = {**{k[len('device.'):]: k for k in DEVICE_DEFAULTS}, **_ARGUMENT_KEYS}
-    for argument in sorted(keys, key=len, reverse=True):  # corr_chunk_mb before corr
-        if text.startswith((f'{argument} ', f'{argument}:')):
-            return keys[argument] + text[len(argument):]
-    return text

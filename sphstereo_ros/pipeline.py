@@ -64,6 +64,24 @@ class PipelineResult:
     timings: dict = field(default_factory=dict)
 
 
+#: Constructor arguments of the pipelines -> the parameters that set them.
+ARGUMENT_KEYS = {'consistency_check': 'eacs.consistency_check',
+                 'consistency_px': 'eacs.consistency_px',
+                 'negative_tolerance_px': 'eacs.negative_tolerance_px',
+                 'min_range_m': 'depth.min_range_m', 'speckle_size': 'eacs.speckle_size',
+                 'speckle_range_px': 'eacs.speckle_range_px'}
+
+
+def parameter_named(text: str, keys: Mapping[str, str]) -> str:
+    """A constructor's error text with its leading argument name (``corr_chunk_mb must
+    be ...``, ``consistency_px: ...``) replaced by the parameter that sets it (``keys``:
+    argument -> parameter)."""
+    for argument in sorted(keys, key=len, reverse=True):  # corr_chunk_mb before corr
+        if text.startswith((f'{argument} ', f'{argument}:')):
+            return keys[argument] + text[len(argument):]
+    return text
+
+
 class StereoPipeline:
     """Fisheye pair -> disparity on the rig's ERP grid.
 
@@ -138,19 +156,11 @@ class StereoPipeline:
             backend = make_backend(name, axis=rig.erp.disparity_axis, **options)
         except ValueError as exc:
             raise ConfigError(f'flow.backend {name!r}: {exc}') from None
-        keys = {'consistency_check': 'eacs.consistency_check',
-                'consistency_px': 'eacs.consistency_px',
-                'negative_tolerance_px': 'eacs.negative_tolerance_px',
-                'min_range_m': 'depth.min_range_m', 'speckle_size': 'eacs.speckle_size',
-                'speckle_range_px': 'eacs.speckle_range_px'}
         try:
-            return cls(rig=rig, backend=backend, **{arg: flat[key] for arg, key in keys.items()})
+            return cls(rig=rig, backend=backend,
+                       **{arg: flat[key] for arg, key in ARGUMENT_KEYS.items()})
         except ValueError as exc:  # name the parameter, not the argument
-            text = str(exc)
-            for arg, key in keys.items():
-                if text.startswith(f'{arg}:'):
-                    text = key + text[len(arg):]
-            raise ConfigError(text) from None
+            raise ConfigError(parameter_named(str(exc), ARGUMENT_KEYS)) from None
 
     def with_rig(self, rig: Rig) -> 'StereoPipeline':
         """The same pipeline for another rig: same backend (no model reload), same
