@@ -178,3 +178,22 @@ def test_benchmark_is_generated_once_and_again_when_the_generator_changes(
     assert sorted(p.name for p in tmp_path.iterdir()) == ['tiny']  # no staging left
     with pytest.raises(ValueError, match='name'):
         benchmark_dataset('nonexistent', cache_dir=tmp_path)
+
+
+@pytest.mark.parametrize('content', [None, '', 'name: another\nstamp: x\n', '[1, 2]', ': bad'])
+def test_a_benchmark_folder_that_is_not_ours_is_never_deleted(tmp_path, monkeypatch, content):
+    monkeypatch.setitem(BENCHMARKS, 'tiny', {'orientation': 'left_right', 'frames': 1,
+                                             'seed': 1, 'scene': 'room', **SMALL})
+    folder = tmp_path / 'tiny'
+    folder.mkdir()
+    (folder / 'mydata.txt').write_text('a user file')
+    if content is not None:
+        (folder / 'benchmark.yaml').write_text(content)
+    with pytest.raises(ValueError, match='exists and is not a copy of benchmark'):
+        benchmark_dataset('tiny', cache_dir=tmp_path)
+    assert (folder / 'mydata.txt').read_text() == 'a user file'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['tiny']  # no staging left
+    (folder / 'mydata.txt').unlink()
+    if content is not None:
+        (folder / 'benchmark.yaml').unlink()
+    assert len(Dataset(benchmark_dataset('tiny', cache_dir=tmp_path))) == 1  # empty: ours

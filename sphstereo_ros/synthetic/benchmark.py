@@ -46,11 +46,34 @@ def _stamp(name: str) -> str:
     return f'{generator_stamp()} {spec}'
 
 
+def _stamp_of(folder: Path) -> dict | None:
+    """The mapping in ``folder/benchmark.yaml``, or None when there is none or it is not
+    one (unreadable, not YAML, not a mapping)."""
+    try:
+        stamp = yaml.safe_load((folder / 'benchmark.yaml').read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return None
+    return stamp if isinstance(stamp, dict) else None
+
+
 def _is_current(folder: Path, name: str) -> bool:
-    stamp_path = folder / 'benchmark.yaml'
-    if not stamp_path.is_file():
-        return False
-    return yaml.safe_load(stamp_path.read_text()).get('stamp') == _stamp(name)
+    stamp = _stamp_of(folder)
+    return stamp is not None and stamp.get('stamp') == _stamp(name)
+
+
+def _check_replaceable(folder: Path, name: str) -> None:
+    """``ValueError`` unless ``folder`` is absent, empty, or an older copy of benchmark
+    ``name`` (its ``benchmark.yaml`` names it): anything else is not ours to delete."""
+    if not folder.exists() and not folder.is_symlink():
+        return
+    if folder.is_dir() and not folder.is_symlink():
+        if not any(folder.iterdir()):
+            return
+        stamp = _stamp_of(folder)
+        if stamp is not None and stamp.get('name') == name:
+            return
+    raise ValueError(f'{folder}: exists and is not a copy of benchmark {name!r} (no '
+                     'benchmark.yaml naming it); move it away or choose another --cache')
 
 
 def benchmark_dataset(name: str, *, cache_dir=None) -> Path:
@@ -66,6 +89,7 @@ def benchmark_dataset(name: str, *, cache_dir=None) -> Path:
     folder = root / name
     if _is_current(folder, name):
         return folder
+    _check_replaceable(folder, name)
     root.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f'.{name}-', dir=root))
     try:
