@@ -65,7 +65,7 @@ class CameraParams:
 
 def check_params(params: CameraParams) -> None:
     """Raise ``ValueError`` naming the field when ``params`` is not usable."""
-    if params.model not in DISTORTION_TERMS:
+    if not isinstance(params.model, str) or params.model not in DISTORTION_TERMS:
         raise ValueError(f"model: got {params.model!r}, expected one of {', '.join(MODELS)}")
     for name in ('width', 'height'):
         value = getattr(params, name)

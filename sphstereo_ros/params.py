@@ -98,7 +98,7 @@ def load_params_file(path, node_name: str = NODE_NAME) -> dict:
                 merged.update(flatten(parameters))
     if not merged:
         raise ConfigError(f"params file {path}: no '{node_name}: ros__parameters:' section "
-                          f'(found top-level keys {sorted(document)})')
+                          f'(found top-level keys {sorted(map(str, document))})')
     return merged
 
 
@@ -254,6 +254,9 @@ def _grid(flat: Mapping, orientation: str) -> ErpGrid:
     def angle_range(key: str):
         value = flat.get(key, [-90.0, 90.0])
         try:
+            if not isinstance(value, (list, tuple)) or any(isinstance(v, (bool, str))
+                                                           for v in value):
+                raise TypeError  # a string is a sequence of characters, not of numbers
             lo, hi = (math.radians(float(v)) for v in value)
         except (TypeError, ValueError):
             raise ConfigError(f'{key}: got {value!r}, expected [min, max] in degrees') from None

@@ -68,6 +68,8 @@ def test_every_model_loads(model):
 def test_unknown_model():
     _rejects({'cam0.model': 'pinhole'}, r"cam0\.model: got 'pinhole'",
              r'expected one of equidistant, double_sphere, unified, equirectangular')
+    _rejects({'cam0.model': ['equidistant']}, r"cam0\.model: got \['equidistant'\]",
+             r'expected one of equidistant')  # a list, not a traceback
 
 
 def test_unknown_orientation():
@@ -105,6 +107,8 @@ def test_wrong_number_of_terms(model, field, count):
     ('erp.width', '32', 'expected a positive integer'),
     ('erp.alpha_range_deg', ['min', 90], r'expected \[min, max\] in degrees'),
     ('erp.beta_range_deg', 90, r'expected \[min, max\] in degrees'),
+    ('erp.alpha_range_deg', '45', r'expected \[min, max\] in degrees'),  # not (4, 5) deg
+    ('erp.beta_range_deg', [True, 90], r'expected \[min, max\] in degrees'),
     ('cam0.width', 0, 'expected a positive integer'),
     ('cam1.height', -4, 'expected a positive integer'),
     ('erp.width', 0, 'expected a positive integer'),

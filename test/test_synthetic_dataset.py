@@ -1,4 +1,6 @@
 """Dataset folders: write/read round trip, determinism, reader errors, benchmarks."""
+import shutil
+
 import numpy as np
 import pytest
 
@@ -197,3 +199,28 @@ def test_a_benchmark_folder_that_is_not_ours_is_never_deleted(tmp_path, monkeypa
     if content is not None:
         (folder / 'benchmark.yaml').unlink()
     assert len(Dataset(benchmark_dataset('tiny', cache_dir=tmp_path))) == 1  # empty: ours
+
+
+def test_a_frame_cam0_lost_is_an_error_not_a_smaller_dataset(small_dataset, tmp_path):
+    broken = tmp_path / 'lost'
+    shutil.copytree(small_dataset, broken)
+    (broken / 'cam0' / '000000.png').rename(broken / 'cam0' / '000000.PNG')
+    with pytest.raises(DatasetError, match=r'cam1: 1 frame\(s\) have no cam0 image, e.g. '
+                                           r'000000.png'):
+        Dataset(broken)
+
+
+@pytest.mark.parametrize('text, message', [
+    ('- 1\n- 2\n', 'expected a mapping, got list'),
+    ('frames: [\n', 'cannot read it'),
+    (b'\xff\xfe', 'cannot read it'),
+])
+def test_a_bad_dataset_yaml_is_named(small_dataset, tmp_path, text, message):
+    broken = tmp_path / 'meta'
+    shutil.copytree(small_dataset, broken)
+    path = broken / 'dataset.yaml'
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    with pytest.raises(DatasetError, match=f'{path}: {message}'):
+        Dataset(broken)
+    path.write_text('')  # empty: as if there were none
+    assert len(Dataset(broken)) == len(Dataset(small_dataset))

@@ -82,7 +82,14 @@ class Dataset:
             if missing:
                 raise DatasetError(f'{self.path / folder}: {len(missing)} of the frames in '
                                    f'cam0/ have no file here, e.g. {", ".join(missing[:3])}')
-        listed = {f.get('name') for f in (self.meta.get('frames') or [])
+        for folder in IMAGE_FOLDERS[1:] + ARRAY_FOLDERS + self.masks:
+            orphans = sorted(p.name for p in (self.path / folder).glob('*' + _suffix(folder))
+                             if p.stem not in set(self.names))
+            if orphans:  # a frame cam0 lost (or named differently), not a subset
+                raise DatasetError(f'{self.path / folder}: {len(orphans)} frame(s) have no '
+                                   f'cam0 image, e.g. {", ".join(orphans[:3])}')
+        frames = self.meta.get('frames') or []
+        listed = {f.get('name') for f in (frames if isinstance(frames, list) else [])
                   if isinstance(f, dict)}
         unlisted = [n for n in self.names if listed and n not in listed]
         if unlisted:  # a subset of the frames is fine, frames of another run are not
@@ -97,7 +104,18 @@ class Dataset:
     def meta(self) -> dict:
         """Contents of dataset.yaml ({} when the folder has none)."""
         meta_path = self.path / 'dataset.yaml'
-        return yaml.safe_load(meta_path.read_text()) if meta_path.is_file() else {}
+        if not meta_path.is_file():
+            return {}
+        try:
+            meta = yaml.safe_load(meta_path.read_text())
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+            reason = getattr(exc, 'strerror', None) or str(exc).splitlines()[0]
+            raise DatasetError(f'{meta_path}: cannot read it ({reason})') from None
+        if meta is None:  # empty: as if there were none
+            return {}
+        if not isinstance(meta, dict):
+            raise DatasetError(f'{meta_path}: expected a mapping, got {type(meta).__name__}')
+        return meta
 
     def _image(self, folder: str, name: str, shape: tuple) -> np.ndarray:
         path = self.path / folder / (name + '.png')
