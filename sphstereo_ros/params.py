@@ -76,6 +76,9 @@ def load_params_file(path, node_name: str = NODE_NAME) -> dict:
         document = yaml.safe_load(path.read_text())
     except OSError as exc:
         raise ConfigError(f'params file {path}: cannot read it ({exc.strerror})') from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f'params file {path}: not UTF-8 text ({exc.reason} at byte '
+                          f'{exc.start})') from None
     except yaml.YAMLError as exc:
         raise ConfigError(f'params file {path}: {yaml_error(exc)}') from None
     if not isinstance(document, Mapping):
@@ -154,7 +157,10 @@ def write_params(rig: Rig, path, extra: Mapping = None, node_name: str = NODE_NA
         partial.write_text(text)
         partial.replace(path)
     except OSError as exc:
-        partial.unlink(missing_ok=True)
+        try:
+            partial.unlink(missing_ok=True)
+        except OSError:  # a read-only file system: nothing was written either
+            pass
         raise ConfigError(f'{path}: cannot write the params file ({exc.strerror})') from None
     return path
 

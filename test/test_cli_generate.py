@@ -1,4 +1,11 @@
 """``sphstereo generate``: dataset folders from the command line, and its errors."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -84,3 +91,32 @@ def test_a_folder_with_files_is_never_overwritten(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ['keep.txt']
     assert main(['generate', '--frames', '1']) == 2
     assert '--out' in capsys.readouterr().err
+
+
+def test_an_output_the_file_system_refuses_is_one_line(tmp_path, capsys):
+    (tmp_path / 'afile').write_text('not a folder')
+    assert main(['generate', '--out', str(tmp_path / 'afile' / 'ds'), '--frames', '1',
+                 '--quiet', *SMALL]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith('sphstereo generate: error: ') and len(err.splitlines()) == 1, err
+    assert 'afile' in err and 'Traceback' not in err
+
+
+@pytest.mark.parametrize('signum, code, word', [(signal.SIGINT, 130, 'interrupted'),
+                                                (signal.SIGTERM, 143, 'terminated')])
+def test_a_signal_while_generating_leaves_nothing_and_says_so(tmp_path, signum, code, word):
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    process = subprocess.Popen(
+        [sys.executable, '-m', 'sphstereo_ros.cli', 'generate', '--out', str(tmp_path / 'ds'),
+         '--frames', '50', '--erp', '256', '256', '--fisheye', '320'], env=env,
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.glob('.ds.*.partial/cam0/*.png')):  # a frame written
+        assert process.poll() is None and time.monotonic() < deadline, process.communicate()
+        time.sleep(0.05)
+    process.send_signal(signum)
+    out, err = process.communicate(timeout=30)
+    assert process.returncode == code, err
+    assert err.strip().splitlines()[-1] == f'sphstereo generate: {word}', err
+    assert 'Traceback' not in err
+    assert list(tmp_path.iterdir()) == []  # neither the dataset nor its hidden staging

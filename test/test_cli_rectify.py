@@ -165,6 +165,13 @@ def test_bad_params_files(tmp_path, capsys):
     listed.write_text('disparity_node:\n  ros__parameters: [1, 2]\n')
     _fails(['rectify', '--params', listed], capsys, f'params file {listed}: disparity_node: '
            'ros__parameters must be a mapping of parameter names, got list')
+    latin = tmp_path / 'latin.yaml'
+    latin.write_bytes('disparity_node:\n  ros__parameters: {frame_id: caméra}\n'.encode('latin-1'))
+    _fails(['rectify', '--params', latin], capsys, f'params file {latin}: not UTF-8 text')
+    mixed = tmp_path / 'mixed.yaml'
+    mixed.write_text('1: a\nb: c\n')  # top-level keys of two types
+    _fails(['rectify', '--params', mixed], capsys, f"params file {mixed}: no 'disparity_node: "
+           "ros__parameters:' section (found top-level keys ['1', 'b'])")
 
 
 def test_incomplete_command_lines(tmp_path, rig_file, capsys):
