@@ -127,3 +127,18 @@ def test_the_device_path_writes_the_range_even_when_told_not_to_compute_it(
     assert np.isfinite(range_m).any()
     assert sorted(p.name for p in out.iterdir()) == [
         'disparity.npy', 'disparity.png', 'erp0.png', 'erp1.png', 'range.npy']
+
+
+def test_an_output_that_cannot_be_written_leaves_none_of_them(dataset, tmp_path, capsys):
+    out = tmp_path / 'out'
+    out.mkdir()
+    (out / 'disparity.npy').write_bytes(b'an earlier result')
+    (out / '.range.partial.npy').mkdir()  # range.npy cannot be written
+    assert main(_args(dataset, out)) == 2
+    _one_error_line(capsys, f'{out / "range.npy"}: cannot write it')
+    assert sorted(p.name for p in out.iterdir()) == ['.range.partial.npy', 'disparity.npy']
+    assert (out / 'disparity.npy').read_bytes() == b'an earlier result'  # kept, whole
+    (out / '.range.partial.npy').rmdir()
+    assert main(_args(dataset, out)) == 0
+    assert sorted(p.name for p in out.iterdir()) == [
+        'disparity.npy', 'disparity.png', 'erp0.png', 'erp1.png', 'range.npy']

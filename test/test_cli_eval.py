@@ -120,6 +120,12 @@ def test_bad_options(dataset, tmp_path, capsys):
     assert main(['eval', '--dataset', str(dataset), '--quiet', '--json',
                  str(tmp_path / 'no' / 'such' / 'dir.json')]) == 2
     _one_error_line(capsys, f'--json {tmp_path / "no" / "such" / "dir.json"}: cannot write it')
+    earlier = tmp_path / 'earlier.json'
+    earlier.write_text('{"an": "earlier result"}')
+    (tmp_path / '.earlier.json.partial').mkdir()  # the new one cannot be written
+    assert main(['eval', '--dataset', str(dataset), '--quiet', '--json', str(earlier)]) == 2
+    _one_error_line(capsys, f'--json {earlier}: cannot write it')
+    assert earlier.read_text() == '{"an": "earlier result"}'  # not truncated
 
 
 def test_non_occluded_means_are_pooled_over_the_pixels_of_all_frames(dataset, tmp_path):

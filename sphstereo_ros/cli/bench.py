@@ -6,14 +6,13 @@ import gc
 import json
 import math
 import sys
-from pathlib import Path
 
 from .. import bench
 from ..erp import ORIENTATIONS
 from ..flow.base import available_backends
 from ..params import make_rig
 from .bench_cases import RANDOM_NOTE, build_path
-from .common import CliError
+from .common import CliError, write_text
 
 HELP = 'time the pipeline stage by stage (table on stdout, optional JSON)'
 # Options a --variant may set on the device path, with their parsers.
@@ -91,10 +90,8 @@ def run(args) -> int:
               'message_stages': message_note, 'rows': rows}
     print(_report_text(report))
     if args.json:
-        try:
-            Path(args.json).write_text(json.dumps(report, indent=2, default=_json_value) + '\n')
-        except OSError as exc:  # the table above is printed already
-            raise CliError(f'--json {args.json}: cannot write it ({exc.strerror})') from None
+        write_text(args.json, json.dumps(report, indent=2, default=_json_value) + '\n',
+                   '--json')
         print(f'wrote {args.json}')
     return 1 if any('error' in row for row in rows) else 0
 

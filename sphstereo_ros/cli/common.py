@@ -32,11 +32,54 @@ def check_size(image: np.ndarray, camera, what: str, path) -> None:
                        f'{camera.width} x {camera.height}')
 
 
-def write_image(path, image: np.ndarray) -> Path:
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc) or type(exc).__name__
+
+
+def write_outputs(folder, outputs: dict) -> None:
+    """Write ``outputs`` (file name -> array: ``.npy`` with numpy, images with OpenCV)
+    into ``folder``, all or none: each goes to a hidden partial file first, and only when
+    every one is written are they renamed into place. On an error (a full disk, say) the
+    partial files are removed and a ``CliError`` names the file and the reason."""
+    folder, written = Path(folder), []
+    try:
+        for name, array in outputs.items():
+            stem, suffix = name.rsplit('.', 1)
+            partial = folder / f'.{stem}.partial.{suffix}'
+            written.append((partial, folder / name))
+            if suffix == 'npy':
+                try:
+                    with open(partial, 'wb') as stream:
+                        np.save(stream, array)
+                except OSError as exc:
+                    raise CliError(f'{folder / name}: cannot write it ({_reason(exc)})') from None
+            elif not cv2.imwrite(str(partial), array):
+                raise CliError(f'{folder / name}: could not write the image')
+        for partial, final in written:
+            partial.replace(final)
+    except BaseException:
+        for partial, _ in written:
+            try:
+                partial.unlink(missing_ok=True)
+            except OSError:
+                pass
+        raise
+
+
+def write_text(path, text: str, what: str) -> None:
+    """``text`` into ``path`` through a partial file and a rename: an earlier file is
+    replaced only by a complete one. ``CliError`` naming ``what`` and the reason."""
     path = Path(path)
-    if not cv2.imwrite(str(path), image):
-        raise CliError(f'{path}: could not write the image')
-    return path
+    partial = path.with_name(f'.{path.name}.partial')
+    try:
+        partial.write_text(text)
+        partial.replace(path)
+    except OSError as exc:
+        try:
+            partial.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise CliError(f'{what} {path}: cannot write it ({_reason(exc)})') from None
 
 
 def rig_from_args(path):

@@ -10,7 +10,7 @@ from ..pipeline import bgr_to_rgb
 from ..pipelines import make_pipeline
 from ..rig import ConfigError
 from ..visualize import colour_disparity
-from .common import CliError, check_size, out_dir, read_image, write_image
+from .common import CliError, check_size, out_dir, read_image, write_outputs
 
 HELP = 'disparity and range of one fisheye pair (writes .npy maps and pictures)'
 
@@ -74,14 +74,7 @@ def run(args) -> int:
                'erp0.png': erps[0], 'erp1.png': erps[1],
                'disparity.png': colour_disparity(result.disparity)}
     folder = out_dir(args.out)
-    for name, array in outputs.items():
-        if name.endswith('.npy'):
-            try:
-                np.save(folder / name, array)
-            except OSError as exc:
-                raise CliError(f'{folder / name}: cannot write it ({exc.strerror})') from None
-        else:
-            write_image(folder / name, array)
+    write_outputs(folder, outputs)  # all or none
     print(f'{pipeline.backend.name}: {100 * result.valid.mean():.1f} % valid, median disparity '
           f'{_median(result.disparity):.2f} px, orthogonal residual median '
           f'{result.orthogonal_median:.3f} px, {1e3 * result.timings["total"]:.0f} ms; '

@@ -4,14 +4,13 @@ from __future__ import annotations
 import json
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 from ..metrics import KEYS, disparity_metrics, mean_metrics
 from ..params import flatten, load_params_file, rig_to_params
 from ..synthetic.reader import Dataset, DatasetError
-from .common import CliError
+from .common import CliError, write_text
 from .disparity import add_backend_arguments, pipeline_from_args
 
 HELP = 'evaluate the pipeline on a dataset folder with ground truth (MAE, D1-all, ...)'
@@ -95,11 +94,8 @@ def run(args) -> int:
     if args.json:
         summary = {'dataset': str(dataset.path), 'backend': pipeline.backend.name,
                    'frames': per_frame, 'mean': mean}
-        try:
-            Path(args.json).write_text(json.dumps(_finite_or_null(summary), indent=2,
-                                                  allow_nan=False))
-        except OSError as exc:
-            raise CliError(f'--json {args.json}: cannot write it ({exc.strerror})') from None
+        write_text(args.json, json.dumps(_finite_or_null(summary), indent=2,
+                                         allow_nan=False), '--json')
     return 0
 
 

@@ -7,7 +7,7 @@ from ..erp import ORIENTATIONS, build_maps, fixed_point_maps, remap
 from ..kalibr import params_from_camchain, read_camchain
 from ..params import flatten, load_params_file, nest, rig_from_params, write_params
 from ..rig import ConfigError
-from .common import CliError, check_size, out_dir, read_image, rig_from_args, write_image
+from .common import CliError, check_size, out_dir, read_image, rig_from_args, write_outputs
 
 HELP = 'rectify a fisheye pair to the ERP grid, or import a Kalibr camchain'
 
@@ -49,10 +49,10 @@ def _rectify(rig, args) -> None:
         check_size(image, cam, what, path)
     folder = out_dir(args.out)
     maps = build_maps(rig)
-    for cam, image in enumerate(images):
-        erp = remap(image, maps, cam, fixed_point=fixed_point_maps(maps, cam))
-        write_image(folder / f'erp{cam}.png', erp)
-    write_image(folder / 'valid.png', np.where(maps.valid, 255, 0).astype(np.uint8))
+    outputs = {f'erp{cam}.png': remap(image, maps, cam, fixed_point=fixed_point_maps(maps, cam))
+               for cam, image in enumerate(images)}
+    outputs['valid.png'] = np.where(maps.valid, 255, 0).astype(np.uint8)
+    write_outputs(folder, outputs)  # all or none
     print(f'wrote {folder / "erp0.png"}, {folder / "erp1.png"}, {folder / "valid.png"} '
           f'({rig.erp.width} x {rig.erp.height}, {rig.orientation})')
 
