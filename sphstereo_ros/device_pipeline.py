@@ -29,7 +29,7 @@ from .flow.raft import PRECISIONS, RaftFlow, pad_to_multiple, unpad
 from .flow.raft_inference import CORR_BLOCKS, RaftInference, full_pyramid_bytes
 from .params import flatten, rig_from_params
 from .pipeline import DEFAULTS as PIPELINE_DEFAULTS
-from .pipeline import (ARGUMENT_KEYS, check_eacs_keys, check_min_range, check_pair,
+from .pipeline import (ARGUMENT_KEYS, check_setting_keys, check_min_range, check_pair,
                        parameter_named)
 from .pipelines import DEVICE_DEFAULTS
 from .rig import ConfigError, Rig
@@ -137,7 +137,7 @@ class DevicePipeline:
             ConfigError: naming the parameter, its value and what is allowed.
         """
         flat = {**PIPELINE_DEFAULTS, **DEVICE_DEFAULTS, **flatten(params)}
-        check_eacs_keys(flat)
+        check_setting_keys(flat)
         rig = rig_from_params(flat)
         name = str(flat['flow.backend'])
         if name not in ('raft_small', 'raft_large'):

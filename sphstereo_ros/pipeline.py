@@ -145,7 +145,7 @@ class StereoPipeline:
         is ``raft`` for ``raft_small``/``raft_large`` and the backend name otherwise.
         """
         flat = {**DEFAULTS, **flatten(params)}
-        check_eacs_keys(flat)
+        check_setting_keys(flat)
         rig = rig_from_params(flat)
         name = str(flat['flow.backend'])
         family = 'raft' if name.startswith('raft') else name
@@ -237,13 +237,39 @@ def check_pair(rig: Rig, image0: np.ndarray, image1: np.ndarray) -> None:
                          f'{image0.shape} and {image1.shape}')
 
 
-def check_eacs_keys(flat: Mapping) -> None:
-    """``ConfigError`` for an ``eacs.*`` or ``depth.*`` key the pipelines do not read: a
-    misspelt setting would otherwise be ignored without a word."""
+def check_setting_keys(flat: Mapping) -> None:
+    """``ConfigError`` for an ``eacs.*``, ``depth.*`` or ``flow.*`` key the pipelines do
+    not read: a misspelt setting would otherwise be ignored without a word."""
     known = [k for k in DEFAULTS if k.startswith(('eacs.', 'depth.'))]
     unknown = sorted(k for k in flat if k.startswith(('eacs.', 'depth.')) and k not in known)
     if unknown:
         raise ConfigError(f"{unknown[0]}: unknown parameter; known are {', '.join(known)}")
+    check_flow_keys(flat)
+
+
+#: Backend families of the ``flow.<family>.<option>`` keys (``raft``: both RAFT sizes).
+FLOW_FAMILIES = ('dis', 'raft', 'sgbm')
+
+
+def check_flow_keys(flat: Mapping) -> None:
+    """``ConfigError`` for a ``flow.*`` key no backend reads. ``flow.raft.*`` options are
+    checked only when the backend is a RAFT one (their list needs torch, which a DIS
+    pipeline never imports)."""
+    from .flow.base import backend_options
+    backend = str(flat.get('flow.backend', DEFAULTS['flow.backend']))
+    for key in sorted(k for k in flat if k.startswith('flow.') and k != 'flow.backend'):
+        parts = key.split('.')
+        if len(parts) != 3 or parts[1] not in FLOW_FAMILIES:
+            raise ConfigError(f"{key}: unknown parameter; known are flow.backend and "
+                              f"flow.<{' | '.join(FLOW_FAMILIES)}>.<option>")
+        family = parts[1]
+        if family == 'raft' and not backend.startswith('raft'):
+            continue
+        options = [o for o in backend_options(backend if family == 'raft' else family)
+                   if o != 'axis']  # the rig's, set by the pipeline
+        if parts[2] not in options:
+            raise ConfigError(f"{key}: unknown parameter; the flow.{family}.* options are "
+                              f"{', '.join(options)}")
 
 
 def check_min_range(rig: Rig, min_range_m: float) -> None:

@@ -147,6 +147,12 @@ def test_defaults_are_the_same_in_every_place(repo_root):
     ('eacs.consistancy_px', 0.5, 'eacs.consistancy_px: unknown parameter; known are '
      'eacs.consistency_check, eacs.consistency_px'),
     ('depth.min_range', 5.0, 'depth.min_range: unknown parameter'),
+    ('flow.backnd', 'sgbm', r'flow.backnd: unknown parameter; known are flow.backend and '
+     r'flow.<dis \| raft \| sgbm>.<option>'),
+    ('flow.dis.finest', 1, r'flow.dis.finest: unknown parameter; the flow.dis.\* options are '
+     'preset, finest_scale'),
+    ('flow.sgbm.blocksize', 5, r'flow.sgbm.blocksize: unknown parameter; the flow.sgbm.\*'),
+    ('flow.dis.axis', 1, 'flow.dis.axis: unknown parameter'),  # the rig's, not a setting
     ('flow.dis.finest_scale', 9, "flow backend 'dis' on the ERP grid: finest_scale 9 is "
      'above the coarsest pyramid level'),
     ('flow.dis.backward_finest_scale', 9, 'backward_finest_scale 9 is above the coarsest'),
