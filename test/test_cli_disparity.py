@@ -81,6 +81,10 @@ def test_missing_and_unreadable_files(dataset, tmp_path, capsys):
     _one_error_line(capsys, f'--cam1 {garbage}: not a readable image')
     assert main(_args(dataset, out, params=tmp_path / 'none.yaml')) == 2
     _one_error_line(capsys, f'params file {tmp_path / "none.yaml"}: cannot read it')
+    floats = tmp_path / 'floats.tiff'  # right size, but 32-bit float pixels
+    cv2.imwrite(str(floats), np.full((160, 160, 3), 0.5, np.float32))
+    assert main(_args(dataset, out, cam0=floats)) == 2
+    _one_error_line(capsys, f'--cam0 {floats}: float32 pixels; expected an 8- or 16-bit image')
     assert not out.exists(), 'nothing is written when the input is bad'
 
 

@@ -224,3 +224,16 @@ def test_a_bad_dataset_yaml_is_named(small_dataset, tmp_path, text, message):
         Dataset(broken)
     path.write_text('')  # empty: as if there were none
     assert len(Dataset(broken)) == len(Dataset(small_dataset))
+
+
+@pytest.mark.parametrize('content', [b'', b'\x93NUMPY garbage', None])
+def test_a_corrupt_ground_truth_file_is_named(small_dataset, tmp_path, content):
+    broken = tmp_path / 'npy'
+    shutil.copytree(small_dataset, broken)
+    path = broken / 'gt_disparity' / '000000.npy'
+    if content is None:
+        np.save(path, np.array([{'a': 1}], dtype=object), allow_pickle=True)  # pickled
+    else:
+        path.write_bytes(content)
+    with pytest.raises(DatasetError, match=f'{path}: not a readable .npy array'):
+        Dataset(broken).read_frame(0)

@@ -21,6 +21,8 @@ def read_image(path, what: str) -> np.ndarray:
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise CliError(f'{what} {path}: not a readable image')
+    if image.dtype not in (np.uint8, np.uint16):  # a float TIFF, say
+        raise CliError(f'{what} {path}: {image.dtype} pixels; expected an 8- or 16-bit image')
     return image
 
 

@@ -127,7 +127,11 @@ class Dataset:
 
     def _array(self, folder: str, name: str) -> np.ndarray:
         path = self.path / folder / (name + '.npy')
-        array = np.load(path)
+        try:
+            array = np.load(path)  # never pickles (allow_pickle is off)
+        except (OSError, ValueError, EOFError) as exc:
+            reason = getattr(exc, 'strerror', None) or str(exc).splitlines()[0]
+            raise DatasetError(f'{path}: not a readable .npy array ({reason})') from None
         grid = self.rig.erp
         if array.shape != (grid.height, grid.width) or array.dtype != np.float32:
             raise DatasetError(f'{path}: expected float32 {(grid.height, grid.width)}, '
