@@ -19,7 +19,8 @@ A parameter file is ROS 2 ``ros__parameters`` YAML under the node name
 ``erp.beta_range_deg``      ``[min, max]`` epipolar angle, within [-180, 180]
 ==========================  =====================================================
 
-Keys that are not geometry (flow backend, topics) pass through untouched.
+Keys that are not geometry (flow backend, topics) pass through untouched; a key under
+``rig.``, ``cam0.``, ``cam1.`` or ``erp.`` that is not in this table is an error.
 """
 from __future__ import annotations
 
@@ -105,6 +106,30 @@ def load_params_file(path, node_name: str = NODE_NAME) -> dict:
     return merged
 
 
+#: Every geometry key :func:`rig_from_params` reads.
+GEOMETRY_KEYS = ('rig.orientation', 'rig.rotation', 'rig.translation',
+                 'rig.reference_direction',
+                 *(f'cam{i}.{k}' for i in (0, 1) for k in CAMERA_KEYS),
+                 'erp.width', 'erp.height', 'erp.alpha_range_deg', 'erp.beta_range_deg')
+
+
+def check_geometry_keys(flat: Mapping) -> None:
+    """``ConfigError`` for a ``rig`` / ``cam0`` / ``cam1`` / ``erp`` section that is not
+    a mapping, or a key under them that is not read (a misspelt key, or a mapping where a
+    list is expected: ``alpha_range_deg: {min: .., max: ..}``), instead of a default."""
+    for section in ('rig', 'cam0', 'cam1', 'erp'):
+        if section in flat:
+            raise ConfigError(f'{section}: got {flat[section]!r}, expected a mapping of '
+                              f'{section}.* keys')
+    unknown = sorted(str(k) for k in flat if str(k).startswith(('rig.', 'cam0.', 'cam1.', 'erp.'))
+                     and k not in GEOMETRY_KEYS)
+    if unknown:
+        section = unknown[0].split('.')[0]
+        known = [k.split('.', 1)[1] for k in GEOMETRY_KEYS if k.startswith(section + '.')]
+        raise ConfigError(f"{unknown[0]}: unknown parameter; the {section}.* keys are "
+                          f"{', '.join(known)}")
+
+
 def rig_from_params(params: Mapping) -> Rig:
     """Build a :class:`Rig` from flat (``'cam0.model'``) or nested parameters.
 
@@ -112,6 +137,7 @@ def rig_from_params(params: Mapping) -> Rig:
         ConfigError: naming the key, the value and what is allowed.
     """
     flat = flatten(params) if any(isinstance(v, Mapping) for v in params.values()) else params
+    check_geometry_keys(flat)
     orientation = _get(flat, 'rig.orientation', str)
     cams = [_camera(flat, f'cam{i}') for i in (0, 1)]
     reference = flat.get('rig.reference_direction')

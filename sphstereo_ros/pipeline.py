@@ -240,6 +240,10 @@ def check_pair(rig: Rig, image0: np.ndarray, image1: np.ndarray) -> None:
 def check_setting_keys(flat: Mapping) -> None:
     """``ConfigError`` for an ``eacs.*``, ``depth.*`` or ``flow.*`` key the pipelines do
     not read: a misspelt setting would otherwise be ignored without a word."""
+    for section in ('flow', 'eacs', 'depth'):
+        if section in flat:
+            raise ConfigError(f'{section}: got {flat[section]!r}, expected a mapping of '
+                              f'{section}.* settings')
     known = [k for k in DEFAULTS if k.startswith(('eacs.', 'depth.'))]
     unknown = sorted(k for k in flat if k.startswith(('eacs.', 'depth.')) and k not in known)
     if unknown:

@@ -153,6 +153,8 @@ def test_defaults_are_the_same_in_every_place(repo_root):
      'preset, finest_scale'),
     ('flow.sgbm.blocksize', 5, r'flow.sgbm.blocksize: unknown parameter; the flow.sgbm.\*'),
     ('flow.dis.axis', 1, 'flow.dis.axis: unknown parameter'),  # the rig's, not a setting
+    ('flow', 3, r'flow: got 3, expected a mapping of flow.\* settings'),
+    ('eacs', [1], r'eacs: got \[1\], expected a mapping of eacs.\* settings'),
     ('flow.dis.finest_scale', 9, "flow backend 'dis' on the ERP grid: finest_scale 9 is "
      'above the coarsest pyramid level'),
     ('flow.dis.backward_finest_scale', 9, 'backward_finest_scale 9 is above the coarsest'),

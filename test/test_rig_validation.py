@@ -398,3 +398,18 @@ def test_write_params_keeps_extra_keys(tmp_path):
     named = write_params(rig, tmp_path / 'named.yaml', node_name='stereo')
     assert list(yaml.safe_load(named.read_text())) == ['stereo']
     _assert_same_rig(rig_from_params(load_params_file(named, node_name='stereo')), rig)
+
+
+@pytest.mark.parametrize('changes, message', [
+    ({'erp.alpha_range_deg': DELETE, 'erp.alpha_range_deg.min': -80,
+      'erp.alpha_range_deg.max': 80},  # a mapping where [min, max] belongs
+     r'erp.alpha_range_deg.max: unknown parameter; the erp.\* keys are width, height, '
+     r'alpha_range_deg, beta_range_deg'),
+    ({'cam0.focal': 100.0}, r'cam0.focal: unknown parameter; the cam0.\* keys are model'),
+    ({'rig.baseline': 0.2}, r'rig.baseline: unknown parameter; the rig.\* keys are '
+                            r'orientation, rotation, translation, reference_direction'),
+    ({'rig': [1, 2]}, r'rig: got \[1, 2\], expected a mapping of rig.\* keys'),
+    ({'cam1': 5}, r'cam1: got 5, expected a mapping of cam1.\* keys'),
+])
+def test_keys_that_are_not_read_are_refused_not_ignored(changes, message):
+    _rejects(changes, message)
