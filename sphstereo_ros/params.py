@@ -86,6 +86,7 @@ def load_params_file(path, node_name: str = NODE_NAME) -> dict:
         raise ConfigError(f'params file {path}: expected a mapping of node names, got '
                           f'{type(document).__name__}')
     merged: dict = {}
+    found = False
     # '/**' applies to every node; a node's own section ('name', '/name' or
     # '/namespace/name') overrides it.
     names = sorted(document, key=lambda k: k != '/**')
@@ -93,6 +94,8 @@ def load_params_file(path, node_name: str = NODE_NAME) -> dict:
         section = document[key]
         bare = str(key).lstrip('/')
         if key == '/**' or bare == node_name or bare.endswith('/' + node_name):
+            if isinstance(section, Mapping) and 'ros__parameters' in section:
+                found = True  # an empty one included: no settings, not a missing section
             if isinstance(section, Mapping):
                 parameters = section.get('ros__parameters') or {}
                 if not isinstance(parameters, Mapping):
@@ -100,7 +103,7 @@ def load_params_file(path, node_name: str = NODE_NAME) -> dict:
                                       f'mapping of parameter names, got '
                                       f'{type(parameters).__name__}')
                 merged.update(flatten(parameters))
-    if not merged:
+    if not merged and not found:
         raise ConfigError(f"params file {path}: no '{node_name}: ros__parameters:' section "
                           f'(found top-level keys {sorted(map(str, document))})')
     return merged

@@ -309,6 +309,11 @@ def test_params_file_errors_name_the_file(tmp_path):
     with pytest.raises(ConfigError, match=rf'params file {re.escape(str(listing))}: expected a '
                                           r'mapping of node names, got list'):
         load_params_file(listing)
+    empty = tmp_path / 'empty.yaml'  # a section with no settings is not a missing one
+    for text in ('disparity_node:\n  ros__parameters: {}\n',
+                 'disparity_node:\n  ros__parameters:\n'):
+        empty.write_text(text)
+        assert load_params_file(empty) == {}
 
 
 def test_load_rig_names_the_file_and_the_key(tmp_path):
