@@ -184,3 +184,13 @@ def test_json_has_no_nan(dataset, tmp_path):
     text = out.read_text()
     assert 'NaN' not in text and json.loads(text)['mean']['MAE'] is None
     json.loads(text, parse_constant=lambda name: pytest.fail(f'{name} in the JSON'))
+
+
+def test_an_error_after_the_progress_line_starts_a_line_of_its_own(dataset, tmp_path, capsys):
+    broken = tmp_path / 'broken'
+    shutil.copytree(dataset, broken)
+    (broken / 'gt_disparity' / '000001.npy').write_bytes(b'')  # the second frame is bad
+    assert main(['eval', '--dataset', str(broken), '--progress']) == 2
+    lines = capsys.readouterr().err.rstrip('\n').split('\n')  # '\r' is not a line end here
+    assert len(lines) == 2 and lines[0].startswith('\r[') and '1/' in lines[0], lines
+    assert lines[-1].startswith('sphstereo eval: error: --dataset ') and 'not a readable' in lines[-1]

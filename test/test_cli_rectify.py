@@ -305,3 +305,14 @@ def test_command_line_entry_points(tmp_path, rig_file, repo_root, launcher):
     assert failed.stderr.splitlines() == [
         f'{ERROR_PREFIX}params file {tmp_path / "absent.yaml"}: cannot read it '
         '(No such file or directory)']
+
+
+def test_kalibr_import_that_cannot_write_blames_the_output_not_the_camchain(tmp_path, camchain,
+                                                                             capsys):
+    folder = tmp_path / 'a_folder'
+    folder.mkdir()
+    assert main(['rectify', '--kalibr', str(camchain), '--fov-deg', '195', '--write-params',
+                 str(folder)]) == 2
+    line = capsys.readouterr().err.strip()
+    assert line.startswith(f'{ERROR_PREFIX}{folder}: cannot write the params file'), line
+    assert 'kalibr file' not in line

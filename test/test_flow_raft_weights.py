@@ -181,3 +181,11 @@ def test_backend_output_equals_torchvision_raft_small_run_by_hand(raft_small_wei
                            device='cpu')
     np.testing.assert_allclose(backend(image0, image1), expected, atol=1e-4)
     assert np.abs(np.median(expected[..., 0]) - 2.5) < 0.5, 'pretrained weights, not random'
+
+
+def test_a_folder_given_as_checkpoint_is_called_a_folder(tmp_path):
+    with pytest.raises(raft_weights.WeightsError,
+                       match=rf'checkpoint file {tmp_path} for raft_small is a folder, not a file'):
+        make_backend('raft_small', checkpoint=tmp_path, device='cpu')
+    with pytest.raises(raft_weights.WeightsError, match='absent.pth for raft_small does not exist'):
+        make_backend('raft_small', checkpoint=tmp_path / 'absent.pth', device='cpu')

@@ -64,21 +64,23 @@ def run(args) -> int:
     count = len(dataset) if args.frames is None else min(args.frames, len(dataset))
     per_frame, seconds = [], 0.0
     show = not args.quiet and (args.progress or sys.stderr.isatty())
-    for index in range(count):
-        try:
-            frame = dataset.read_frame(index)
-        except DatasetError as exc:
-            raise CliError(f'--dataset {exc}') from None
-        start = time.perf_counter()
-        result = pipeline(frame.image0, frame.image1)
-        seconds += time.perf_counter() - start
-        metrics = score_frame(result, frame)
-        metrics['frame'] = frame.name
-        per_frame.append(metrics)
-        if show:
-            _progress(index + 1, count, metrics)
-    if show:
-        print(file=sys.stderr)
+    try:
+        for index in range(count):
+            try:
+                frame = dataset.read_frame(index)
+            except DatasetError as exc:
+                raise CliError(f'--dataset {exc}') from None
+            start = time.perf_counter()
+            result = pipeline(frame.image0, frame.image1)
+            seconds += time.perf_counter() - start
+            metrics = score_frame(result, frame)
+            metrics['frame'] = frame.name
+            per_frame.append(metrics)
+            if show:
+                _progress(index + 1, count, metrics)
+    finally:
+        if show and per_frame:  # end the progress line, also before an error message
+            print(file=sys.stderr)
     mean = mean_metrics(per_frame)
     mean['fps'] = count / seconds if seconds > 0 else float('nan')
     noc = [{k: m.get(f'{k}_noc', float('nan')) for k in KEYS + ('count', 'gt_count')}

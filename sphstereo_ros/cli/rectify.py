@@ -64,7 +64,7 @@ def _import_kalibr(args):
         return _import_kalibr_file(args)
     except ConfigError as exc:
         message = str(exc)
-        if not message.startswith(('kalibr file', 'params file')):
+        if not message.startswith(('kalibr file', 'params file', str(args.write_params))):
             message = f'kalibr file {args.kalibr}: {message}'
         raise CliError(message) from None
 

@@ -195,7 +195,8 @@ def read_checkpoint(path: str | Path, variant: str) -> dict[str, torch.Tensor]:
     """
     path = Path(path)
     if not path.is_file():
-        raise WeightsError(f'checkpoint file {path} for raft_{variant} does not exist; '
+        what = 'is a folder, not a file' if path.is_dir() else 'does not exist'
+        raise WeightsError(f'checkpoint file {path} for raft_{variant} {what}; '
                            f'{_ADVICE[variant]}')
     try:
         state = torch.load(path, map_location='cpu', weights_only=True)
