@@ -120,3 +120,14 @@ def test_a_signal_while_generating_leaves_nothing_and_says_so(tmp_path, signum, 
     assert err.strip().splitlines()[-1] == f'sphstereo generate: {word}', err
     assert 'Traceback' not in err
     assert list(tmp_path.iterdir()) == []  # neither the dataset nor its hidden staging
+
+
+@pytest.mark.parametrize('target', ['empty_folder', 'nowhere'])
+def test_a_symbolic_link_as_out_is_refused_before_rendering(tmp_path, capsys, target):
+    (tmp_path / 'empty_folder').mkdir()
+    link = tmp_path / 'link'
+    link.symlink_to(tmp_path / target)  # to an empty folder, or dangling
+    assert main(['generate', '--out', str(link), '--frames', '1', '--quiet', *SMALL]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f'sphstereo generate: error: --out {link}: is a symbolic link; give the ' \
+                  'folder it should be', err

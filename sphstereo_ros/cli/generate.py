@@ -77,6 +77,8 @@ def run(args) -> int:
     if not args.out:
         raise CliError('give --out FOLDER (or --benchmark NAME)')
     out = Path(args.out)
+    if out.is_symlink():  # the final rename would replace the link, or fail on it
+        raise CliError(f'--out {out}: is a symbolic link; give the folder it should be')
     if out.exists() and not out.is_dir():
         raise CliError(f'--out {out}: exists and is not a folder')
     if out.is_dir() and any(out.iterdir()):
