@@ -181,17 +181,28 @@ def write_params(rig: Rig, path, extra: Mapping = None, node_name: str = NODE_NA
     section = nest({**flatten(extra or {}), **flatten(rig_to_params(rig))})
     path = Path(path)
     text = yaml.safe_dump({node_name: {'ros__parameters': section}}, sort_keys=False)
-    partial = path.with_name(path.name + '.partial')
-    try:  # written beside it, then renamed: never a half-written params file
+    try:
+        replace_text(path, text)  # never a half-written params file
+    except OSError as exc:
+        raise ConfigError(f'{path}: cannot write the params file ({exc.strerror})') from None
+    return path
+
+
+def replace_text(path, text: str) -> None:
+    """Write ``text`` to ``path`` through a hidden partial file beside it and a rename, so
+    that an earlier file is only ever replaced by a complete one. On an ``OSError`` the
+    partial file is removed (where the file system lets it) and the error raised."""
+    path = Path(path)
+    partial = path.with_name(f'.{path.name}.partial')
+    try:
         partial.write_text(text)
         partial.replace(path)
-    except OSError as exc:
+    except OSError:
         try:
             partial.unlink(missing_ok=True)
         except OSError:  # a read-only file system: nothing was written either
             pass
-        raise ConfigError(f'{path}: cannot write the params file ({exc.strerror})') from None
-    return path
+        raise
 
 
 def load_rig(path, node_name: str = NODE_NAME) -> Rig:

@@ -122,6 +122,10 @@ def test_blur_smooths_both_images_before_matching():
     ({'use_mean_normalization': 1}, 'use_mean_normalization must be a bool, got 1'),
     ({'match_brightness': 'yes'}, "match_brightness must be a bool, got 'yes'"),
     ({'blur_sigma': -1.0}, 'blur_sigma must be finite and >= 0.0, got -1.0'),
+    ({'seed': 'raft'}, r"seed must be one of \('none', 'sgbm'\), got 'raft'"),
+    ({'seed': 'sgbm', 'seed_search_px': 20}, 'seed_search_px must be a multiple of 16'),
+    ({'seed_search_px': 0}, 'seed_search_px must be finite and >= 16, got 0'),
+    ({'seed_texture': -1.0}, 'seed_texture must be finite and >= 0.0'),
 ])
 def test_bad_options_are_refused(options, message):
     with pytest.raises(ValueError, match=message):
@@ -261,17 +265,6 @@ def test_seed_only_where_there_is_texture_along_the_axis():
     assert np.all(start[:, :40, 0] == 0)  # flat, or texture only across the axis
     assert np.all(start[:, 56:80, 0] == -7.0)  # texture along the axis
     assert np.all(start[60:, 80:, 0] == 0)  # no match: no seed
-
-
-@pytest.mark.parametrize('options, message', [
-    ({'seed': 'raft'}, r"seed must be one of \('none', 'sgbm'\), got 'raft'"),
-    ({'seed': 'sgbm', 'seed_search_px': 20}, 'seed_search_px must be a multiple of 16'),
-    ({'seed_search_px': 0}, 'seed_search_px must be finite and >= 16, got 0'),
-    ({'seed_texture': -1.0}, 'seed_texture must be finite and >= 0.0'),
-])
-def test_bad_seed_options_are_refused(options, message):
-    with pytest.raises(ValueError, match=message):
-        make_backend('dis', **options)
 
 
 def test_images_too_short_for_the_seed_search_are_refused():

@@ -6,7 +6,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..params import load_rig
+from ..params import load_rig, replace_text
 
 
 class CliError(Exception):
@@ -69,18 +69,11 @@ def write_outputs(folder, outputs: dict) -> None:
 
 
 def write_text(path, text: str, what: str) -> None:
-    """``text`` into ``path`` through a partial file and a rename: an earlier file is
-    replaced only by a complete one. ``CliError`` naming ``what`` and the reason."""
-    path = Path(path)
-    partial = path.with_name(f'.{path.name}.partial')
+    """``text`` into ``path``, replacing an earlier file only with a complete one
+    (:func:`~sphstereo_ros.params.replace_text`); ``CliError`` naming ``what`` and why."""
     try:
-        partial.write_text(text)
-        partial.replace(path)
+        replace_text(path, text)
     except OSError as exc:
-        try:
-            partial.unlink(missing_ok=True)
-        except OSError:
-            pass
         raise CliError(f'{what} {path}: cannot write it ({_reason(exc)})') from None
 
 

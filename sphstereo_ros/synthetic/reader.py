@@ -82,9 +82,10 @@ class Dataset:
             if missing:
                 raise DatasetError(f'{self.path / folder}: {len(missing)} of the frames in '
                                    f'cam0/ have no file here, e.g. {", ".join(missing[:3])}')
+        names = set(self.names)
         for folder in IMAGE_FOLDERS[1:] + ARRAY_FOLDERS + self.masks:
             orphans = sorted(p.name for p in (self.path / folder).glob('*' + _suffix(folder))
-                             if p.stem not in set(self.names))
+                             if p.stem not in names)
             if orphans:  # a frame cam0 lost (or named differently), not a subset
                 raise DatasetError(f'{self.path / folder}: {len(orphans)} frame(s) have no '
                                    f'cam0 image, e.g. {", ".join(orphans[:3])}')
