@@ -58,9 +58,9 @@ sys.path.insert(0, str(ROOT))
 from sphstereo_ros.cli import main as sphstereo  # noqa: E402
 from sphstereo_ros.cli.disparity import pipeline_from_args  # noqa: E402
 from sphstereo_ros.cli.evaluate import _pipeline_params  # noqa: E402
-from sphstereo_ros.metrics import mean_metrics  # noqa: E402
+from sphstereo_ros.disparity.metrics import mean_metrics  # noqa: E402
 from sphstereo_ros.params import load_params_file, load_rig  # noqa: E402
-from sphstereo_ros.pipeline import StereoPipeline  # noqa: E402
+from sphstereo_ros.disparity.pipeline import StereoPipeline  # noqa: E402
 from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.dataset import generate_dataset  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402

@@ -9,7 +9,7 @@ import time
 import cv2
 import numpy as np
 
-from sphstereo_ros.erp import build_maps, fixed_point_maps, remap
+from sphstereo_ros.geometry.erp import build_maps, fixed_point_maps, remap
 from sphstereo_ros.params import make_rig
 
 

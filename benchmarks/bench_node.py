@@ -404,7 +404,7 @@ def main() -> None:
     env = ros_env()
     os.environ.update(env)  # this process's participant uses the profile too
     from sphstereo_ros.params import load_params_file, rig_from_params
-    from sphstereo_ros.pipeline import StereoPipeline
+    from sphstereo_ros.disparity.pipeline import StereoPipeline
     from sphstereo_ros.ros.sim_node import render
     flat = {**load_params_file(args.params), **overrides(args.set)}
     rig = rig_from_params(flat)

@@ -66,7 +66,7 @@ def main() -> None:
     parser.add_argument('--numpy-hz', type=float, default=60.0)
     args = parser.parse_args()
     from sphstereo_ros.params import load_params_file, rig_from_params
-    from sphstereo_ros.pipeline import StereoPipeline
+    from sphstereo_ros.disparity.pipeline import StereoPipeline
     from sphstereo_ros.pipeline_process import PipelineProcess
     from sphstereo_ros.ros.sim_node import render
     flat = {**load_params_file(args.params),

@@ -1,5 +1,5 @@
 """CPU cost of receiving large images in Python, with glibc's malloc defaults and with
-``sphstereo_ros.memory.reuse_freed_memory``, and with the latter taking the serialized
+``sphstereo_ros.ros.memory.reuse_freed_memory``, and with the latter taking the serialized
 bytes (``raw=True``) instead of messages.
 
 ``sim_node`` publishes the fisheye pair of ``config/left_right.yaml`` (1024 x 1024 rgb8)
@@ -37,7 +37,7 @@ def subscriber(case: str, seconds: float) -> None:
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from sensor_msgs.msg import Image
-    from sphstereo_ros.memory import reuse_freed_memory
+    from sphstereo_ros.ros.memory import reuse_freed_memory
     from sphstereo_ros.ros.disparity_node import image_qos
     from sphstereo_ros.ros.spin import shutting_down
     applied = reuse_freed_memory() if case.endswith('reuse_freed_memory') else False
@@ -81,7 +81,7 @@ def subscriber(case: str, seconds: float) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(
         description='CPU cost of receiving large images, glibc malloc defaults against '
-                    'sphstereo_ros.memory.reuse_freed_memory')
+                    'sphstereo_ros.ros.memory.reuse_freed_memory')
     parser.add_argument('--rate-hz', type=float, default=30.0)
     parser.add_argument('--seconds', type=float, default=20.0)
     parser.add_argument('--repeats', type=int, default=2)

@@ -40,11 +40,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sphstereo_ros.eacs import select_disparity  # noqa: E402
-from sphstereo_ros.flow.sgbm import SgbmFlow  # noqa: E402
-from sphstereo_ros.metrics import disparity_metrics, mean_metrics  # noqa: E402
+from sphstereo_ros.disparity.eacs import select_disparity  # noqa: E402
+from sphstereo_ros.disparity.flow.sgbm import SgbmFlow  # noqa: E402
+from sphstereo_ros.disparity.metrics import disparity_metrics, mean_metrics  # noqa: E402
 from sphstereo_ros.params import flatten, rig_to_params  # noqa: E402
-from sphstereo_ros.pipeline import StereoPipeline  # noqa: E402
+from sphstereo_ros.disparity.pipeline import StereoPipeline  # noqa: E402
 from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.dataset import scene_kinds  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402

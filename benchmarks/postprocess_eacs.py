@@ -40,10 +40,10 @@ from numpy.lib.stride_tricks import sliding_window_view
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sphstereo_ros.eacs import remove_speckles, round_trip_px, select_disparity  # noqa: E402
-from sphstereo_ros.metrics import disparity_metrics, mean_metrics  # noqa: E402
+from sphstereo_ros.disparity.eacs import remove_speckles, round_trip_px, select_disparity  # noqa: E402
+from sphstereo_ros.disparity.metrics import disparity_metrics, mean_metrics  # noqa: E402
 from sphstereo_ros.params import flatten, rig_to_params  # noqa: E402
-from sphstereo_ros.pipeline import StereoPipeline  # noqa: E402
+from sphstereo_ros.disparity.pipeline import StereoPipeline  # noqa: E402
 from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402
 

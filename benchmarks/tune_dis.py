@@ -45,11 +45,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sphstereo_ros.cli.evaluate import score_frame  # noqa: E402
-from sphstereo_ros.eacs import select_disparity  # noqa: E402
-from sphstereo_ros.flow.base import make_backend  # noqa: E402
-from sphstereo_ros.metrics import mean_metrics  # noqa: E402
+from sphstereo_ros.disparity.eacs import select_disparity  # noqa: E402
+from sphstereo_ros.disparity.flow.base import make_backend  # noqa: E402
+from sphstereo_ros.disparity.metrics import mean_metrics  # noqa: E402
 from sphstereo_ros.params import flatten, rig_to_params  # noqa: E402
-from sphstereo_ros.pipeline import StereoPipeline  # noqa: E402
+from sphstereo_ros.disparity.pipeline import StereoPipeline  # noqa: E402
 from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402
 

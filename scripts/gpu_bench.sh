@@ -62,7 +62,7 @@ step() {  # step NAME TIMEOUT_S LOG COMMAND...
 
 # 1. GPU against CPU, per precision; options; CUDA graphs; 1600 x 1600 memory.
 step 'cuda tests' 200 "$out/cuda_tests.txt" \
-  "$py" -m pytest -m cuda -q -rs test/test_device_pipeline_cuda.py
+  "$py" -m pytest -m cuda -q -rs test/device/test_device_pipeline_cuda.py
 
 bench=("$py" -m sphstereo_ros.cli bench --device cuda --fisheye 1280)
 # 2. Speed and memory: the published recipe beside the device path and one option

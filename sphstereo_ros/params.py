@@ -31,9 +31,9 @@ from typing import Mapping
 import numpy as np
 import yaml
 
-from .camera_models import CameraParams
-from .erp import ErpGrid
-from .rig import ConfigError, Rig, rotation_from_euler_deg
+from .geometry.camera_models import CameraParams
+from .geometry.erp import ErpGrid
+from .geometry.rig import ConfigError, Rig, rotation_from_euler_deg
 
 NODE_NAME = 'disparity_node'
 CAMERA_KEYS = ('model', 'width', 'height', 'intrinsics', 'distortion', 'fov_deg')

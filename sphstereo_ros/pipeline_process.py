@@ -1,7 +1,7 @@
 """The pipeline in a process of its own, fed through shared memory.
 
 :class:`PipelineProcess` is called like the pipeline it wraps (``result = p(image0,
-image1)``, the same :class:`~sphstereo_ros.pipeline.PipelineResult`), but the pipeline
+image1)``, the same :class:`~sphstereo_ros.disparity.pipeline.PipelineResult`), but the pipeline
 is built and runs in a child process (``multiprocessing``, spawned). The caller copies the
 two images into a shared-memory segment and waits on a pipe, which releases the GIL; the
 child computes with an interpreter of its own and writes the result arrays into a
@@ -30,8 +30,8 @@ from typing import Mapping
 
 import numpy as np
 
-from .pipeline import PipelineResult, check_pair
-from .rig import ConfigError
+from .disparity.pipeline import PipelineResult, check_pair
+from .geometry.rig import ConfigError
 
 #: Seconds to wait for the child to build its pipeline (RAFT weights, CUDA start-up).
 START_TIMEOUT_S = 300.0

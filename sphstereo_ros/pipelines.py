@@ -2,9 +2,9 @@
 
 ``pipeline.path`` (a parameter beside the rig's, flow and EACS keys):
 
-- ``host``: :class:`~sphstereo_ros.pipeline.StereoPipeline` (OpenCV remap on the CPU,
+- ``host``: :class:`~sphstereo_ros.disparity.pipeline.StereoPipeline` (OpenCV remap on the CPU,
   any flow backend, RAFT on its configured device);
-- ``device``: :class:`~sphstereo_ros.device_pipeline.DevicePipeline` (upload, remap,
+- ``device``: :class:`~sphstereo_ros.device.pipeline.DevicePipeline` (upload, remap,
   RAFT, EACS and range all on the RAFT device; RAFT backends only; docs/gpu.md);
 - ``auto`` (default): ``device`` when the backend is a RAFT one, a CUDA device is
   present and ``flow.raft.device`` is not ``cpu``; ``host`` otherwise.
@@ -16,8 +16,8 @@ from __future__ import annotations
 from typing import Mapping
 
 from .params import flatten
-from .pipeline import DEFAULTS, StereoPipeline
-from .rig import ConfigError
+from .disparity.pipeline import DEFAULTS, StereoPipeline
+from .geometry.rig import ConfigError
 
 PATHS = ('auto', 'host', 'device')
 PATH_DEFAULT = 'auto'
@@ -87,7 +87,7 @@ def make_pipeline(params: Mapping, *, with_erp: bool = False, with_range: bool =
             "named weights (e.g. 'DEFAULT'; downloaded unless flow.raft.download is false); "
             'with random weights its flow is meaningless')
     if choose_path(params) == 'device':
-        from .device_pipeline import DevicePipeline
+        from .device.pipeline import DevicePipeline
         if with_erp:
             flat['device.download_extras'] = True
         if with_range:

@@ -1,9 +1,20 @@
-"""Shared pytest set-up: CUDA skips, thread limits and paths of the checkout."""
+"""Shared pytest set-up: CUDA skips, thread limits and paths of the checkout.
+
+The test folders mirror the package (``test/geometry`` for ``sphstereo_ros/geometry``
+and so on). Each folder is put on ``sys.path`` here, so that a test module can import
+the helpers of another by module name (``from test_node_support import Harness``)
+whichever folders a run collects.
+"""
+import sys
 from pathlib import Path
 
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+for _folder in sorted(p for p in (REPO_ROOT / 'test').iterdir() if p.is_dir()
+                      and not p.name.startswith(('.', '_'))):
+    if str(_folder) not in sys.path:
+        sys.path.append(str(_folder))
 # shared/ lies beside the checkout, never inside it (weights are not versioned).
 RAFT_SMALL_WEIGHTS = REPO_ROOT.parent / 'shared' / 'models' / 'raft-small.pth'
 TORCH_THREADS = 2

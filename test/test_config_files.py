@@ -29,7 +29,7 @@ def test_the_config_files_reach_the_node_in_any_namespace(repo_root, name, names
 
 
 def test_a_node_without_a_params_file_says_to_give_one():
-    from sphstereo_ros.rig import ConfigError
+    from sphstereo_ros.geometry.rig import ConfigError
     from sphstereo_ros.ros.disparity_node import DisparityNode
     context = Context()
     rclpy.init(context=context, args=[])

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from sphstereo_ros import params
-from sphstereo_ros.pipeline import PipelineResult, StereoPipeline
+from sphstereo_ros.disparity.pipeline import PipelineResult, StereoPipeline
 from sphstereo_ros.pipeline_process import PipelineProcess, PipelineProcessError
-from sphstereo_ros.rig import ConfigError
+from sphstereo_ros.geometry.rig import ConfigError
 from test_node_support import render, small_rig
 
 FIELDS = [f.name for f in dataclasses.fields(PipelineResult)]

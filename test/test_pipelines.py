@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 from sphstereo_ros import params, pipelines
-from sphstereo_ros.device_pipeline import DevicePipeline
-from sphstereo_ros.pipeline import StereoPipeline
-from sphstereo_ros.rig import ConfigError
+from sphstereo_ros.device.pipeline import DevicePipeline
+from sphstereo_ros.disparity.pipeline import StereoPipeline
+from sphstereo_ros.geometry.rig import ConfigError
 from test_node_support import (Harness, disparity_pixels, expected_image, render, small_rig,
                                write_small_params)
 
@@ -114,8 +114,8 @@ def test_pipeline_parameters_are_checked_not_coerced(key, value, message):
 def test_declared_choices_are_the_backends_own():
     """The node declares the choices of the torch-side options without importing torch
     (test_a_dis_node_never_imports_torch); they must stay those the code accepts."""
-    from sphstereo_ros.flow.raft import PRECISIONS
-    from sphstereo_ros.flow.raft_inference import CORR_BLOCKS
+    from sphstereo_ros.disparity.flow.raft import PRECISIONS
+    from sphstereo_ros.device.raft import CORR_BLOCKS
     from sphstereo_ros.ros.node_params import SPECS
     choices = {spec.name: spec.choices for spec in SPECS}
     assert set(choices['flow.raft.precision']) == set(PRECISIONS)

@@ -7,11 +7,11 @@ import json
 import math
 import sys
 
-from .. import bench
-from ..erp import ORIENTATIONS
-from ..flow.base import available_backends
+from ..benchmarking import timing as bench
+from ..geometry.erp import ORIENTATIONS
+from ..disparity.flow.base import available_backends
 from ..params import make_rig
-from .bench_cases import RANDOM_NOTE, build_path
+from ..benchmarking.cases import RANDOM_NOTE, build_path
 from .common import CliError, write_text
 
 HELP = 'time the pipeline stage by stage (table on stdout, optional JSON)'
@@ -173,7 +173,7 @@ def _disparity_messages(messages, rig):
     """``messages`` with the DisparityImage builder of ``rig`` (valid window computed once)."""
     if messages is None:
         return None
-    from ..erp import build_maps
+    from ..geometry.erp import build_maps
     from ..ros import conversions
     from std_msgs.msg import Header
 

@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..erp import fixed_point_maps, remap
-from ..flow.base import available_backends
+from ..geometry.erp import fixed_point_maps, remap
+from ..disparity.flow.base import available_backends
 from ..params import load_params_file
-from ..pipeline import bgr_to_rgb
+from ..disparity.pipeline import bgr_to_rgb
 from ..pipelines import make_pipeline
-from ..rig import ConfigError
-from ..visualize import colour_disparity
+from ..geometry.rig import ConfigError
+from ..disparity.visualize import colour_disparity
 from .common import CliError, check_size, out_dir, read_image, write_outputs
 
 HELP = 'disparity and range of one fisheye pair (writes .npy maps and pictures)'

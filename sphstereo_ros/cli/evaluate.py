@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from ..metrics import KEYS, disparity_metrics, mean_metrics
+from ..disparity.metrics import KEYS, disparity_metrics, mean_metrics
 from ..params import flatten, load_params_file, rig_to_params
 from ..synthetic.reader import Dataset, DatasetError
 from .common import CliError, write_text

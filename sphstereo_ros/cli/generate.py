@@ -5,7 +5,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..erp import ORIENTATIONS
+from ..geometry.erp import ORIENTATIONS
 from ..synthetic.benchmark import BENCHMARKS, benchmark_dataset
 from ..synthetic.dataset import PHOTOMETRIC_PRESETS, generate_dataset, write_dataset
 from ..synthetic.scenes import SCENE_KINDS
@@ -48,7 +48,7 @@ def add_parser(subparsers) -> None:
                         'the cache and print its folder')
     parser.add_argument('--cache', help='with --benchmark: the cache folder (default '
                         '$SPHSTEREO_CACHE/bench, else $XDG_CACHE_HOME or ~/.cache, then '
-                        'sphstereo_ros/bench)')
+                        'sphstereo_ros/benchmarking/timing)')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
     parser.set_defaults(func=run)
 

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..erp import ORIENTATIONS, build_maps, fixed_point_maps, remap
-from ..kalibr import params_from_camchain, read_camchain
+from ..geometry.erp import ORIENTATIONS, build_maps, fixed_point_maps, remap
+from ..geometry.kalibr import params_from_camchain, read_camchain
 from ..params import flatten, load_params_file, nest, rig_from_params, write_params
-from ..rig import ConfigError
+from ..geometry.rig import ConfigError
 from .common import CliError, check_size, out_dir, read_image, rig_from_args, write_outputs
 
 HELP = 'rectify a fisheye pair to the ERP grid, or import a Kalibr camchain'

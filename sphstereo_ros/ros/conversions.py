@@ -22,7 +22,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField, RegionOf
 from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
-from ..camera_models import CameraParams
+from ..geometry.camera_models import CameraParams
 
 WANTS = ('native', 'rgb', 'gray')
 

@@ -41,10 +41,10 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Image
 from stereo_msgs.msg import DisparityImage
 
-from ..erp import ORIENTATIONS, build_maps, remap
-from ..metrics import disparity_metrics
+from ..geometry.erp import ORIENTATIONS, build_maps, remap
+from ..disparity.metrics import disparity_metrics
 from ..params import load_params_file, rig_from_params
-from ..visualize import overview
+from ..disparity.visualize import overview
 from . import conversions
 from .sync import stamp_to_ns
 

@@ -28,11 +28,11 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
-from .. import triangulation
+from ..geometry import triangulation
 from ..params import NODE_NAME
 from ..pipeline_process import PipelineProcess
 from ..pipelines import make_pipeline, rebuilt_pipeline
-from ..rig import ConfigError
+from ..geometry.rig import ConfigError
 from . import conversions, node_params
 from .diagnostics import Limits, PipelineMonitor
 from .sync import StereoSync, stamp_to_ns

@@ -22,14 +22,14 @@ from typing import Any, Mapping
 
 from rcl_interfaces.msg import ParameterDescriptor
 
-from ..camera_models import MODELS
-from ..erp import ORIENTATIONS
-from ..flow.base import available_backends
-from ..flow.dis import PRESETS as DIS_PRESETS, SEEDS as DIS_SEEDS
-from ..flow.sgbm import MODES as SGBM_MODES
-from ..pipeline import DEFAULTS
+from ..geometry.camera_models import MODELS
+from ..geometry.erp import ORIENTATIONS
+from ..disparity.flow.base import available_backends
+from ..disparity.flow.dis import PRESETS as DIS_PRESETS, SEEDS as DIS_SEEDS
+from ..disparity.flow.sgbm import MODES as SGBM_MODES
+from ..disparity.pipeline import DEFAULTS
 from ..pipelines import DEVICE_DEFAULTS, PATH_DEFAULT, PATHS
-from ..rig import ConfigError
+from ..geometry.rig import ConfigError
 
 KINDS = ('bool', 'int', 'float', 'str', 'floats')
 #: Prefixes of the keys that StereoPipeline.from_params reads.

@@ -31,7 +31,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
 from ..params import load_params_file, rig_from_params
-from ..rig import ConfigError
+from ..geometry.rig import ConfigError
 from ..synthetic.groundtruth import compute_ground_truth
 from ..synthetic.render import render_pair
 from ..synthetic.scenes import SCENE_KINDS, make_scene

@@ -27,7 +27,8 @@ from .scenes import SCENE_KINDS, make_scene
 PHOTOMETRIC_PRESETS = ('none', 'mild', 'strong')
 # (gain spread, offset spread in grey levels, noise sigma in grey levels)
 _PRESET_SPREAD = {'none': (0.0, 0.0, 0.0), 'mild': (0.08, 6.0, 1.0), 'strong': (0.25, 20.0, 3.0)}
-_SOURCES = ('camera_models.py', '_models_fisheye.py', 'erp.py', 'rig.py', 'params.py')
+_SOURCES = ('geometry/camera_models.py', 'geometry/fisheye.py', 'geometry/erp.py',
+            'geometry/rig.py', 'params.py')
 
 
 def generator_stamp() -> str:

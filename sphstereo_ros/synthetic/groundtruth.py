@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera_models import project
+from ..geometry.camera_models import project
 from .tracer import Scene, trace
 
 # A surface nearer to c1 than (1 - OCCLUSION_EPS) * |P - c1| hides P from cam1.

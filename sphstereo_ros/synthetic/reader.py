@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 
 from ..params import load_rig
-from ..rig import ConfigError
+from ..geometry.rig import ConfigError
 
 IMAGE_FOLDERS = ('cam0', 'cam1')
 ARRAY_FOLDERS = ('gt_disparity', 'gt_range')

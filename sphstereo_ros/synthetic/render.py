@@ -13,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..camera_models import CameraParams, unproject
+from ..geometry.camera_models import CameraParams, unproject
 from .textures import shade_sky, shade_surfaces
 from .tracer import Scene, map_chunks, nearest_hits
 

@@ -18,8 +18,8 @@ import math
 
 import numpy as np
 
-from .objects import (CLEARANCE, clear_of_cameras, flat_material, log_uniform,
-                      random_material, scatter_objects)
+from .objects import (CLEARANCE, clear_of_cameras, flat_material, log_uniform, random_material,
+                      scatter_objects)
 from .primitives import Box, Cylinder, Plane, Sky, Sphere, rotation_from_euler
 from .tracer import Scene, nearest_hits
 

@@ -1,0 +1,114 @@
+"""The per-frame paths that ``sphstereo bench`` times, each as one callable.
+
+A path takes a fisheye pair (uint8 RGB numpy arrays) and returns the
+disparity (``(H, W)`` float32, NaN invalid) and seconds per stage. Three kinds:
+
+- :class:`PipelinePath`: ``StereoPipeline``, the CPU path (and RAFT through numpy);
+- :class:`DevicePath`: ``DevicePipeline``, the whole frame on a torch device;
+- :class:`BaselinePath`: the plain recipe as published, the reference of
+  ``--baseline``: cv2 remapping with float maps copied into fresh arrays each
+  frame, fresh tensors uploaded per image, torchvision's RAFT forward in fp32
+  with 20 iterations (one call per direction, every iteration upsampled), the
+  flow downloaded, EACS and range in numpy on the host. Nothing is reused
+  between frames but the maps and the model.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import cv2
+import numpy as np
+
+from ..disparity.eacs import select_disparity
+from ..geometry.erp import build_maps
+from ..disparity.pipeline import DEFAULTS
+from ..geometry.triangulation import max_disparity_px, range_from_disparity
+
+#: Iterations of the published recipe (RAFT's evaluation setting on Sintel/KITTI).
+BASELINE_ITERATIONS = 20
+
+
+class PipelinePath:
+    """``StereoPipeline`` (any backend): its own stage timings."""
+
+    def __init__(self, pipeline):
+        self.pipeline = pipeline
+
+    def __call__(self, image0, image1):
+        result = self.pipeline(image0, image1)
+        return result.disparity, dict(result.timings)
+
+
+class DevicePath:
+    """``DevicePipeline``: upload, device work and download timed by the pipeline.
+
+    ``stage``, ``upload`` and ``download`` are reported together as ``transfer``;
+    the range is part of ``eacs`` (one packed device step).
+    """
+
+    def __init__(self, pipeline):
+        self.pipeline = pipeline
+
+    def __call__(self, image0, image1):
+        result = self.pipeline(image0, image1)
+        timings = dict(result.timings)
+        timings['transfer'] = sum(timings.pop(k, 0.0) for k in ('stage', 'upload', 'download'))
+        return result.disparity, timings
+
+
+class BaselinePath:
+    """The published recipe (module docstring) with a torchvision RAFT model.
+
+    Args:
+        rig: the rig; model: torchvision RAFT (eval, on ``device``); device: torch device.
+        consistency_check, consistency_px, negative_tolerance_px, min_range_m: EACS
+            settings, the same as the path it is compared with (default: the pipeline's).
+    """
+
+    def __init__(self, *, rig, model, device,
+                 consistency_check: bool = DEFAULTS['eacs.consistency_check'],
+                 consistency_px: float = DEFAULTS['eacs.consistency_px'],
+                 negative_tolerance_px: float = DEFAULTS['eacs.negative_tolerance_px'],
+                 min_range_m: float = DEFAULTS['depth.min_range_m']):
+        self.rig, self.model, self.device = rig, model, device
+        self.maps = build_maps(rig)
+        self.consistency_check = consistency_check
+        self.eacs = dict(consistency_px=consistency_px,
+                         negative_tolerance_px=negative_tolerance_px,
+                         max_disparity_px=(max_disparity_px(rig.erp, rig.baseline, min_range_m)
+                                           if min_range_m > rig.baseline else math.inf))
+
+    def __call__(self, image0, image1):
+        import torch
+
+        from ..disparity.flow.raft import pad_to_multiple, unpad
+
+        t0 = time.perf_counter()
+        erps = []
+        for cam, image in enumerate((image0, image1)):
+            map_xy = np.array(self.maps.camera(cam)[0])  # a fresh copy, as rebuilt per frame
+            erps.append(cv2.remap(image, map_xy, None, cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_CONSTANT, borderValue=0))
+        t1 = time.perf_counter()
+        tensors = [torch.from_numpy(erp).to(self.device).permute(2, 0, 1)[None].float()
+                   for erp in erps]
+        padded = [pad_to_multiple(t * (2.0 / 255.0) - 1.0) for t in tensors]
+        pads = padded[0][1]
+        with torch.no_grad():
+            flows = [unpad(self.model(padded[0][0], padded[1][0],
+                                      num_flow_updates=BASELINE_ITERATIONS)[-1], pads)]
+            if self.consistency_check:
+                flows.append(unpad(self.model(padded[1][0], padded[0][0],
+                                              num_flow_updates=BASELINE_ITERATIONS)[-1], pads))
+        flows = [f[0].permute(1, 2, 0).cpu().numpy() for f in flows]
+        t2 = time.perf_counter()
+        eacs = select_disparity(flows[0], axis=self.rig.erp.disparity_axis,
+                                in_view=self.maps.valid,
+                                backward_flow=flows[1] if self.consistency_check else None,
+                                **self.eacs)
+        t3 = time.perf_counter()
+        range_from_disparity(eacs.disparity, self.rig.erp, self.rig.baseline)
+        t4 = time.perf_counter()
+        return eacs.disparity, {'rectify': t1 - t0, 'flow': t2 - t1, 'eacs': t3 - t2,
+                                'range': t4 - t3, 'total': t4 - t0}

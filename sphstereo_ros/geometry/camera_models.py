@@ -1,0 +1,208 @@
+"""Fisheye and 360 camera models as pure functions over arrays.
+
+Every model is a pair ``project(points_in_camera, params) -> (pixels, valid)`` and
+``unproject(pixels, params) -> (unit_rays, valid)`` (docs/conventions.md, "Camera models").
+Arrays may have any leading batch shape; the last axis holds the coordinates.
+The camera frame is the ROS optical frame (x right, y down, z forward, metres);
+pixel coordinates put integer values at pixel centres (the ``cv2.remap``
+convention). ``valid`` is False where the model has no solution, outside the
+lens's field of view (a cone of ``fov_deg`` about +z) and outside the image
+(beyond the outermost pixel centres).
+
+Models (parameter layout in :class:`CameraParams`):
+
+- ``equidistant``: Kannala-Brandt, as ``cv2.fisheye``, ROS ``equidistant`` and
+  Kalibr ``pinhole-equi``; ``distortion = (k1, k2, k3, k4)``.
+- ``double_sphere``: Usenko et al. 2018 (Kalibr ``ds``); ``distortion = (xi, alpha)``.
+- ``unified``: Mei's unified model (Kalibr ``omni`` without tangential terms);
+  ``distortion = (xi,)``.
+- ``equirectangular``: a full 360 x 180 degree panorama in the camera frame;
+  no intrinsics, no distortion, every ray valid.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import fisheye as _fe
+
+#: Number of distortion terms each model takes.
+DISTORTION_TERMS = {'equidistant': 4, 'double_sphere': 2, 'unified': 1, 'equirectangular': 0}
+#: Number of intrinsics each model takes ((fx, fy, cx, cy) or none).
+INTRINSIC_TERMS = {'equidistant': 4, 'double_sphere': 4, 'unified': 4, 'equirectangular': 0}
+MODELS = tuple(DISTORTION_TERMS)
+
+
+@dataclass(frozen=True)
+class CameraParams:
+    """Intrinsic calibration of one camera.
+
+    Attributes:
+        model: one of :data:`MODELS`.
+        width, height: image size in pixels.
+        intrinsics: ``(fx, fy, cx, cy)`` in pixels; ``()`` for ``equirectangular``.
+        distortion: model-specific terms, see the module docstring.
+        fov_deg: full field of view of the lens in degrees (a cone about +z);
+            ignored by ``equirectangular``.
+    """
+
+    model: str
+    width: int
+    height: int
+    intrinsics: tuple = ()
+    distortion: tuple = ()
+    fov_deg: float = 180.0
+
+    def __post_init__(self):
+        check_params(self)
+        # Tuples of floats whatever sequence was given: cameras compare equal by value
+        # (a YAML list and a CameraInfo tuple alike) and can be cache keys.
+        for name in ('intrinsics', 'distortion'):
+            object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
+
+
+def check_params(params: CameraParams) -> None:
+    """Raise ``ValueError`` naming the field when ``params`` is not usable."""
+    if not isinstance(params.model, str) or params.model not in DISTORTION_TERMS:
+        raise ValueError(f"model: got {params.model!r}, expected one of {', '.join(MODELS)}")
+    for name in ('width', 'height'):
+        value = getattr(params, name)
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+            raise ValueError(f'{name}: got {value!r}, expected a positive integer')
+    for name, table in (('intrinsics', INTRINSIC_TERMS), ('distortion', DISTORTION_TERMS)):
+        values = getattr(params, name)
+        if not isinstance(values, (tuple, list, np.ndarray)):
+            raise ValueError(f'{name}: got {values!r}, expected a list of '
+                             f'{table.get(params.model, "")} numbers')
+        values = tuple(values)
+        if not all(isinstance(v, (int, float, np.number)) and not isinstance(v, bool)
+                   for v in values):
+            raise ValueError(f'{name}: got {list(values)}, expected numbers')
+        if len(values) != table[params.model]:
+            raise ValueError(f'{name}: got {len(values)} values {list(values)}, model '
+                             f'{params.model!r} expects {table[params.model]}')
+        if not all(math.isfinite(float(v)) for v in values):
+            raise ValueError(f'{name}: got {list(values)}, expected finite numbers')
+    if params.intrinsics and (params.intrinsics[0] <= 0 or params.intrinsics[1] <= 0):
+        raise ValueError(f'intrinsics: got fx, fy = {params.intrinsics[:2]}, expected > 0')
+    if params.intrinsics:
+        _check_plausible(params)
+    if params.model != 'equirectangular':
+        if isinstance(params.fov_deg, bool) or \
+                not isinstance(params.fov_deg, (int, float, np.number)) or \
+                not (0.0 < float(params.fov_deg) <= 360.0):
+            raise ValueError(f'fov_deg: got {params.fov_deg!r}, expected 0 < fov_deg <= 360')
+    _fe.check_model_terms(params.model, tuple(params.distortion))
+
+
+#: fx and fy, in multiples of half the image's shorter side, that a lens can have:
+#: about 0.6 for a 195 degree fisheye whose circle fills the image, 1 for 90 degrees
+#: across, 2-3 for a unified-model camera; far outside, the calibration is a mistake
+#: (the whole field of view on a few pixels, or a few pixels of it on the image).
+FOCAL_RANGE = (0.02, 50.0)
+
+
+def _check_plausible(params: CameraParams) -> None:
+    """``ValueError`` for intrinsics no lens on this image size can have: a principal
+    point outside the image, or a focal length outside :data:`FOCAL_RANGE`."""
+    fx, fy, cx, cy = (float(v) for v in params.intrinsics[:4])
+    w, h = params.width, params.height
+    if not (0.0 <= cx <= w and 0.0 <= cy <= h):
+        raise ValueError(f'intrinsics: the principal point (cx, cy) = ({cx:g}, {cy:g}) lies '
+                         f'outside the {w} x {h} image')
+    half = min(w, h) / 2.0
+    low, high = FOCAL_RANGE[0] * half, FOCAL_RANGE[1] * half
+    for name, f in (('fx', fx), ('fy', fy)):
+        if not low <= f <= high:
+            raise ValueError(f'intrinsics: {name} = {f:g} px is no focal length of a lens on a '
+                             f'{w} x {h} image: expected {low:g} .. {high:g} px '
+                             f'({FOCAL_RANGE[0]:g} to {FOCAL_RANGE[1]:g} times half its '
+                             'shorter side)')
+
+
+def project(points_in_camera: np.ndarray, params: CameraParams):
+    """Project 3-D points (or rays) into the image.
+
+    Args:
+        points_in_camera: ``(..., 3)`` points in the camera frame, metres (any
+            non-zero scale: only the direction matters).
+        params: the camera's :class:`CameraParams`.
+
+    Returns:
+        ``pixels`` ``(..., 2)`` float64 ``(u, v)`` and ``valid`` ``(...)`` bool.
+        Invalid entries hold finite but meaningless pixels.
+    """
+    points = _as_last(points_in_camera, 3, 'points_in_camera')
+    if params.model == 'equirectangular':
+        pixels = _project_equirect(points, params)
+        valid = np.linalg.norm(points, axis=-1) > 0
+    else:
+        pixels, valid = _fe.PROJECT[params.model](points, params)
+        valid &= _inside_fov(points, params.fov_deg)
+    valid &= _inside_image(pixels, params) & np.all(np.isfinite(pixels), axis=-1)
+    return np.where(np.isfinite(pixels), pixels, -1.0), valid
+
+
+def unproject(pixels: np.ndarray, params: CameraParams):
+    """Turn pixels into unit rays in the camera frame.
+
+    Args:
+        pixels: ``(..., 2)`` ``(u, v)`` pixel coordinates.
+        params: the camera's :class:`CameraParams`.
+
+    Returns:
+        ``unit_rays`` ``(..., 3)`` float64 and ``valid`` ``(...)`` bool. Invalid
+        entries hold a finite unit vector (``+z``) so callers need no NaN checks.
+    """
+    pixels = _as_last(pixels, 2, 'pixels')
+    if params.model == 'equirectangular':
+        rays, valid = _unproject_equirect(pixels, params), np.ones(pixels.shape[:-1], bool)
+    else:
+        rays, valid = _fe.UNPROJECT[params.model](pixels, params)
+        valid &= _inside_fov(rays, params.fov_deg)
+    valid &= _inside_image(pixels, params) & np.all(np.isfinite(rays), axis=-1)
+    rays = np.where(valid[..., None], rays, np.array([0.0, 0.0, 1.0]))
+    return rays, valid
+
+
+def _as_last(array, size: int, name: str) -> np.ndarray:
+    array = np.asarray(array, dtype=np.float64)
+    if array.ndim < 1 or array.shape[-1] != size:
+        raise ValueError(f'{name}: expected shape (..., {size}), got {array.shape}')
+    return array
+
+
+def _inside_fov(rays: np.ndarray, fov_deg: float) -> np.ndarray:
+    """True where the angle from +z is within half the field of view.
+
+    Compared through the cosine (``z >= |p| cos(fov / 2)``), which stays right
+    past 90 degrees, where the cosine is negative.
+    """
+    limit = math.cos(min(math.radians(float(fov_deg)) / 2.0, math.pi))
+    return rays[..., 2] >= np.linalg.norm(rays, axis=-1) * limit - 1e-12
+
+
+def _inside_image(pixels: np.ndarray, params: CameraParams) -> np.ndarray:
+    """Within the outermost pixel centres: bilinear sampling there needs no border."""
+    u, v = pixels[..., 0], pixels[..., 1]
+    if params.model == 'equirectangular':  # the whole sphere: every ray is in the image
+        return (u >= -0.5) & (u <= params.width - 0.5) & (v >= -0.5) & (v <= params.height - 0.5)
+    return (u >= 0) & (u <= params.width - 1) & (v >= 0) & (v <= params.height - 1)
+
+
+def _project_equirect(points: np.ndarray, params: CameraParams) -> np.ndarray:
+    x, y, z = points[..., 0], points[..., 1], points[..., 2]
+    lon = np.arctan2(x, z)
+    lat = np.arctan2(-y, np.hypot(x, z))  # = asin(-y / |p|), stable near the poles
+    lon = np.where(lon >= math.pi, lon - 2 * math.pi, lon)
+    u = (lon + math.pi) * params.width / (2 * math.pi) - 0.5
+    v = (math.pi / 2 - lat) * params.height / math.pi - 0.5
+    return np.stack([u, v], axis=-1)
+
+
+def _unproject_equirect(pixels: np.ndarray, params: CameraParams) -> np.ndarray:
+    lon = (pixels[..., 0] + 0.5) * (2 * math.pi / params.width) - math.pi
+    lat = math.pi / 2 - (pixels[..., 1] + 0.5) * (math.pi / params.height)
+    return np.stack([np.cos(lat) * np.sin(lon), -np.sin(lat), np.cos(lat) * np.cos(lon)], axis=-1)

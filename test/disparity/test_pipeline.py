@@ -1,0 +1,177 @@
+"""StereoPipeline on small synthetic rigs: every backend against the geometric ground truth,
+the result's contract, and one set of defaults everywhere."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from sphstereo_ros.disparity.flow.dis import DisFlow
+from sphstereo_ros.disparity.metrics import disparity_metrics
+from sphstereo_ros.params import flatten, load_params_file, rig_to_params
+from sphstereo_ros.disparity.pipeline import DEFAULTS, StereoPipeline
+from sphstereo_ros.geometry.rig import ConfigError
+from sphstereo_ros.synthetic.dataset import generate_dataset
+from sphstereo_ros.synthetic.reader import Dataset
+
+ORIENTATIONS = ('left_right', 'top_bottom')
+#: A small rig like the standard benchmark's (misaligned, mild photometric differences).
+SMALL = {'frames': 1, 'scene': 'room', 'photometric': 'mild', 'erp_size': (128, 128),
+         'fisheye_size': 160, 'misalignment_deg': (0.4, -0.7, 0.3)}
+
+
+@pytest.fixture(scope='module', params=ORIENTATIONS)
+def room(request, tmp_path_factory):
+    """(params, frame) of a one-frame textured room dataset of that orientation."""
+    folder = tmp_path_factory.mktemp(request.param) / 'data'
+    generate_dataset(folder, orientation=request.param, seed=21, **SMALL)
+    dataset = Dataset(folder)
+    return flatten(rig_to_params(dataset.rig)), dataset.read_frame(0)
+
+
+def scored(result, frame) -> dict:
+    """Metrics as `sphstereo eval` takes them: ground-truth pixels that are not sky."""
+    return disparity_metrics(result.disparity, frame.disparity,
+                             np.isfinite(frame.disparity) & ~frame.sky)
+
+
+# Bounds against the ground truth, measured on these frames (128 x 128 ERP; disparities
+# up to about 16 px, median 2.2 - 2.6 px) with the default EACS settings and given a modest
+# margin. Measured MAE px / D1-all % / density % / median signed error px:
+#   dis (default)  left_right 0.304 / 1.50 / 95.3 / +0.004  top_bottom 0.444 / 4.20 / 96.4 / -0.015
+#   dis, seed sgbm left_right 0.278 / 0.96 / 96.2 / +0.008  top_bottom 0.275 / 2.00 / 96.7 / -0.013
+#   sgbm           left_right 0.271 / 0.84 / 95.3 / +0.003  top_bottom 0.227 / 1.06 / 94.8 / +0.046
+#   raft_small     left_right 0.957 / 6.31 / 97.5 / +0.265  top_bottom 0.899 / 5.32 / 97.9 / -0.177
+# (RAFT-small is coarse at this size: its 1/8-resolution features are 16 x 16 here.)
+# name -> (MAE, D1-all, density, |median signed error|)
+BOUNDS = {'dis': (0.6, 6.0, 90.0, 0.1), 'sgbm': (0.4, 2.0, 90.0, 0.1),
+          'raft_small': (1.3, 9.0, 93.0, 0.4), 'dis_seeded': (0.4, 3.0, 93.0, 0.1)}
+
+
+def _pipeline(params, backend, raft_weights=None):
+    overrides = {'flow.backend': backend}
+    if backend == 'dis_seeded':  # DIS started from SGBM where textured
+        overrides = {'flow.backend': 'dis', 'flow.dis.seed': 'sgbm',
+                     'flow.dis.seed_search_px': 32}
+    if backend == 'raft_small':
+        overrides.update({'flow.raft.checkpoint': str(raft_weights),
+                          'flow.raft.iterations': 12, 'flow.raft.device': 'cpu'})
+    return StereoPipeline.from_params({**params, **overrides})
+
+
+@pytest.mark.parametrize('backend', ['dis', 'dis_seeded', 'sgbm', 'raft_small'])
+def test_every_backend_beats_its_bound_against_ground_truth(room, backend, request):
+    params, frame = room
+    weights = request.getfixturevalue('raft_small_weights') if backend == 'raft_small' else None
+    result = _pipeline(params, backend, weights)(frame.image0, frame.image1)
+    metrics = scored(result, frame)
+    mae, d1, density, bias = BOUNDS[backend]
+    assert metrics['MAE'] < mae and metrics['D1_all'] < d1 and metrics['density'] > density, \
+        {k: round(metrics[k], 3) for k in ('MAE', 'D1_all', 'density')}
+    # A sign or channel mistake would put the typical error at the size of the disparity.
+    both = np.isfinite(result.disparity) & np.isfinite(frame.disparity) & ~frame.sky
+    assert np.nanmedian(frame.disparity[both]) > 1.0
+    assert abs(np.median(result.disparity[both] - frame.disparity[both])) < bias
+
+
+def test_result_contract(room):
+    params, frame = room
+    pipeline = StereoPipeline.from_params(params)
+    result = pipeline(frame.image0, frame.image1)
+    shape = (pipeline.rig.erp.height, pipeline.rig.erp.width)
+    assert result.disparity.shape == result.range_m.shape == result.valid.shape == shape
+    assert result.disparity.dtype == result.range_m.dtype == np.float32
+    np.testing.assert_array_equal(np.isfinite(result.disparity), result.valid)
+    assert not (result.valid & ~pipeline.maps.valid).any()
+    assert not (result.valid & result.occluded).any()
+    assert (result.disparity[result.valid] >= 0).all()
+    # range is finite exactly where the disparity is positive
+    np.testing.assert_array_equal(np.isfinite(result.range_m),
+                                  result.valid & (np.nan_to_num(result.disparity) > 0))
+    assert set(result.timings) == {'rectify', 'flow', 'eacs', 'range', 'total'}
+    assert result.timings['total'] >= result.timings['flow'] > 0
+    assert 0.0 <= result.orthogonal_median <= result.orthogonal_p95
+    # grey input (replicated channels) and RGB input give results of the same quality
+    grey = [np.repeat(image.mean(axis=2, keepdims=True).astype(np.uint8), 3, axis=2)
+            for image in (frame.image0, frame.image1)]
+    assert scored(pipeline(*grey), frame)['MAE'] < 2 * scored(result, frame)['MAE'] + 0.05
+
+
+def test_consistency_check_trades_density_for_accuracy(room):
+    params, frame = room
+    checked = StereoPipeline.from_params({**params, 'eacs.consistency_check': True})
+    unchecked = StereoPipeline.from_params({**params, 'eacs.consistency_check': False})
+    on, off = checked(frame.image0, frame.image1), unchecked(frame.image0, frame.image1)
+    assert not (on.valid & ~off.valid).any(), 'the check only removes pixels'
+    assert not off.occluded.any() and on.occluded.any()
+    # the rejected pixels are the worse ones: most of them lie where cam1 cannot see the
+    # point or next to it (boundaries), and the error over the kept ones is smaller
+    assert scored(on, frame)['MAE'] < scored(off, frame)['MAE']
+    assert scored(on, frame)['density'] < scored(off, frame)['density']
+
+
+def test_defaults_are_the_same_in_every_place(repo_root):
+    params = {**load_params_file(repo_root / 'config' / 'left_right.yaml')}
+    pipeline = StereoPipeline.from_params(params)
+    assert pipeline.backend.name == DEFAULTS['flow.backend'] == 'dis'
+    assert pipeline.consistency_check == DEFAULTS['eacs.consistency_check']
+    assert pipeline.consistency_px == DEFAULTS['eacs.consistency_px']
+    assert pipeline.negative_tolerance_px == DEFAULTS['eacs.negative_tolerance_px']
+    # the backend is built with DisFlow's own defaults, so the node (which leaves flow.dis.*
+    # unset) and the command line run the same DIS
+    assert pipeline.backend.params == DisFlow().params
+    assert (pipeline.backend.match_brightness, pipeline.backend.blur_sigma) == \
+        (DisFlow().match_brightness, DisFlow().blur_sigma)
+    # the node declares the same defaults, and leaves every flow.dis.* option to DisFlow
+    from sphstereo_ros.ros.node_params import SPECS
+    declared = {spec.name: spec.default for spec in SPECS}
+    for key, value in DEFAULTS.items():
+        assert declared[key] == value, key
+    assert all(v is None for k, v in declared.items() if k.startswith('flow.dis.'))
+    for name in ('left_right.yaml', 'top_bottom.yaml'):
+        flat = flatten(yaml.safe_load(Path(repo_root / 'config' / name).read_text()))
+        for key, value in flat.items():
+            short = key.split('ros__parameters.', 1)[-1]
+            if short in DEFAULTS:
+                assert value == DEFAULTS[short], (name, short)
+
+
+@pytest.mark.parametrize('key, value, message', [
+    ('eacs.consistency_px', -1.0, 'consistency_px: expected a finite number >= 0, got -1.0'),
+    ('eacs.speckle_size', -1, 'speckle_size: expected an integer >= 0, got -1'),
+    ('eacs.speckle_size', 2.5, 'speckle_size: expected an integer >= 0, got 2.5'),
+    ('eacs.speckle_range_px', -0.5, 'speckle_range_px: expected a finite number >= 0'),
+    ('flow.backend', 'farneback', "flow.backend 'farneback': flow backend must be one of"),
+    ('flow.dis.blur_sigma', -0.5, 'blur_sigma must be finite and >= 0.0, got -0.5'),
+    ('flow.dis.match_brightness', 'yes', "match_brightness must be a bool, got 'yes'"),
+    ('eacs.consistancy_px', 0.5, 'eacs.consistancy_px: unknown parameter; known are '
+     'eacs.consistency_check, eacs.consistency_px'),
+    ('depth.min_range', 5.0, 'depth.min_range: unknown parameter'),
+    ('flow.backnd', 'sgbm', r'flow.backnd: unknown parameter; known are flow.backend and '
+     r'flow.<dis \| raft \| sgbm>.<option>'),
+    ('flow.dis.finest', 1, r'flow.dis.finest: unknown parameter; the flow.dis.\* options are '
+     'preset, finest_scale'),
+    ('flow.sgbm.blocksize', 5, r'flow.sgbm.blocksize: unknown parameter; the flow.sgbm.\*'),
+    ('flow.dis.axis', 1, 'flow.dis.axis: unknown parameter'),  # the rig's, not a setting
+    ('flow', 3, r'flow: got 3, expected a mapping of flow.\* settings'),
+    ('eacs', [1], r'eacs: got \[1\], expected a mapping of eacs.\* settings'),
+    ('flow.dis.finest_scale', 9, "flow backend 'dis' on the ERP grid: finest_scale 9 is "
+     'above the coarsest pyramid level'),
+    ('flow.dis.backward_finest_scale', 9, 'backward_finest_scale 9 is above the coarsest'),
+])
+def test_bad_pipeline_parameters_name_the_key(room, key, value, message):
+    params, _ = room
+    with pytest.raises((ValueError, ConfigError), match=message):
+        StereoPipeline.from_params({**params, key: value})
+
+
+def test_a_rig_whose_cameras_share_no_erp_pixel_is_refused():
+    import dataclasses
+    from sphstereo_ros import params as params_module
+    from sphstereo_ros.disparity.flow.base import make_backend
+    rig = params_module.make_rig(fisheye_size=160, erp_size=(96, 96))
+    StereoPipeline(rig=rig, backend=make_backend('dis'))  # the rig itself is fine
+    thrown = dataclasses.replace(rig, cam0=dataclasses.replace(rig.cam0,
+                                                               distortion=(1e6, 0, 0, 0)))
+    with pytest.raises(ValueError, match='no pixel of the ERP grid is seen by both cameras'):
+        StereoPipeline(rig=thrown, backend=make_backend('dis'))
