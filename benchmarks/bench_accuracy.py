@@ -57,13 +57,15 @@ sys.path.insert(0, str(ROOT))
 
 from sphstereo_ros.cli import main as sphstereo  # noqa: E402
 from sphstereo_ros.cli.disparity import pipeline_from_args  # noqa: E402
-from sphstereo_ros.cli.evaluate import _pipeline_params  # noqa: E402
+from sphstereo_ros.cli.evaluate import _settings  # noqa: E402
 from sphstereo_ros.disparity.metrics import mean_metrics  # noqa: E402
-from sphstereo_ros.params import load_params_file, load_rig  # noqa: E402
+from sphstereo_ros.params import load_params_file  # noqa: E402
+from sphstereo_ros.config import load_rig  # noqa: E402
 from sphstereo_ros.disparity.pipeline import StereoPipeline  # noqa: E402
 from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.dataset import generate_dataset  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402
+from sphstereo_ros.config import pipeline_config  # noqa: E402
 
 BENCHMARKS = ('std512_left_right', 'std512_top_bottom')
 WEIGHTS = ROOT.parent / 'shared' / 'models' / 'raft-small.pth'
@@ -209,8 +211,8 @@ def inspect_row(name: str, dataset: Path, folder: Path, out: Path | None, frames
     for flag, value in zip(extra[::2], extra[1::2]):
         setattr(args, flag.lstrip('-'), int(value) if flag == '--iterations' else value)
     params = params_file(settings, folder, name)
-    pipeline = pipeline_from_args(_pipeline_params(argparse.Namespace(
-        params=str(params) if params else None), data), args)
+    pipeline = pipeline_from_args(_settings(argparse.Namespace(
+        params=str(params) if params else None)), args, rig=data.rig)
     alpha, _ = (np.degrees(a) for a in pipeline.rig.erp.angle_maps())
     stats = {region: [0, 0, 0.0, 0] for region in REGIONS}
     if out is not None:
@@ -247,8 +249,8 @@ def speed(repeats: int = 10, rows=('default', 'seeded')) -> dict:
     """Wall-clock seconds per frame of the pipeline of each row (settings only, no extra
     arguments), timed in turn on the same frame: {row: {size: (median, fastest)}}."""
     data = Dataset(benchmark_dataset(BENCHMARKS[0]))
-    frames = {'512 x 512 (std512_left_right)': (data.read_frame(0), _pipeline_params(
-        argparse.Namespace(params=None), data))}
+    # size -> (frame, its settings, the rig to use instead of the settings' geometry)
+    frames = {'512 x 512 (std512_left_right)': (data.read_frame(0), {}, data.rig)}
     config = ROOT / 'config' / 'left_right.yaml'
     rig = load_rig(config)
     with tempfile.TemporaryDirectory() as tmp:
@@ -259,11 +261,12 @@ def speed(repeats: int = 10, rows=('default', 'seeded')) -> dict:
     # the rig of the config file, with the pipeline settings it names (none: the defaults)
     if (frame.image0.shape[1], frame.image0.shape[0]) == (rig.cam0.width, rig.cam0.height):
         frames[f'{rig.erp.width} x {rig.erp.height} (config/left_right.yaml, fisheye '
-               f'{rig.cam0.width} px)'] = (frame, load_params_file(config))
+               f'{rig.cam0.width} px)'] = (frame, load_params_file(config), None)
     figures = {row: {} for row in rows}
-    for size, (frame, params) in frames.items():
+    for size, (frame, params, geometry) in frames.items():
         for row in rows:
-            pipeline = StereoPipeline.from_params({**params, **ROWS[row][0]})
+            pipeline = StereoPipeline.from_config(pipeline_config({**params, **ROWS[row][0]},
+                                                                  rig=geometry))
             figures[row][size] = _time(pipeline, frame.image0, frame.image1, repeats)
     return figures
 

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from sphstereo_ros.geometry.erp import build_maps, fixed_point_maps, remap
-from sphstereo_ros.params import make_rig
+from sphstereo_ros.geometry.rig import make_rig
 
 
 def timed(fn, runs):

@@ -5,7 +5,7 @@ config/fastdds_large_images.xml: sim_node publishing the rig's fisheye pair (102
 1024 rgb8 for config/left_right.yaml) at ``--rate-hz``; disparity_node with the same
 params file; this process, subscribing ``disparity`` (raw, so that only the stamp is
 decoded) and ``/diagnostics``. Before the nodes start and after they stop, the bare
-pipeline (``StereoPipeline.from_params`` on the same file and the same images) is
+pipeline (``StereoPipeline.from_config`` on the same file and the same images) is
 timed here for ``--bare-frames`` frames, with no node running; and then for twice as
 many frames beside the same input load without the node: sim_node publishing to a
 process that only receives the images (benchmarks/bench_receive.py), so that what the
@@ -403,14 +403,16 @@ def main() -> None:
     args = parse_args()
     env = ros_env()
     os.environ.update(env)  # this process's participant uses the profile too
-    from sphstereo_ros.params import load_params_file, rig_from_params
+    from sphstereo_ros.config import pipeline_config
     from sphstereo_ros.disparity.pipeline import StereoPipeline
+    from sphstereo_ros.params import load_params_file
     from sphstereo_ros.ros.sim_node import render
     flat = {**load_params_file(args.params), **overrides(args.set)}
-    rig = rig_from_params(flat)
+    config = pipeline_config(flat)
+    rig = config.rig
     rendered = render(rig, scene='room', seed=0, supersampling=1, with_gt=False)
     images = (rendered.image0, rendered.image1)
-    pipeline = StereoPipeline.from_params(flat)  # built once: the same maps in every bare run
+    pipeline = StereoPipeline.from_config(config)  # built once: the same maps in every bare run
     print(f'pipeline: {describe(pipeline)}', flush=True)
     node_args = ['--params-file', str(args.params)]
     for key, value in overrides(args.set).items():

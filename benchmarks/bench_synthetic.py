@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from sphstereo_ros.params import make_rig
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.synthetic.groundtruth import compute_ground_truth
 from sphstereo_ros.synthetic.render import render_pair
 from sphstereo_ros.synthetic.scenes import SCENE_KINDS, make_scene

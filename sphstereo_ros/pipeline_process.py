@@ -30,8 +30,9 @@ from typing import Mapping
 
 import numpy as np
 
+from .config import PipelineConfig
 from .disparity.pipeline import PipelineResult, check_pair
-from .geometry.rig import ConfigError
+from .params import ConfigError
 
 #: Seconds to wait for the child to build its pipeline (RAFT weights, CUDA start-up).
 START_TIMEOUT_S = 300.0
@@ -94,21 +95,21 @@ class _Segment:
             self.shm = None
 
 
-def _serve(conn, params: dict, needs: dict) -> None:
+def _serve(conn, config: PipelineConfig, needs: dict) -> None:
     """Child process: build the pipeline, then answer ``run`` / ``rebuild`` / ``stop``;
     end quietly when the caller has gone (a Ctrl-C while the pipeline was being built, or
     the node stopping while a frame computed)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        _answer(conn, params, needs)
+        _answer(conn, config, needs)
     except (BrokenPipeError, ConnectionResetError, EOFError):
         pass
 
 
-def _answer(conn, params: dict, needs: dict) -> None:
+def _answer(conn, config: PipelineConfig, needs: dict) -> None:
     from .pipelines import make_pipeline, rebuilt_pipeline
     try:
-        pipeline = make_pipeline(params, **needs)
+        pipeline = make_pipeline(config, **needs)
     except Exception as exc:  # reported to the caller, which raises it there
         conn.send(('error', type(exc).__name__, str(exc)))
         return
@@ -165,7 +166,7 @@ def _describe(pipeline) -> dict:
 
 
 class PipelineProcess:
-    """A pipeline (``pipelines.make_pipeline(params, **needs)``) computing in a child process.
+    """A pipeline (``pipelines.make_pipeline(config, **needs)``) computing in a child process.
 
     Attributes (read from the child's pipeline): ``rig``, ``min_range_m``, ``maps.valid``,
     ``backend.name``, ``backend.device``, ``kind`` (the class name of the child's pipeline).
@@ -178,8 +179,9 @@ class PipelineProcess:
     child's message), PipelineProcessError when the child cannot start.
     """
 
-    def __init__(self, params: Mapping, *, with_erp: bool = True, with_range: bool = True):
-        self._params, self._needs = dict(params), {'with_erp': bool(with_erp),
+    def __init__(self, config: PipelineConfig, *, with_erp: bool = True,
+                 with_range: bool = True):
+        self._config, self._needs = config, {'with_erp': bool(with_erp),
                                                    'with_range': bool(with_range)}
         self._context = multiprocessing.get_context('spawn')
         self._lock = threading.Lock()  # one call at a time
@@ -193,7 +195,7 @@ class PipelineProcess:
 
     def _start(self) -> None:
         parent, child = self._context.Pipe()
-        process = self._context.Process(target=_serve, args=(child, self._params, self._needs),
+        process = self._context.Process(target=_serve, args=(child, self._config, self._needs),
                                         name='sphstereo-pipeline', daemon=True)
         process.start()
         child.close()
@@ -324,8 +326,8 @@ class PipelineProcess:
             self._out = shared_memory.SharedMemory(name=name)
         return PipelineResult(**_read(self._out, out_layout), **scalars)
 
-    def rebuild(self, params: Mapping) -> 'PipelineProcess':
-        """The child's pipeline rebuilt for ``params`` (another rig: the host path keeps its
+    def rebuild(self, config: PipelineConfig) -> 'PipelineProcess':
+        """The child's pipeline rebuilt for ``config`` (another rig: the host path keeps its
         backend, as ``StereoPipeline.with_rig``); returns self, with the new attributes.
 
         Raises ConfigError / ValueError for a rig the pipeline refuses; the old pipeline
@@ -336,9 +338,9 @@ class PipelineProcess:
                 raise RuntimeError('a submitted pair has not been collected yet')
             if self._process is None:
                 self._start()
-            self._send(('rebuild', dict(params)))
+            self._send(('rebuild', config))
             self._adopt(self._reply())
-            self._params = dict(params)
+            self._config = config
             return self
 
     def close(self, timeout_s: float = 1.0) -> None:

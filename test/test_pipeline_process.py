@@ -9,21 +9,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sphstereo_ros import params
+from sphstereo_ros import config, params
 from sphstereo_ros.disparity.pipeline import PipelineResult, StereoPipeline
 from sphstereo_ros.pipeline_process import PipelineProcess, PipelineProcessError
-from sphstereo_ros.geometry.rig import ConfigError
+from sphstereo_ros.config import pipeline_config
+from sphstereo_ros.params import ConfigError
 from test_node_support import render, small_rig
 
 FIELDS = [f.name for f in dataclasses.fields(PipelineResult)]
 
 
 def flat_of(rig, **extra):
-    return {**params.flatten(params.rig_to_params(rig)), 'flow.backend': 'dis', **extra}
+    return {**params.flatten(config.rig_to_params(rig)), 'flow.backend': 'dis', **extra}
 
 
 def same_rig(a, b) -> bool:
-    return params.flatten(params.rig_to_params(a)) == params.flatten(params.rig_to_params(b))
+    return params.flatten(config.rig_to_params(a)) == params.flatten(config.rig_to_params(b))
 
 
 def assert_same(result, expected):
@@ -47,7 +48,7 @@ def process_of():
     made = []
 
     def make(flat, **needs):
-        made.append(PipelineProcess(flat, **needs))
+        made.append(PipelineProcess(pipeline_config(flat), **needs))
         return made[-1]
     yield make
     for p in made:
@@ -59,7 +60,7 @@ def test_results_are_the_pipelines_bit_for_bit(process_of, orientation):
     rig = small_rig(orientation)
     flat = flat_of(rig)
     proc = process_of(flat)
-    local = StereoPipeline.from_params(flat)
+    local = StereoPipeline.from_config(pipeline_config(flat))
     assert proc.kind == 'StereoPipeline' and proc.pid != os.getpid()
     assert (proc.backend.name, proc.backend.device) == ('dis', 'cpu')
     assert same_rig(proc.rig, local.rig) and proc.min_range_m == local.min_range_m
@@ -79,7 +80,7 @@ def test_grey_images_and_the_childs_errors(process_of):
     rig = small_rig()
     proc = process_of(flat_of(rig))
     grey = [image.mean(axis=2).astype(np.uint8) for image in render(rig)]
-    assert_same(proc(*grey), StereoPipeline.from_params(flat_of(rig))(*grey))
+    assert_same(proc(*grey), StereoPipeline.from_config(pipeline_config(flat_of(rig)))(*grey))
     with pytest.raises(ValueError, match='160 x 160'):
         proc(grey[0][:100], grey[1])
     proc.check_images(*grey)
@@ -88,12 +89,12 @@ def test_grey_images_and_the_childs_errors(process_of):
     # A larger pair than before: the input segment grows.
     with pytest.raises(ValueError, match='160 x 160'):
         proc(np.zeros((400, 400, 3), np.uint8), np.zeros((400, 400, 3), np.uint8))
-    assert_same(proc(*grey), StereoPipeline.from_params(flat_of(rig))(*grey))
+    assert_same(proc(*grey), StereoPipeline.from_config(pipeline_config(flat_of(rig)))(*grey))
 
 
 def test_bad_parameters_are_a_config_error_at_construction():
     with pytest.raises(ConfigError, match="flow.backend 'dis'.*patch_size"):
-        PipelineProcess(flat_of(small_rig(), **{'flow.dis.patch_size': 0}))
+        PipelineProcess(pipeline_config(flat_of(small_rig(), **{'flow.dis.patch_size': 0})))
 
 
 def test_a_killed_child_fails_one_call_and_the_next_starts_a_new_one(process_of):
@@ -115,18 +116,24 @@ def test_rebuild_for_another_rig_keeps_the_old_one_on_error(process_of):
     proc = process_of(flat_of(rig))
     other = small_rig(fov_deg=185.0, distortion=(0.01, -0.002, 0.0, 0.0))
     images = render(other)
-    assert proc.rebuild(flat_of(other)) is proc
-    assert same_rig(proc.rig, StereoPipeline.from_params(flat_of(other)).rig)
+    assert proc.rebuild(pipeline_config(flat_of(other))) is proc
+    assert same_rig(proc.rig, StereoPipeline.from_config(pipeline_config(flat_of(other))).rig)
     assert not same_rig(proc.rig, rig)
-    assert_same(proc(*images), StereoPipeline.from_params(flat_of(other))(*images))
-    with pytest.raises(ValueError):
-        proc.rebuild(flat_of(other, **{'cam0.fov_deg': -5.0}))
-    assert_same(proc(*images), StereoPipeline.from_params(flat_of(other))(*images))
+    assert_same(proc(*images), StereoPipeline.from_config(pipeline_config(flat_of(other)))(*images))
+    with pytest.raises(ValueError):  # refused while parsing, before the child sees it
+        proc.rebuild(pipeline_config(flat_of(other, **{'cam0.fov_deg': -5.0})))
+    # A rig that parses but that the child's pipeline refuses: no ERP pixel (the grid
+    # looks backwards, beyond both fields of view) is seen by both cameras.
+    behind = pipeline_config(flat_of(other, **{'erp.beta_range_deg': [170.0, 180.0]}))
+    with pytest.raises(ValueError, match='seen by both cameras'):
+        proc.rebuild(behind)
+    assert same_rig(proc.rig, StereoPipeline.from_config(pipeline_config(flat_of(other))).rig)
+    assert_same(proc(*images), StereoPipeline.from_config(pipeline_config(flat_of(other)))(*images))
 
 
 def test_close_ends_the_child_and_frees_the_shared_memory():
     rig = small_rig()
-    proc = PipelineProcess(flat_of(rig))
+    proc = PipelineProcess(pipeline_config(flat_of(rig)))
     process = proc._process
     proc(*render(rig))
     names = [proc._images.shm.name, proc._out.name]
@@ -142,7 +149,7 @@ def test_submit_then_collect_and_results_without_the_parts_left_out(process_of):
     flat = flat_of(rig)
     proc = process_of(flat, with_erp=False, with_range=False)
     images = render(rig)
-    expected = StereoPipeline.from_params(flat)(*images)
+    expected = StereoPipeline.from_config(pipeline_config(flat))(*images)
     with pytest.raises(RuntimeError, match='nothing submitted'):
         proc.collect()
     proc.submit(*images)
@@ -150,7 +157,7 @@ def test_submit_then_collect_and_results_without_the_parts_left_out(process_of):
     with pytest.raises(RuntimeError, match='not been collected'):
         proc.submit(*images)
     with pytest.raises(RuntimeError, match='not been collected'):
-        proc.rebuild(flat)
+        proc.rebuild(pipeline_config(flat))
     result = proc.collect()
     assert not proc.pending
     assert result.erp0 is None and result.erp1 is None and result.range_m is None

@@ -2,17 +2,24 @@
 import numpy as np
 import pytest
 
-from sphstereo_ros import params, pipelines
+from sphstereo_ros import config, params, pipelines
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.device.pipeline import DevicePipeline
 from sphstereo_ros.disparity.pipeline import StereoPipeline
-from sphstereo_ros.geometry.rig import ConfigError
+from sphstereo_ros.params import ConfigError
+from sphstereo_ros.config import pipeline_config
 from test_node_support import (Harness, disparity_pixels, expected_image, render, small_rig,
                                write_small_params)
 
 
 def flat_params(**extra):
-    rig = params.make_rig(fisheye_size=160, erp_size=(64, 64))
-    return {**params.rig_to_params(rig), **extra}
+    rig = make_rig(fisheye_size=160, erp_size=(64, 64))
+    return {**config.rig_to_params(rig), **extra}
+
+
+def path_of(**keys) -> str:
+    """The path choose_path picks for these parameters on a small rig."""
+    return pipelines.choose_path(pipeline_config(flat_params(**keys)))
 
 
 @pytest.mark.parametrize('path, backend, cuda, expected', [
@@ -24,23 +31,22 @@ def flat_params(**extra):
 ])
 def test_choose_path(monkeypatch, path, backend, cuda, expected):
     monkeypatch.setattr(pipelines, '_cuda_present', lambda: cuda)
-    chosen = pipelines.choose_path({'pipeline.path': path, 'flow.backend': backend})
-    assert chosen == expected
+    assert path_of(**{'pipeline.path': path, 'flow.backend': backend}) == expected
 
 
 def test_choose_path_errors():
     with pytest.raises(ConfigError, match=r"pipeline.path: got 'gpu', expected auto \| host"):
-        pipelines.choose_path({'pipeline.path': 'gpu'})
+        path_of(**{'pipeline.path': 'gpu'})
     with pytest.raises(ConfigError, match="'device' runs RAFT, but flow.backend is 'dis'"):
-        pipelines.choose_path({'pipeline.path': 'device', 'flow.backend': 'dis'})
+        path_of(**{'pipeline.path': 'device', 'flow.backend': 'dis'})
 
 
 def test_make_pipeline_builds_the_chosen_one(raft_small_weights):
-    host = pipelines.make_pipeline(flat_params(**{'device.compile': True}))
+    host = pipelines.make_pipeline(pipeline_config(flat_params(**{'device.compile': True})))
     assert isinstance(host, StereoPipeline)  # device.* keys are ignored on the host path
-    device = pipelines.make_pipeline(flat_params(**{
+    device = pipelines.make_pipeline(pipeline_config(flat_params(**{
         'pipeline.path': 'device', 'flow.backend': 'raft_small',
-        'flow.raft.checkpoint': str(raft_small_weights), 'flow.raft.iterations': 4}),
+        'flow.raft.checkpoint': str(raft_small_weights), 'flow.raft.iterations': 4})),
         with_erp=True)
     assert isinstance(device, DevicePipeline) and device.download_extras
 
@@ -55,7 +61,8 @@ def test_the_node_runs_the_device_path_on_request(tmp_path, raft_small_weights):
     try:
         image0, image1 = render(rig)
         msg = harness.output(harness.send_pair(image0, image1), timeout_s=60.0)
-        expected = DevicePipeline.from_params(params.load_params_file(path))(image0, image1)
+        config_ = pipeline_config(params.load_params_file(path))
+        expected = DevicePipeline.from_config(config_)(image0, image1)
         np.testing.assert_array_equal(disparity_pixels(msg), expected_image(expected))
         assert isinstance(harness.node._state.pipeline, DevicePipeline)
     finally:
@@ -68,11 +75,12 @@ def test_a_dis_node_never_imports_torch(repo_root):
     import subprocess
     import sys
     code = ('import sys\n'
-            'from sphstereo_ros import params\n'
+            'from sphstereo_ros import config\n'
+            'from sphstereo_ros.geometry.rig import make_rig\n'
             'from sphstereo_ros.ros import disparity_node, node_params\n'
             'from sphstereo_ros.pipelines import make_pipeline\n'
-            'rig = params.make_rig(fisheye_size=96, erp_size=(32, 32))\n'
-            'make_pipeline(params.rig_to_params(rig))\n'
+            'rig = make_rig(fisheye_size=96, erp_size=(32, 32))\n'
+            'make_pipeline(config.pipeline_config(config.rig_to_params(rig)))\n'
             "assert 'torch' not in sys.modules, 'torch was imported'\n")
     done = subprocess.run([sys.executable, '-c', code], cwd=repo_root, capture_output=True,
                           text=True, timeout=60)
@@ -82,18 +90,15 @@ def test_a_dis_node_never_imports_torch(repo_root):
 def test_auto_keeps_a_cpu_raft_on_the_host_path(monkeypatch):
     monkeypatch.setattr(pipelines, '_cuda_present', lambda: True)
     # the speckle filter exists on the host path only: auto takes it there
-    assert pipelines.choose_path({'flow.backend': 'raft_small',
-                                  'eacs.speckle_size': 100}) == 'host'
-    assert pipelines.choose_path({'flow.backend': 'raft_small',
-                                  'flow.raft.device': 'cpu'}) == 'host'
-    assert pipelines.choose_path({'flow.backend': 'raft_small',
-                                  'flow.raft.device': 'cuda:1'}) == 'device'
+    assert path_of(**{'flow.backend': 'raft_small', 'eacs.speckle_size': 100}) == 'host'
+    assert path_of(**{'flow.backend': 'raft_small', 'flow.raft.device': 'cpu'}) == 'host'
+    assert path_of(**{'flow.backend': 'raft_small', 'flow.raft.device': 'cuda:1'}) == 'device'
 
 
 def test_outputs_that_need_the_range_get_it_on_the_device_path(raft_small_weights):
-    device = pipelines.make_pipeline(flat_params(**{
+    device = pipelines.make_pipeline(pipeline_config(flat_params(**{
         'pipeline.path': 'device', 'flow.backend': 'raft_small',
-        'flow.raft.checkpoint': str(raft_small_weights), 'device.compute_range': False}),
+        'flow.raft.checkpoint': str(raft_small_weights), 'device.compute_range': False})),
         with_range=True)
     assert device.compute_range
 
@@ -107,7 +112,7 @@ def test_outputs_that_need_the_range_get_it_on_the_device_path(raft_small_weight
 ])
 def test_pipeline_parameters_are_checked_not_coerced(key, value, message):
     with pytest.raises(ConfigError) as info:
-        pipelines.make_pipeline(flat_params(**{key: value}))
+        pipelines.make_pipeline(pipeline_config(flat_params(**{key: value})))
     assert message in str(info.value)
 
 
@@ -126,13 +131,14 @@ def test_a_raft_backend_without_weights_is_refused_unless_random_weights_are_ask
     params = flat_params(**{'flow.backend': 'raft_small', 'flow.raft.device': 'cpu'})
     with pytest.raises(ConfigError, match="flow.backend 'raft_small' needs weights: set "
                                           'flow.raft.checkpoint'):
-        pipelines.make_pipeline(params)
-    pipeline = pipelines.make_pipeline(params, random_weights=True)
+        pipelines.make_pipeline(pipeline_config(params))
+    pipeline = pipelines.make_pipeline(pipeline_config(params), random_weights=True)
     assert pipeline.backend.random_init
 
 
 def test_the_device_path_refuses_misspelt_eacs_and_depth_keys_as_the_host_path_does():
     for key in ('eacs.consistancy_px', 'depth.min_range'):
         with pytest.raises(ConfigError, match=f'{key}: unknown parameter'):
-            DevicePipeline.from_params(flat_params(**{'flow.backend': 'raft_small', key: 1.0}))
+            DevicePipeline.from_config(pipeline_config(flat_params(**{
+                'flow.backend': 'raft_small', key: 1.0})))
 

@@ -3,9 +3,12 @@ from __future__ import annotations
 
 import functools
 
-from .paths import BASELINE_ITERATIONS, BaselinePath, DevicePath, PipelinePath
+import dataclasses
+
+from ..config import DeviceConfig, EacsConfig
 from ..disparity.flow.base import make_backend
-from ..disparity.pipeline import DEFAULTS, StereoPipeline
+from ..disparity.pipeline import StereoPipeline
+from .paths import BASELINE_ITERATIONS, BaselinePath, DevicePath, PipelinePath
 
 RANDOM_NOTE = 'random weights (timing only)'
 
@@ -34,12 +37,12 @@ def raft_weights(backend: str, path: str | None) -> tuple[str | None, str]:
 def build_path(rig, backend: str, device: str, variant: dict, args):
     """``(path, info)``: the callable to time and the row fields that describe it."""
     # Every path gets the same EACS settings: the pipeline's defaults, check on or off.
-    eacs = {'consistency_check': args.consistency == 'on',
-            'consistency_px': float(DEFAULTS['eacs.consistency_px']),
-            'negative_tolerance_px': float(DEFAULTS['eacs.negative_tolerance_px'])}
+    settings = EacsConfig(consistency_check=args.consistency == 'on')
+    eacs = {key: getattr(settings, key) for key in
+            ('consistency_check', 'consistency_px', 'negative_tolerance_px')}
     if not backend.startswith('raft'):
         flow = make_backend(backend, axis=rig.erp.disparity_axis)
-        return PipelinePath(StereoPipeline(rig=rig, backend=flow, **eacs)), {
+        return PipelinePath(StereoPipeline(rig=rig, backend=flow, eacs=settings)), {
             'weights': 'n/a', 'eacs': eacs}
     checkpoint, note = raft_weights(backend, args.weights)
     info = {'weights': RANDOM_NOTE if checkpoint is None else checkpoint, 'eacs': eacs}
@@ -54,16 +57,17 @@ def build_path(rig, backend: str, device: str, variant: dict, args):
         info.update(precision='fp32', iterations=BASELINE_ITERATIONS)
         info.setdefault('notes', []).append('published recipe: fp32, 20 iterations, cv2 float '
                                             'maps, no buffer reuse')
-        return BaselinePath(rig=rig, model=raft.model, device=raft.device, **eacs), info
+        return BaselinePath(rig=rig, model=raft.model, device=raft.device, eacs=settings), info
     raft = make_backend(backend, checkpoint=checkpoint, device=device, iterations=iterations,
                         precision=precision)
     info.update(precision=precision, iterations=iterations)
     if variant['kind'] == 'pipeline':
-        pipeline = StereoPipeline(rig=rig, backend=raft, **eacs)
+        pipeline = StereoPipeline(rig=rig, backend=raft, eacs=settings)
         return PipelinePath(pipeline), info
     from ..device.pipeline import DevicePipeline
 
-    pipeline = DevicePipeline(rig=rig, raft=raft, **eacs, **options)
+    pipeline = DevicePipeline(rig=rig, raft=raft, eacs=settings,
+                              device=dataclasses.replace(DeviceConfig(), **options))
     info['corr'] = pipeline.corr
     info.setdefault('notes', []).append(f'corr {pipeline.corr}')
     return DevicePath(pipeline), info

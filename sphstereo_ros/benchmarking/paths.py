@@ -22,7 +22,7 @@ import numpy as np
 
 from ..disparity.eacs import select_disparity
 from ..geometry.erp import build_maps
-from ..disparity.pipeline import DEFAULTS
+from ..config import DepthConfig, EacsConfig
 from ..geometry.triangulation import max_disparity_px, range_from_disparity
 
 #: Iterations of the published recipe (RAFT's evaluation setting on Sintel/KITTI).
@@ -62,27 +62,23 @@ class BaselinePath:
 
     Args:
         rig: the rig; model: torchvision RAFT (eval, on ``device``); device: torch device.
-        consistency_check, consistency_px, negative_tolerance_px, min_range_m: EACS
-            settings, the same as the path it is compared with (default: the pipeline's).
+        eacs, depth: EACS and depth settings, the same as the path it is compared with
+            (default: the pipeline's); the speckle filter is not applied.
     """
 
-    def __init__(self, *, rig, model, device,
-                 consistency_check: bool = DEFAULTS['eacs.consistency_check'],
-                 consistency_px: float = DEFAULTS['eacs.consistency_px'],
-                 negative_tolerance_px: float = DEFAULTS['eacs.negative_tolerance_px'],
-                 min_range_m: float = DEFAULTS['depth.min_range_m']):
+    def __init__(self, *, rig, model, device, eacs: EacsConfig = EacsConfig(),
+                 depth: DepthConfig = DepthConfig()):
         self.rig, self.model, self.device = rig, model, device
         self.maps = build_maps(rig)
-        self.consistency_check = consistency_check
-        self.eacs = dict(consistency_px=consistency_px,
-                         negative_tolerance_px=negative_tolerance_px,
+        self.consistency_check = eacs.consistency_check
+        min_range_m = depth.min_range_m
+        self.eacs = dict(consistency_px=eacs.consistency_px,
+                         negative_tolerance_px=eacs.negative_tolerance_px,
                          max_disparity_px=(max_disparity_px(rig.erp, rig.baseline, min_range_m)
                                            if min_range_m > rig.baseline else math.inf))
 
     def __call__(self, image0, image1):
-        import torch
-
-        from ..disparity.flow.raft import pad_to_multiple, unpad
+        from ..disparity.flow.raft import plain_raft_flows
 
         t0 = time.perf_counter()
         erps = []
@@ -91,17 +87,9 @@ class BaselinePath:
             erps.append(cv2.remap(image, map_xy, None, cv2.INTER_LINEAR,
                                   borderMode=cv2.BORDER_CONSTANT, borderValue=0))
         t1 = time.perf_counter()
-        tensors = [torch.from_numpy(erp).to(self.device).permute(2, 0, 1)[None].float()
-                   for erp in erps]
-        padded = [pad_to_multiple(t * (2.0 / 255.0) - 1.0) for t in tensors]
-        pads = padded[0][1]
-        with torch.no_grad():
-            flows = [unpad(self.model(padded[0][0], padded[1][0],
-                                      num_flow_updates=BASELINE_ITERATIONS)[-1], pads)]
-            if self.consistency_check:
-                flows.append(unpad(self.model(padded[1][0], padded[0][0],
-                                              num_flow_updates=BASELINE_ITERATIONS)[-1], pads))
-        flows = [f[0].permute(1, 2, 0).cpu().numpy() for f in flows]
+        flows = plain_raft_flows(self.model, *erps, device=self.device,
+                                 iterations=BASELINE_ITERATIONS,
+                                 backward=self.consistency_check)
         t2 = time.perf_counter()
         eacs = select_disparity(flows[0], axis=self.rig.erp.disparity_axis,
                                 in_view=self.maps.valid,

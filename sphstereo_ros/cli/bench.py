@@ -2,16 +2,16 @@
 from __future__ import annotations
 
 import datetime
-import gc
 import json
 import math
 import sys
 
 from ..benchmarking import timing as bench
-from ..geometry.erp import ORIENTATIONS
-from ..disparity.flow.base import available_backends
-from ..params import make_rig
 from ..benchmarking.cases import RANDOM_NOTE, build_path
+from ..device import runtime
+from ..disparity.flow.base import available_backends
+from ..geometry.erp import ORIENTATIONS
+from ..geometry.rig import make_rig
 from .common import CliError, write_text
 
 HELP = 'time the pipeline stage by stage (table on stdout, optional JSON)'
@@ -66,9 +66,7 @@ def run(args) -> int:
     variants = [_parse_variant(v) for v in (args.variant or ['device'])]
     devices = _devices(args.device, backends)
     if args.threads is not None:
-        import torch
-
-        torch.set_num_threads(args.threads)
+        runtime.set_cpu_threads(args.threads)
     load_before = bench.machine()['load_average']
     messages, message_note = _messages()
     rows = []
@@ -138,9 +136,7 @@ def _parse_variant(spec: str) -> dict:
 def _devices(requested, backends) -> list:
     if not any(b.startswith('raft') for b in backends):
         return ['cpu']
-    import torch
-
-    present = ['cpu'] + (['cuda'] if torch.cuda.is_available() else [])
+    present = ['cpu'] + (['cuda'] if runtime.cuda_available() else [])
     if requested is None:
         return present
     missing = [d for d in requested if d not in present]
@@ -153,40 +149,18 @@ def _devices(requested, backends) -> list:
 def _messages():
     """Message conversion functions, or None and the reason they are unavailable."""
     try:
-        from ..ros import conversions
-        from std_msgs.msg import Header
+        from ..ros import bench_messages
     except ImportError as exc:
         return None, f'skipped: ROS messages unavailable ({exc})'
-    import cv2
-
-    def encode(rgb):
-        return conversions.numpy_to_image(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), 'bgr8',
-                                          header=Header(frame_id='cam0'))
-
-    return (bench.Messages(encode=encode,
-                           decode=lambda msg: conversions.image_to_numpy(msg, want='rgb'),
-                           disparity=None),
-            'bgr8 sensor_msgs/Image pair -> RGB numpy; disparity -> stereo_msgs/DisparityImage')
+    return bench_messages.messages(), bench_messages.WHAT
 
 
 def _disparity_messages(messages, rig):
     """``messages`` with the DisparityImage builder of ``rig`` (valid window computed once)."""
     if messages is None:
         return None
-    from ..geometry.erp import build_maps
-    from ..ros import conversions
-    from std_msgs.msg import Header
-
-    window = conversions.roi_from_mask(build_maps(rig).valid)
-    header = Header(frame_id='cam0')
-    maximum = math.asin(0.5) * rig.erp.f_alpha  # the node's bound without a minimum range
-
-    def disparity(d):
-        return conversions.disparity_to_message(
-            d, header=header, f=rig.erp.f_alpha, t=rig.baseline, min_disparity=0.0,
-            max_disparity=maximum, delta_d=0.0625, valid_window=window)
-
-    return bench.Messages(encode=messages.encode, decode=messages.decode, disparity=disparity)
+    from ..ros import bench_messages
+    return bench_messages.with_disparity(messages, rig)
 
 
 def _frames(rig, args) -> list:
@@ -218,13 +192,13 @@ def _case(rig, frames, backend, device, variant, args, messages) -> dict:
         row['error'] = f'{type(exc).__name__}: {exc}'
         row['notes'].append('failed')
     finally:
-        _free_device(device)
+        runtime.free(device)
     return row
 
 
 def _measure(row, rig, frames, backend, device, variant, args, messages) -> None:
     bench.reset_host_peak()
-    _reset_device_peak(device)
+    runtime.reset_peak(device)
     path, info = build_path(rig, backend, device, variant, args)
     row.update({**info, 'notes': row['notes'] + info.get('notes', [])})
     samples, disparities = bench.time_path(path, frames, warmup=args.warmup, runs=args.runs,
@@ -233,35 +207,10 @@ def _measure(row, rig, frames, backend, device, variant, args, messages) -> None
     row['fps'] = 1e3 / row['stages']['total']['median_ms']
     row['runs'], row['warmup'], row['frames'] = args.runs, args.warmup, len(frames)
     row['host_peak_mb'] = bench.host_peak_mb()
-    row['device_peak_mb'] = _device_peak_mb(device)
+    row['device_peak_mb'] = runtime.peak_mb(device)
     row['accuracy'] = (None if row.get('weights') == RANDOM_NOTE
                        else bench.accuracy(disparities, frames))
     row['_disparities'] = disparities
-
-
-def _reset_device_peak(device) -> None:
-    if device == 'cuda':
-        import torch
-
-        torch.cuda.empty_cache()
-        torch.cuda.reset_peak_memory_stats()
-
-
-def _device_peak_mb(device):
-    if device != 'cuda':
-        return None
-    import torch
-
-    torch.cuda.synchronize()
-    return torch.cuda.max_memory_allocated() / 2 ** 20
-
-
-def _free_device(device) -> None:
-    gc.collect()
-    if device == 'cuda':
-        import torch
-
-        torch.cuda.empty_cache()
 
 
 def _compare(rows) -> None:

@@ -6,7 +6,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..params import load_rig, replace_text
+from ..params import replace_text
+from ..config import load_rig
 
 
 class CliError(Exception):

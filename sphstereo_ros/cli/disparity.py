@@ -5,10 +5,12 @@ import numpy as np
 
 from ..geometry.erp import fixed_point_maps, remap
 from ..disparity.flow.base import available_backends
+from ..config import pipeline_config
 from ..params import load_params_file
+from ..schema import spec
 from ..disparity.pipeline import bgr_to_rgb
 from ..pipelines import make_pipeline
-from ..geometry.rig import ConfigError
+from ..params import ConfigError
 from ..disparity.visualize import colour_disparity
 from .common import CliError, check_size, out_dir, read_image, write_outputs
 
@@ -24,12 +26,14 @@ def add_backend_arguments(parser) -> None:
     parser.add_argument('--iterations', type=int, help='RAFT refinement iterations')
 
 
-def pipeline_from_args(params: dict, args):
-    """The pipeline of a params dict with the command line's backend overrides."""
+def pipeline_from_args(params: dict, args, *, rig=None):
+    """The pipeline of a flat params dict with the command line's backend overrides: the
+    parameters are parsed here, once (``rig``: the rig to use instead of the geometry
+    keys, a dataset's)."""
     params = dict(params)
     if args.backend:
         params['flow.backend'] = args.backend
-    name = str(params.get('flow.backend', 'dis'))
+    name = str(params.get('flow.backend', spec('flow.backend').default))
     raft_only = {'weights': 'checkpoint', 'device': 'device', 'iterations': 'iterations'}
     for arg, option in raft_only.items():
         value = getattr(args, arg)
@@ -39,7 +43,7 @@ def pipeline_from_args(params: dict, args):
             raise CliError(f'--{arg} applies to the raft backends, not {name!r}')
         params[f'flow.raft.{option}'] = value
     try:
-        return make_pipeline(params, with_range=True)
+        return make_pipeline(pipeline_config(params, rig=rig), with_range=True)
     except (ConfigError, ValueError, OSError) as exc:
         raise CliError(str(exc)) from None
 

@@ -8,7 +8,8 @@ import time
 import numpy as np
 
 from ..disparity.metrics import KEYS, disparity_metrics, mean_metrics
-from ..params import flatten, load_params_file, rig_to_params
+from ..params import load_params_file
+from ..schema import GEOMETRY_SECTIONS
 from ..synthetic.reader import Dataset, DatasetError
 from .common import CliError, write_text
 from .disparity import add_backend_arguments, pipeline_from_args
@@ -34,7 +35,7 @@ def add_parser(subparsers) -> None:
 #: The per-frame figures over non-occluded pixels (``<key>_noc``).
 NOC_KEYS = ('MAE', 'D1_all', 'density')
 #: Parameter keys that describe the rig; ``eval`` takes them from the dataset alone.
-GEOMETRY_PREFIXES = ('rig.', 'cam0.', 'cam1.', 'erp.')
+GEOMETRY_PREFIXES = tuple(f'{section}.' for section in GEOMETRY_SECTIONS)
 
 
 def score_frame(result, frame) -> dict:
@@ -59,8 +60,7 @@ def run(args) -> int:
         dataset = Dataset(args.dataset)
     except DatasetError as exc:
         raise CliError(f'--dataset {exc}') from None
-    params = _pipeline_params(args, dataset)
-    pipeline = pipeline_from_args(params, args)
+    pipeline = pipeline_from_args(_settings(args), args, rig=dataset.rig)
     count = len(dataset) if args.frames is None else min(args.frames, len(dataset))
     per_frame, seconds = [], 0.0
     show = not args.quiet and (args.progress or sys.stderr.isatty())
@@ -113,14 +113,11 @@ def _finite_or_null(value):
     return value
 
 
-def _pipeline_params(args, dataset) -> dict:
-    """The settings of ``--params`` on the dataset's rig: every rig, camera and ERP key
+def _settings(args) -> dict:
+    """The settings of ``--params`` for the dataset's rig: every rig, camera and ERP key
     of the settings file is left out (the ground truth belongs to the dataset's rig)."""
     settings = load_params_file(args.params) if args.params else {}
-    geometry = flatten(rig_to_params(dataset.rig))
-    kept = {k: v for k, v in flatten(settings).items()
-            if not k.startswith(GEOMETRY_PREFIXES)}
-    return {**kept, **geometry}
+    return {k: v for k, v in settings.items() if not k.startswith(GEOMETRY_PREFIXES)}
 
 
 def _progress(done: int, total: int, metrics: dict) -> None:

@@ -48,7 +48,7 @@ def add_parser(subparsers) -> None:
                         'the cache and print its folder')
     parser.add_argument('--cache', help='with --benchmark: the cache folder (default '
                         '$SPHSTEREO_CACHE/bench, else $XDG_CACHE_HOME or ~/.cache, then '
-                        'sphstereo_ros/benchmarking/timing)')
+                        'sphstereo_ros/bench)')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
     parser.set_defaults(func=run)
 

@@ -1,4 +1,5 @@
-"""EACS on tensors on a device: the semantics of :func:`sphstereo_ros.disparity.eacs.select_disparity`.
+"""EACS on tensors on a device: the semantics of
+:func:`sphstereo_ros.disparity.eacs.select_disparity`.
 
 docs/conventions.md, "Disparity and range". Every step is a fixed-shape tensor
 operation (no boolean indexing, no ``.item()``): the result stays on the device

@@ -15,27 +15,23 @@ import contextlib
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import numpy as np
 import torch
 
+from ..config import DepthConfig, DeviceConfig, EacsConfig, PipelineConfig, check_min_range
+from ..disparity.flow.base import backend_from_config
+from ..disparity.flow.raft import PRECISIONS, RaftFlow, pad_to_multiple, unpad
+from ..disparity.pipeline import check_pair
+from ..geometry.erp import build_maps, check_overlap
+from ..geometry.rig import Rig
+from ..geometry.triangulation import max_disparity_px
+from ..params import ConfigError
 from .buffers import FrameBuffers, StageClock
 from .eacs import select_disparity_torch
-from ..geometry.erp import build_maps, check_overlap
 from .erp import TorchRemapper
-from ..disparity.flow.base import check_option, make_backend
-from ..disparity.flow.raft import PRECISIONS, RaftFlow, pad_to_multiple, unpad
-from .raft import CORR_BLOCKS, RaftInference, full_pyramid_bytes
-from ..params import flatten, rig_from_params
-from ..disparity.pipeline import DEFAULTS as PIPELINE_DEFAULTS
-from ..disparity.pipeline import (ARGUMENT_KEYS, check_setting_keys, check_min_range, check_pair,
-                                  parameter_named)
-from ..pipelines import DEVICE_DEFAULTS
-from ..geometry.rig import ConfigError, Rig
-from ..geometry.triangulation import max_disparity_px
+from .raft import RaftInference, full_pyramid_bytes
 from .triangulation import alpha0_tensor, range_from_disparity_torch
-
 
 
 @dataclass(frozen=True)
@@ -67,44 +63,40 @@ class DevicePipeline:
         rig: the calibrated rig (its ``erp`` grid is the output grid).
         raft: a RAFT backend (``make_backend('raft_large' | 'raft_small', ...)``): its
             model, weights, ``iterations``, ``device`` and ``precision`` are used.
-        consistency_check, consistency_px, negative_tolerance_px, min_range_m: as
-            for ``StereoPipeline``, with its defaults (``pipeline.DEFAULTS``).
-        corr: ``'full'`` (all-pairs pyramid), ``'lowmem'`` (computed per lookup) or
-            ``'auto'``: full if its pyramid fits ``corr_budget_mb``, else lowmem.
-        corr_chunk_mb: lowmem's bound on the features gathered at once, MiB.
-        channels_last: run the network on NHWC tensors.
-        cudnn_benchmark: set ``torch.backends.cudnn.benchmark`` (process-wide; CUDA only).
-        compile: ``torch.compile`` the networks for the rig's fixed size.
-        cuda_graphs: capture the device work of a frame once and replay it (CUDA only).
-        compute_range: compute and download the range as well.
-        download_extras: also download the ERP pair and the occlusion mask.
+        eacs, depth: as for ``StereoPipeline`` (:class:`~sphstereo_ros.config.EacsConfig`,
+            :class:`~sphstereo_ros.config.DepthConfig`); the speckle filter is the host
+            path's alone.
+        device: the device-path options (:class:`~sphstereo_ros.config.DeviceConfig`,
+            docs/gpu.md): ``corr`` ``'full'`` (all-pairs pyramid), ``'lowmem'`` (computed
+            per lookup) or ``'auto'`` (full if its pyramid fits ``corr_budget_mb``);
+            ``corr_chunk_mb``, lowmem's bound on the features gathered at once, MiB;
+            ``channels_last`` (NHWC tensors); ``cudnn_benchmark`` (process-wide; CUDA
+            only); ``compile`` (``torch.compile`` for the rig's fixed size);
+            ``cuda_graphs`` (capture a frame once and replay it; CUDA only);
+            ``compute_range``; ``download_extras`` (the ERP pair and the occlusion mask).
+
+    Raises:
+        ConfigError: ``depth.min_range_m`` within the baseline.
+        ValueError: ``device.cuda_graphs`` without a CUDA device, a non-RAFT backend.
     """
 
-    def __init__(self, *, rig: Rig, raft: RaftFlow,
-                 consistency_check: bool = PIPELINE_DEFAULTS['eacs.consistency_check'],
-                 consistency_px: float = PIPELINE_DEFAULTS['eacs.consistency_px'],
-                 negative_tolerance_px: float = PIPELINE_DEFAULTS['eacs.negative_tolerance_px'],
-                 min_range_m: float = PIPELINE_DEFAULTS['depth.min_range_m'],
-                 corr: str = 'auto', corr_budget_mb: float = 6144,
-                 corr_chunk_mb: float = 256, channels_last: bool = False,
-                 cudnn_benchmark: bool = True, compile: bool = False, cuda_graphs: bool = False,
-                 compute_range: bool = True, download_extras: bool = False):
+    def __init__(self, *, rig: Rig, raft: RaftFlow, eacs: EacsConfig = EacsConfig(),
+                 depth: DepthConfig = DepthConfig(), device: DeviceConfig = DeviceConfig()):
         if not isinstance(raft, RaftFlow):
             raise ValueError(f'raft: expected a RAFT backend, got {type(raft).__name__}')
-        flags = dict(consistency_check=consistency_check, channels_last=channels_last,
-                     cudnn_benchmark=cudnn_benchmark, compile=compile, cuda_graphs=cuda_graphs,
-                     compute_range=compute_range, download_extras=download_extras)
-        for name, value in flags.items():
-            setattr(self, name, check_option(name, value, bool, False))
-        for name, value in (('consistency_px', consistency_px),
-                            ('negative_tolerance_px', negative_tolerance_px),
-                            ('min_range_m', min_range_m), ('corr_budget_mb', corr_budget_mb)):
-            setattr(self, name, check_option(name, value, float, 0.0))
+        self.eacs, self.depth, self.options = eacs, depth, device
+        self.consistency_check = eacs.consistency_check
+        self.consistency_px = float(eacs.consistency_px)
+        self.negative_tolerance_px = float(eacs.negative_tolerance_px)
+        self.min_range_m = float(depth.min_range_m)
+        for name in ('channels_last', 'cudnn_benchmark', 'compile', 'cuda_graphs',
+                     'compute_range', 'download_extras', 'corr_budget_mb'):
+            setattr(self, name, getattr(device, name))
         check_min_range(rig, self.min_range_m)
-        chunk_bytes = int(check_option('corr_chunk_mb', corr_chunk_mb, float, 1e-3) * 2 ** 20)
+        chunk_bytes = int(device.corr_chunk_mb * 2 ** 20)
         self.device = torch.device(raft.device)
         if self.cuda_graphs and self.device.type != 'cuda':
-            raise ValueError(f'cuda_graphs needs a CUDA device, but the RAFT device is '
+            raise ValueError(f'device.cuda_graphs needs a CUDA device, but the RAFT device is '
                              f'{raft.device!r}; set cuda_graphs false on the CPU')
         self.rig, self.backend, self.precision = rig, raft, raft.precision
         self.max_disparity_px = (max_disparity_px(rig.erp, rig.baseline, self.min_range_m)
@@ -115,7 +107,7 @@ class DevicePipeline:
         self._remap = TorchRemapper(maps=self.maps, source_sizes=sizes, device=self.device)
         self._in_view = torch.from_numpy(self.maps.valid).to(self.device)
         self._alpha0 = alpha0_tensor(rig.erp, device=self.device)
-        self.corr = self._choose_corr(corr)
+        self.corr = self._choose_corr(device.corr)
         self._raft = RaftInference(raft.model, iterations=raft.iterations, corr=self.corr,
                                    chunk_bytes=chunk_bytes, compile=self.compile)
         if self.channels_last:
@@ -125,52 +117,29 @@ class DevicePipeline:
         self._buffers: FrameBuffers | None = None
 
     @classmethod
-    def from_params(cls, params: Mapping, **overrides) -> 'DevicePipeline':
-        """Rig, RAFT backend and device options from ROS parameters (flat or nested).
-
-        Reads ``flow.backend`` (``raft_small`` or ``raft_large``), ``flow.raft.*``
-        (backend options), ``eacs.*`` and ``depth.min_range_m`` as ``StereoPipeline``
-        does, and ``device.*`` (:data:`DEVICE_DEFAULTS`). ``overrides`` are
-        constructor keywords that win over the parameters.
+    def from_config(cls, config: PipelineConfig) -> 'DevicePipeline':
+        """RAFT backend and pipeline of ``config`` (``flow.backend`` ``raft_small`` or
+        ``raft_large``, ``flow.raft.*``, ``eacs.*``, ``depth.*``, ``device.*``).
 
         Raises:
             ConfigError: naming the parameter, its value and what is allowed.
         """
-        flat = {**PIPELINE_DEFAULTS, **DEVICE_DEFAULTS, **flatten(params)}
-        check_setting_keys(flat)
-        rig = rig_from_params(flat)
-        name = str(flat['flow.backend'])
+        name = config.flow.backend
         if name not in ('raft_small', 'raft_large'):
             raise ConfigError(f"flow.backend: the device path runs RAFT: expected 'raft_small' "
                               f"or 'raft_large', got {name!r}")
-        options = {k[len('flow.raft.'):]: v for k, v in flat.items()
-                   if k.startswith('flow.raft.')}
-        try:
-            raft = make_backend(name, **options)
-        except ValueError as exc:
-            raise ConfigError(f'flow.backend {name!r}: {exc}') from None
-        unknown = sorted(k for k in flat if k.startswith('device.') and k not in DEVICE_DEFAULTS)
-        if unknown:
-            raise ConfigError(f'{unknown[0]}: unknown parameter; the device path reads '
-                              f'{sorted(DEVICE_DEFAULTS)}')
-        if flat.get('eacs.speckle_size', 0):
+        if config.eacs.speckle_size:
             raise ConfigError(f"eacs.speckle_size: the device path has no speckle filter: "
-                              f"expected 0, got {flat['eacs.speckle_size']!r} (set "
+                              f"expected 0, got {config.eacs.speckle_size!r} (set "
                               f"pipeline.path host to use it)")
-        keywords = {k[len('device.'):]: flat[k] for k in DEVICE_DEFAULTS}
-        keywords.update(consistency_check=flat['eacs.consistency_check'],
-                        consistency_px=flat['eacs.consistency_px'],
-                        negative_tolerance_px=flat['eacs.negative_tolerance_px'],
-                        min_range_m=flat['depth.min_range_m'], **overrides)
+        raft = backend_from_config(config.flow)
         try:
-            return cls(rig=rig, raft=raft, **keywords)
-        except ValueError as exc:  # name the parameter, not the argument
-            keys = {**{k[len('device.'):]: k for k in DEVICE_DEFAULTS}, **ARGUMENT_KEYS}
-            raise ConfigError(f'device path: {parameter_named(str(exc), keys)}') from None
+            return cls(rig=config.rig, raft=raft, eacs=config.eacs, depth=config.depth,
+                       device=config.device)
+        except ValueError as exc:
+            raise ConfigError(f'device path: {exc}') from None
 
     def _choose_corr(self, corr: str) -> str:
-        if corr not in ('auto', *CORR_BLOCKS):
-            raise ValueError(f"corr must be one of {('auto', *CORR_BLOCKS)}, got {corr!r}")
         if corr != 'auto':
             return corr
         return 'full' if self.full_pyramid_bytes() <= self.corr_budget_mb * 2 ** 20 else 'lowmem'

@@ -10,33 +10,16 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import cv2
 import numpy as np
 
-from .eacs import select_disparity
+from ..config import DepthConfig, EacsConfig, PipelineConfig, check_min_range
 from ..geometry.erp import build_maps, check_overlap, fixed_point_maps, remap
-from .flow.base import FlowBackend, make_backend
-from ..params import flatten, rig_from_params
-from ..geometry.rig import ConfigError, Rig
+from ..geometry.rig import Rig
 from ..geometry.triangulation import max_disparity_px, range_from_disparity
-
-#: Parameter defaults of the pipeline (ROS parameter names, beside the rig's). The EACS
-#: values come with the DIS defaults from benchmarks/tune_dis.py (docs/accuracy.md): a
-#: 3 px round trip keeps most pixels at the poles and on weak texture and still rejects
-#: occlusions and gross mismatches. The speckle filter is off: at equal density it lowers
-#: the errors by about 10 %, not enough to be worth the pixels it costs elsewhere
-#: (docs/accuracy.md, "Post-processing tried").
-DEFAULTS = {
-    'flow.backend': 'dis',
-    'eacs.consistency_check': True,
-    'eacs.consistency_px': 3.0,
-    'eacs.negative_tolerance_px': 1.0,
-    'eacs.speckle_size': 0,
-    'eacs.speckle_range_px': 0.5,
-    'depth.min_range_m': 0.0,
-}
+from .eacs import select_disparity
+from .flow.base import FlowBackend, backend_from_config
 
 
 @dataclass(frozen=True)
@@ -64,113 +47,58 @@ class PipelineResult:
     timings: dict = field(default_factory=dict)
 
 
-#: Constructor arguments of the pipelines -> the parameters that set them.
-ARGUMENT_KEYS = {'consistency_check': 'eacs.consistency_check',
-                 'consistency_px': 'eacs.consistency_px',
-                 'negative_tolerance_px': 'eacs.negative_tolerance_px',
-                 'min_range_m': 'depth.min_range_m', 'speckle_size': 'eacs.speckle_size',
-                 'speckle_range_px': 'eacs.speckle_range_px'}
-
-
-def parameter_named(text: str, keys: Mapping[str, str]) -> str:
-    """A constructor's error text with its leading argument name (``corr_chunk_mb must
-    be ...``, ``consistency_px: ...``) replaced by the parameter that sets it (``keys``:
-    argument -> parameter)."""
-    for argument in sorted(keys, key=len, reverse=True):  # corr_chunk_mb before corr
-        if text.startswith((f'{argument} ', f'{argument}:')):
-            return keys[argument] + text[len(argument):]
-    return text
-
-
 class StereoPipeline:
     """Fisheye pair -> disparity on the rig's ERP grid.
 
     Args:
         rig: the calibrated rig (its ``erp`` grid is the output grid).
         backend: a flow backend (:func:`sphstereo_ros.disparity.flow.make_backend`).
-        consistency_check: reject pixels failing the forward-backward check
-            (occlusions); costs a second flow computation.
-        consistency_px: round-trip tolerance of that check, pixels.
-        negative_tolerance_px: disparities down to ``-tol`` count as 0 (sky).
-        speckle_size: after the check, valid regions of at most this many pixels whose
-            disparity steps by at most ``speckle_range_px`` between neighbours are marked
-            invalid (``eacs.remove_speckles``); 0 = off.
-        speckle_range_px: the largest step inside such a region, pixels.
-        min_range_m: closer points (larger disparities) are invalid; 0 = no limit.
+        eacs: channel selection and its checks (``eacs.*``,
+            :class:`~sphstereo_ros.config.EacsConfig`).
+        depth: range limits (``depth.*``): closer points than ``min_range_m`` (larger
+            disparities) are invalid; 0 = no limit.
+
+    Raises:
+        ConfigError: ``depth.min_range_m`` within the baseline.
+        ValueError: a backend that is not a FlowBackend or cannot work at the ERP size.
     """
 
-    def __init__(self, *, rig: Rig, backend: FlowBackend,
-                 consistency_check: bool = DEFAULTS['eacs.consistency_check'],
-                 consistency_px: float = DEFAULTS['eacs.consistency_px'],
-                 negative_tolerance_px: float = DEFAULTS['eacs.negative_tolerance_px'],
-                 min_range_m: float = DEFAULTS['depth.min_range_m'],
-                 speckle_size: int = DEFAULTS['eacs.speckle_size'],
-                 speckle_range_px: float = DEFAULTS['eacs.speckle_range_px']):
+    def __init__(self, *, rig: Rig, backend: FlowBackend, eacs: EacsConfig = EacsConfig(),
+                 depth: DepthConfig = DepthConfig()):
         if not isinstance(backend, FlowBackend):
             raise ValueError(f'backend: expected a FlowBackend, got {type(backend).__name__}')
-        for name, value in (('consistency_px', consistency_px),
-                            ('negative_tolerance_px', negative_tolerance_px),
-                            ('min_range_m', min_range_m),
-                            ('speckle_range_px', speckle_range_px)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f'{name}: expected a finite number >= 0, got {value!r}')
-        if isinstance(speckle_size, bool) or not isinstance(speckle_size, (int, np.integer)) \
-                or speckle_size < 0:
-            raise ValueError(f'speckle_size: expected an integer >= 0, got {speckle_size!r}')
-        if not isinstance(consistency_check, (bool, np.bool_)):
-            raise ValueError(f'consistency_check: expected true or false, got '
-                             f'{consistency_check!r}')
-        check_min_range(rig, min_range_m)
+        if not isinstance(eacs, EacsConfig) or not isinstance(depth, DepthConfig):
+            raise ValueError(f'eacs, depth: expected an EacsConfig and a DepthConfig, got '
+                             f'{type(eacs).__name__} and {type(depth).__name__}')
+        check_min_range(rig, depth.min_range_m)
         try:
             backend.check_size(rig.erp.height, rig.erp.width)
         except ValueError as exc:
             raise ValueError(f'flow backend {backend.name!r} on the ERP grid: {exc}') from None
-        self.rig, self.backend = rig, backend
-        self.consistency_check = bool(consistency_check)
-        self.consistency_px = float(consistency_px)
-        self.negative_tolerance_px = float(negative_tolerance_px)
-        self.min_range_m = float(min_range_m)
-        self.speckle_size, self.speckle_range_px = int(speckle_size), float(speckle_range_px)
-        self.max_disparity_px = (max_disparity_px(rig.erp, rig.baseline, min_range_m)
-                                 if min_range_m > rig.baseline else math.inf)
+        self.rig, self.backend, self.eacs, self.depth = rig, backend, eacs, depth
+        self.min_range_m = float(depth.min_range_m)
+        self.max_disparity_px = (max_disparity_px(rig.erp, rig.baseline, self.min_range_m)
+                                 if self.min_range_m > rig.baseline else math.inf)
         self.maps = build_maps(rig)
         check_overlap(self.maps)
         self._fixed = [fixed_point_maps(self.maps, cam) for cam in (0, 1)]
 
     @classmethod
-    def from_params(cls, params: Mapping, **backend_overrides) -> 'StereoPipeline':
-        """Build rig, backend and pipeline from ROS parameters (flat or nested).
+    def from_config(cls, config: PipelineConfig, **backend_overrides) -> 'StereoPipeline':
+        """Backend and pipeline of ``config`` (:func:`sphstereo_ros.config.pipeline_config`);
+        ``backend_overrides`` are backend options that win over ``config.flow``.
 
-        Backend options are read from ``flow.<family>.<option>``, where the family
-        is ``raft`` for ``raft_small``/``raft_large`` and the backend name otherwise.
+        Raises:
+            ConfigError: ``flow.backend 'NAME': `` and what the backend refused.
         """
-        flat = {**DEFAULTS, **flatten(params)}
-        check_setting_keys(flat)
-        rig = rig_from_params(flat)
-        name = str(flat['flow.backend'])
-        family = 'raft' if name.startswith('raft') else name
-        prefix = f'flow.{family}.'
-        options = {k[len(prefix):]: v for k, v in flat.items() if k.startswith(prefix)}
-        options.update(backend_overrides)
-        try:
-            backend = make_backend(name, axis=rig.erp.disparity_axis, **options)
-        except ValueError as exc:
-            raise ConfigError(f'flow.backend {name!r}: {exc}') from None
-        try:
-            return cls(rig=rig, backend=backend,
-                       **{arg: flat[key] for arg, key in ARGUMENT_KEYS.items()})
-        except ValueError as exc:  # name the parameter, not the argument
-            raise ConfigError(parameter_named(str(exc), ARGUMENT_KEYS)) from None
+        backend = backend_from_config(config.flow, axis=config.rig.erp.disparity_axis,
+                                      **backend_overrides)
+        return cls(rig=config.rig, backend=backend, eacs=config.eacs, depth=config.depth)
 
     def with_rig(self, rig: Rig) -> 'StereoPipeline':
         """The same pipeline for another rig: same backend (no model reload), same
         settings, new maps."""
-        return StereoPipeline(rig=rig, backend=self.backend,
-                              consistency_check=self.consistency_check,
-                              consistency_px=self.consistency_px,
-                              negative_tolerance_px=self.negative_tolerance_px,
-                              min_range_m=self.min_range_m, speckle_size=self.speckle_size,
-                              speckle_range_px=self.speckle_range_px)
+        return StereoPipeline(rig=rig, backend=self.backend, eacs=self.eacs, depth=self.depth)
 
     def check_images(self, image0: np.ndarray, image1: np.ndarray) -> None:
         """``ValueError`` unless both images are uint8 and of their camera's size."""
@@ -187,18 +115,19 @@ class StereoPipeline:
         t0 = time.perf_counter()
         erp0, erp1 = self.rectify(image0, image1)
         t1 = time.perf_counter()
-        if self.consistency_check:
+        settings = self.eacs
+        if settings.consistency_check:
             forward, backward = self.backend.forward_backward(erp0, erp1)
         else:
             forward, backward = self.backend(erp0, erp1), None
         t2 = time.perf_counter()
         eacs = select_disparity(forward, axis=self.rig.erp.disparity_axis,
                                 in_view=self.maps.valid, backward_flow=backward,
-                                consistency_px=self.consistency_px,
-                                negative_tolerance_px=self.negative_tolerance_px,
+                                consistency_px=settings.consistency_px,
+                                negative_tolerance_px=settings.negative_tolerance_px,
                                 max_disparity_px=self.max_disparity_px,
-                                speckle_size=self.speckle_size,
-                                speckle_range_px=self.speckle_range_px)
+                                speckle_size=settings.speckle_size,
+                                speckle_range_px=settings.speckle_range_px)
         t3 = time.perf_counter()
         rng = range_from_disparity(eacs.disparity, self.rig.erp, self.rig.baseline)
         t4 = time.perf_counter()
@@ -235,50 +164,3 @@ def check_pair(rig: Rig, image0: np.ndarray, image1: np.ndarray) -> None:
     if image0.ndim != image1.ndim:
         raise ValueError(f'image1: expected as many channels as image0, got shapes '
                          f'{image0.shape} and {image1.shape}')
-
-
-def check_setting_keys(flat: Mapping) -> None:
-    """``ConfigError`` for an ``eacs.*``, ``depth.*`` or ``flow.*`` key the pipelines do
-    not read: a misspelt setting would otherwise be ignored without a word."""
-    for section in ('flow', 'eacs', 'depth'):
-        if section in flat:
-            raise ConfigError(f'{section}: got {flat[section]!r}, expected a mapping of '
-                              f'{section}.* settings')
-    known = [k for k in DEFAULTS if k.startswith(('eacs.', 'depth.'))]
-    unknown = sorted(k for k in flat if k.startswith(('eacs.', 'depth.')) and k not in known)
-    if unknown:
-        raise ConfigError(f"{unknown[0]}: unknown parameter; known are {', '.join(known)}")
-    check_flow_keys(flat)
-
-
-#: Backend families of the ``flow.<family>.<option>`` keys (``raft``: both RAFT sizes).
-FLOW_FAMILIES = ('dis', 'raft', 'sgbm')
-
-
-def check_flow_keys(flat: Mapping) -> None:
-    """``ConfigError`` for a ``flow.*`` key no backend reads. ``flow.raft.*`` options are
-    checked only when the backend is a RAFT one (their list needs torch, which a DIS
-    pipeline never imports)."""
-    from .flow.base import backend_options
-    backend = str(flat.get('flow.backend', DEFAULTS['flow.backend']))
-    for key in sorted(k for k in flat if k.startswith('flow.') and k != 'flow.backend'):
-        parts = key.split('.')
-        if len(parts) != 3 or parts[1] not in FLOW_FAMILIES:
-            raise ConfigError(f"{key}: unknown parameter; known are flow.backend and "
-                              f"flow.<{' | '.join(FLOW_FAMILIES)}>.<option>")
-        family = parts[1]
-        if family == 'raft' and not backend.startswith('raft'):
-            continue
-        options = [o for o in backend_options(backend if family == 'raft' else family)
-                   if o != 'axis']  # the rig's, set by the pipeline
-        if parts[2] not in options:
-            raise ConfigError(f"{key}: unknown parameter; the flow.{family}.* options are "
-                              f"{', '.join(options)}")
-
-
-def check_min_range(rig: Rig, min_range_m: float) -> None:
-    """``ValueError`` unless ``min_range_m`` is 0 (no limit) or more than the baseline
-    (a closer limit has no disparity: docs/conventions.md's range needs ``r0 > B`` there)."""
-    if 0.0 < min_range_m <= rig.baseline:
-        raise ValueError(f'min_range_m: got {min_range_m!r}, expected 0 (no limit) or more '
-                         f'than the baseline {rig.baseline:.6g} m')

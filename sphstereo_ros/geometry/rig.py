@@ -15,18 +15,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..params import ConfigError
 from .camera_models import CameraParams
 from .erp import ORIENTATIONS, ErpGrid
+
+__all__ = ['ConfigError', 'Rig', 'make_rig', 'rotation_from_euler_deg', 'validate_rig']
 
 #: Closest angle (degrees) between the baseline and the rect z reference.
 MIN_REFERENCE_ANGLE_DEG = 25.0
 #: Largest angle (degrees) between the baseline and the axis its orientation names.
 MAX_ORIENTATION_ERROR_DEG = 30.0
 ORTHONORMAL_TOL = 1e-6
-
-
-class ConfigError(ValueError):
-    """A rig or parameter value that cannot be used; the message names the key."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -187,3 +186,34 @@ def rotation_from_euler_deg(rx: float, ry: float, rz: float) -> np.ndarray:
     rot_y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
     rot_z = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
     return rot_z @ rot_y @ rot_x
+
+
+def make_rig(*, orientation: str = 'left_right', baseline: float = 0.25,
+             fisheye_size: int = 640, fov_deg: float = 195.0, erp_size=(512, 512),
+             misalignment_deg=(0.0, 0.0, 0.0), baseline_tilt_deg: float = 0.0,
+             distortion=(0.0, 0.0, 0.0, 0.0)) -> Rig:
+    """A typical rig of two forward-looking equidistant fisheyes.
+
+    The image circle of ``fov_deg`` fills the image width. ``misalignment_deg``
+    rotates cam1 (``R`` of ``T_cam1_cam0`` as Euler angles x, y, z);
+    ``baseline_tilt_deg`` tilts the baseline out of the ideal axis (towards z).
+
+    Raises:
+        ConfigError: a baseline, image size or field of view that is not positive.
+    """
+    for name, value in (('baseline', baseline), ('fisheye_size', fisheye_size),
+                        ('fov_deg', fov_deg)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value) or value <= 0:
+            raise ConfigError(f'{name}: got {value!r}, expected a positive number')
+    f = (fisheye_size / 2.0) / math.radians(fov_deg / 2.0)
+    c = (fisheye_size - 1) / 2.0
+    cam = CameraParams(model='equidistant', width=fisheye_size, height=fisheye_size,
+                       intrinsics=(f, f, c, c), distortion=tuple(distortion), fov_deg=fov_deg)
+    tilt = math.radians(baseline_tilt_deg)
+    axis = np.array([1.0, 0, 0]) if orientation == 'left_right' else np.array([0, 1.0, 0])
+    centre = baseline * (math.cos(tilt) * axis + math.sin(tilt) * np.array([0, 0, 1.0]))
+    rotation = rotation_from_euler_deg(*misalignment_deg)
+    grid = ErpGrid(orientation=orientation, width=int(erp_size[0]), height=int(erp_size[1]))
+    return Rig(orientation=orientation, rotation=rotation, translation=-rotation @ centre,
+               cam0=cam, cam1=cam, erp=grid)

@@ -43,8 +43,10 @@ from stereo_msgs.msg import DisparityImage
 
 from ..geometry.erp import ORIENTATIONS, build_maps, remap
 from ..disparity.metrics import disparity_metrics
-from ..params import load_params_file, rig_from_params
+from ..params import load_params_file
+from ..config import rig_from_params
 from ..disparity.visualize import overview
+from ..device import runtime
 from . import conversions
 from .sync import stamp_to_ns
 
@@ -74,21 +76,11 @@ class BackendChoice:
 def torch_cache_weights() -> Path | None:
     """torchvision's raft_small C_T_V2 file in the torch cache, where it is."""
     try:
-        import torch
-        from torchvision.models.optical_flow import Raft_Small_Weights
-    except ImportError:
+        from ..disparity.flow.raft_weights import cached_weights_path
+    except ImportError:  # no torch or torchvision
         return None
-    name = Raft_Small_Weights.C_T_V2.url.rsplit('/', 1)[-1]
-    path = Path(torch.hub.get_dir()) / 'checkpoints' / name
+    path = cached_weights_path('small', 'C_T_V2')
     return path if path.is_file() else None
-
-
-def cuda_available() -> bool:
-    try:
-        import torch
-    except ImportError:
-        return False
-    return bool(torch.cuda.is_available())
 
 
 def choose_backend(requested: str, weights: str | None, root: Path,
@@ -125,7 +117,7 @@ def choose_backend(requested: str, weights: str | None, root: Path,
                          f'RAFT weights at hand: {path} ({where})')
     if requested == 'raft_small':
         return raft
-    if cuda if cuda is not None else cuda_available():
+    if cuda if cuda is not None else runtime.cuda_available():
         return BackendChoice(raft.name, raft.overrides, raft.reason + ', on the CUDA device')
     return BackendChoice('dis', ('flow.backend:=dis',),
                          f'RAFT weights at hand ({path}) but no CUDA device: RAFT on the CPU '

@@ -29,10 +29,11 @@ from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
 from ..geometry import triangulation
+from ..config import node_config, pipeline_config
 from ..params import NODE_NAME
 from ..pipeline_process import PipelineProcess
 from ..pipelines import make_pipeline, rebuilt_pipeline
-from ..geometry.rig import ConfigError
+from ..params import ConfigError
 from . import conversions, node_params
 from .diagnostics import Limits, PipelineMonitor
 from .sync import StereoSync, stamp_to_ns
@@ -177,13 +178,15 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         self._worker.start()
 
     def _configure(self) -> None:
-        self._values = values = node_params.declare(self)
-        self._flat = node_params.pipeline_params(values)
+        values = node_params.declare(self)
+        self._settings = node_config(values)
         try:
-            if values['worker_process']:
-                pipeline = PipelineProcess(self._flat, **self._needs())
+            # The parameters are parsed once, here; below, everything takes the config.
+            self._config = pipeline_config(node_params.pipeline_params(values))
+            if self._settings.worker_process:
+                pipeline = PipelineProcess(self._config, **self._needs())
             else:
-                pipeline = make_pipeline(self._flat, **self._needs())
+                pipeline = make_pipeline(self._config, **self._needs())
         except ConfigError as exc:
             if 'missing (required parameter)' not in str(exc):
                 raise
@@ -198,7 +201,7 @@ class DisparityNode(node_params.StartupQosErrors, Node):
             raise
 
     def _configure_with(self, pipeline) -> None:
-        values = self._values
+        settings = self._settings
         self._state = self._state_of(pipeline)
         self._lock, self._publish_lock, self._closed = threading.Lock(), threading.Lock(), False
         self._throttle = Throttle(LOG_EVERY_S)
@@ -206,18 +209,18 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         self._info, self._info_pending, self._rebuilds = [None, None], False, 0
         self._received, self._info_received = [0, 0], [0, 0]
         self._last_seen_s, self._last_stamp_ns, self._jumps = [None, None], [None, None], 0
-        self._sync = StereoSync(approximate=values['approximate_sync'],
-                                tolerance_s=values['sync_tolerance_s'],
-                                queue_size=values['queue_size'])
+        self._sync = StereoSync(approximate=settings.approximate_sync,
+                                tolerance_s=settings.sync_tolerance_s,
+                                queue_size=settings.queue_size)
         self._start_s = self._now_s()  # 0 under simulated time before /clock arrives
         self._last_diagnostics_s = self._start_s
         self._monitor = PipelineMonitor(
-            node_name=self.get_name(), hardware_id=values['hardware_id'],
+            node_name=self.get_name(), hardware_id=settings.hardware_id,
             device=pipeline.backend.device, backend=pipeline.backend.name,
-            limits=Limits(expected_rate_hz=values['expected_rate_hz'],
-                          max_latency_s=values['max_latency_s'],
-                          max_orthogonal_px=values['max_orthogonal_px'],
-                          stale_s=values['stale_s']), start_s=self._start_s)
+            limits=Limits(expected_rate_hz=settings.expected_rate_hz,
+                          max_latency_s=settings.max_latency_s,
+                          max_orthogonal_px=settings.max_orthogonal_px,
+                          stale_s=settings.stale_s), start_s=self._start_s)
         self._slot = LatestSlot()
         self._worker = Worker(slot=self._slot, process=self._process,
                               on_error=self._on_worker_error, name='disparity_worker')
@@ -231,13 +234,13 @@ class DisparityNode(node_params.StartupQosErrors, Node):
 
     def _needs(self) -> dict:
         """What the optional outputs need in every result (for the device path)."""
-        return {'with_erp': self._values['publish_erp'],
-                'with_range': self._values['publish_depth'] or self._values['publish_points']}
+        return {'with_erp': self._settings.publish_erp,
+                'with_range': self._settings.publish_depth or self._settings.publish_points}
 
     def _state_of(self, pipeline) -> State:
         rig = pipeline.rig
         rays = (triangulation.cam0_rays(rig.erp, rig.R_rect0)
-                if self._values['publish_points'] else None)
+                if self._settings.publish_points else None)
         return State(pipeline=pipeline,
                      max_disparity=max_disparity(rig, pipeline.min_range_m),
                      colour_scale=colour_scale(rig, pipeline.min_range_m),
@@ -245,7 +248,7 @@ class DisparityNode(node_params.StartupQosErrors, Node):
                      rays_cam0=rays)
 
     def _make_publishers(self) -> None:
-        topics, values, overrides = self._topics, self._values, QoSOverridingOptions
+        topics, settings, overrides = self._topics, self._settings, QoSOverridingOptions
         self._outputs = {'disparity': self.create_publisher(
             DisparityImage, topics('disparity'), OUTPUT_QOS,
             qos_overriding_options=overrides.with_default_policies())}
@@ -254,26 +257,26 @@ class DisparityNode(node_params.StartupQosErrors, Node):
                     ('disparity_image', Image, 'publish_disparity_image'),
                     ('disparity_colour', Image, 'publish_disparity_colour'))
         for key, kind, switch in optional:
-            if values[switch]:
+            if getattr(settings, switch):
                 self._outputs[key] = self.create_publisher(
                     kind, topics(key), OUTPUT_QOS,
                     qos_overriding_options=overrides.with_default_policies())
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
 
     def _make_subscriptions(self) -> None:
-        qos = image_qos(self._values['image_reliability'])
+        qos = image_qos(self._settings.image_reliability)
         for cam in (0, 1):
             self.create_subscription(
                 Image, self._topics(f'cam{cam}_image'), lambda m, c=cam: self._on_image(m, c),
                 qos, qos_overriding_options=QoSOverridingOptions.with_default_policies())
-            if self._values['use_camera_info']:
+            if self._settings.use_camera_info:
                 self.create_subscription(
                     CameraInfo, self._topics(f'cam{cam}_info'),
                     lambda m, c=cam: self._on_info(m, c), qos,
                     qos_overriding_options=QoSOverridingOptions.with_default_policies())
 
     def _topics(self, key: str) -> str:
-        return self._values[f'topics.{key}']
+        return self._settings.topics[key]
 
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -291,7 +294,7 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         self._last_seen_s[cam] = self._now_s()
         start = time.perf_counter()
         try:
-            image = image_for_pipeline(msg, self._sizes[cam], self._values['image_bit_depth'])
+            image = image_for_pipeline(msg, self._sizes[cam], self._settings.image_bit_depth)
         except Rejected as exc:
             self._reject(exc.reason, f'cam{cam}: {exc}')
             return
@@ -306,7 +309,7 @@ class DisparityNode(node_params.StartupQosErrors, Node):
             self._hand_over(pair)
 
     def _check_clock_jump(self, cam: int, stamp_ns: int) -> None:
-        last, jump_s = self._last_stamp_ns[cam], self._values['clock_jump_s']
+        last, jump_s = self._last_stamp_ns[cam], self._settings.clock_jump_s
         if jump_s > 0 and last is not None and 0 < stamp_ns < last - jump_s * 1e9:
             self._jumps += 1
             self.get_logger().warning(f'cam{cam} stamp jumped back {(last - stamp_ns) * 1e-9:.3f}'
@@ -335,7 +338,7 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         self._monitor.pair_received(now_s=self._now_s(), stamp_s=pair.stamp0_ns * 1e-9)
         if frame0.image.ndim != frame1.image.ndim:
             self._reject('channels', 'one camera sends grey, the other colour images')
-        elif self._values['use_camera_info'] and None in self._info:
+        elif self._settings.use_camera_info and None in self._info:
             self._reject('no camera_info', 'waiting for CameraInfo of both cameras')
         elif self._slot.put((frame0, frame1)):
             self._monitor.pair_replaced()
@@ -365,15 +368,12 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         if cameras is None or (cameras[0], cameras[1]) == (old.pipeline.rig.cam0,
                                                            old.pipeline.rig.cam1):
             return old
-        flat = dict(self._flat)
-        for cam, camera in enumerate(cameras):
-            flat.update({f'cam{cam}.{key}': getattr(camera, key) for key in
-                         ('model', 'width', 'height', 'intrinsics', 'distortion', 'fov_deg')})
         try:
+            config = self._config.with_cameras(*cameras)
             if isinstance(old.pipeline, PipelineProcess):  # rebuilt inside the child
-                pipe = old.pipeline.rebuild(flat)
+                pipe = old.pipeline.rebuild(config)
             else:
-                pipe = rebuilt_pipeline(old.pipeline, flat, **self._needs())
+                pipe = rebuilt_pipeline(old.pipeline, config, **self._needs())
         except Exception as exc:  # a rig the intrinsics make invalid, or out of memory
             # Keep computing with the old rig, and take the images of its size again,
             # unless newer CameraInfo came in meanwhile: its sizes stand, and the next
@@ -416,10 +416,10 @@ class DisparityNode(node_params.StartupQosErrors, Node):
             self._reject('pipeline error', f'{type(exc).__name__}: {exc}', error=True)
 
     def _messages(self, state: State, header: Header, result) -> list:
-        rig, values, pubs = state.pipeline.rig, self._values, self._outputs
+        rig, settings, pubs = state.pipeline.rig, self._settings, self._outputs
         disparity = conversions.disparity_to_message(
             result.disparity, header=header, f=rig.erp.f_alpha, t=rig.baseline,
-            min_disparity=0.0, max_disparity=state.max_disparity, delta_d=values['delta_d'],
+            min_disparity=0.0, max_disparity=state.max_disparity, delta_d=settings.delta_d,
             valid_window=state.valid_window)
         out = [(pubs['disparity'], disparity)]
         if 'disparity_image' in pubs:  # the same pixels as a plain Image (-1 invalid)
@@ -442,7 +442,7 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         return out
 
     def _publish(self, state: State, header0: Header, result) -> bool:
-        header = Header(stamp=header0.stamp, frame_id=self._values['frame_id'] or header0.frame_id)
+        header = Header(stamp=header0.stamp, frame_id=self._settings.frame_id or header0.frame_id)
         messages = self._messages(state, header, result)
         # destroy_node takes the same lock: no publish on a destroyed publisher.
         with self._publish_lock:
@@ -465,15 +465,15 @@ class DisparityNode(node_params.StartupQosErrors, Node):
             since = now_s - (self._last_seen_s[cam] or self._start_s)
             values += [KeyValue(key=f'Received cam{cam}', value=str(self._received[cam])),
                        KeyValue(key=f'Time since last image cam{cam} (s)', value='%f' % since)]
-            if self._values['use_camera_info']:
+            if self._settings.use_camera_info:
                 values.append(KeyValue(key=f'CameraInfo received cam{cam}',
                                        value=str(self._info_received[cam])))
-            if self._values['stale_s'] > 0 and since > self._values['stale_s']:
+            if self._settings.stale_s > 0 and since > self._settings.stale_s:
                 silent.append(f'cam{cam} silent for {since:.1f} s')
         values += [KeyValue(key='Map rebuilds', value=str(self._rebuilds)),
                    KeyValue(key='Clock jumps', value=str(self._jumps))]
         return DiagnosticStatus(
-            name=f'{self.get_name()}: cameras', hardware_id=self._values['hardware_id'],
+            name=f'{self.get_name()}: cameras', hardware_id=self._settings.hardware_id,
             level=DiagnosticStatus.WARN if silent else DiagnosticStatus.OK,
             message='; '.join(silent) or 'Both cameras sending', values=values)
 

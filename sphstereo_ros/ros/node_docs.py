@@ -7,7 +7,7 @@ Each table sits between two marker lines::
     <!-- end parameters: disparity_node -->
 
 :func:`update` rewrites what lies between them from the declarations
-(:data:`node_params.SPECS`, :data:`sim_node.SPECS`), so the docs follow the code; a
+(:data:`sphstereo_ros.schema.SPECS`, :data:`sim_node.SPECS`), so the docs follow the code; a
 test checks that docs/node.md is up to date. Regenerate with
 ``python -m sphstereo_ros.ros.node_docs docs/node.md`` (``--check``: only report).
 """
@@ -18,9 +18,10 @@ import re
 import sys
 from pathlib import Path
 
-from . import node_params, sim_node
+from .. import schema
+from . import sim_node
 
-TABLES = {'disparity_node': node_params.SPECS, 'sim_node': sim_node.SPECS}
+TABLES = {'disparity_node': schema.SPECS, 'sim_node': sim_node.SPECS}
 
 
 def _block(name: str) -> re.Pattern:
@@ -39,7 +40,7 @@ def update(text: str, tables=None) -> str:
         if len(pattern.findall(text)) != 1:
             raise ValueError(f'expected one "<!-- parameters: {name} -->" ... "<!-- end '
                              f'parameters: {name} -->" block')
-        table = node_params.markdown_table(specs)
+        table = schema.markdown_table(specs)
         text = pattern.sub(lambda m: m.group(1) + table + '\n' + m.group(2), text)
     return text
 

@@ -17,6 +17,7 @@ valid, as in DisparityImage). Parameters: :data:`SPECS`, docs/node.md.
 """
 from __future__ import annotations
 
+import functools
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,8 +31,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
-from ..params import load_params_file, rig_from_params
-from ..geometry.rig import ConfigError
+from ..params import load_params_file
+from ..config import rig_from_params
+from ..params import ConfigError
+from ..schema import FIXED, Spec
 from ..synthetic.groundtruth import compute_ground_truth
 from ..synthetic.render import render_pair
 from ..synthetic.scenes import SCENE_KINDS, make_scene
@@ -45,7 +48,9 @@ DEFAULT_RIG = 'left_right.yaml'
 ENCODINGS = ('rgb8', 'bgr8', 'mono8')
 #: The value of invalid ground-truth pixels (docs/conventions.md: -1.0, below min_disparity 0).
 GT_INVALID = -1.0
-_s = node_params.Spec
+#: sim_node's own parameters (it is the synthetic camera, not part of the pipeline): all
+#: read at start-up.
+_s = functools.partial(Spec, change=FIXED)
 
 SPECS = [
     _s('rig_params_file', 'str', '', "parameter YAML of the rig (disparity_node's schema, "

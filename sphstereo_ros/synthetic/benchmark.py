@@ -34,7 +34,7 @@ BENCHMARKS = {
 
 
 def default_cache_dir() -> Path:
-    """$SPHSTEREO_CACHE/bench, else $XDG_CACHE_HOME (or ~/.cache)/sphstereo_ros/benchmarking/timing."""
+    """$SPHSTEREO_CACHE/bench, else $XDG_CACHE_HOME (or ~/.cache)/sphstereo_ros/bench."""
     if os.environ.get('SPHSTEREO_CACHE'):
         return Path(os.environ['SPHSTEREO_CACHE']) / 'bench'
     base = os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache'

@@ -18,7 +18,8 @@ import cv2
 import numpy as np
 import yaml
 
-from ..params import make_rig, write_params
+from ..geometry.rig import make_rig
+from ..config import write_params
 from .groundtruth import compute_ground_truth
 from .reader import ARRAY_FOLDERS, IMAGE_FOLDERS, MASK_FOLDERS
 from .render import Photometric, render_pair, sample_offsets
@@ -28,7 +29,7 @@ PHOTOMETRIC_PRESETS = ('none', 'mild', 'strong')
 # (gain spread, offset spread in grey levels, noise sigma in grey levels)
 _PRESET_SPREAD = {'none': (0.0, 0.0, 0.0), 'mild': (0.08, 6.0, 1.0), 'strong': (0.25, 20.0, 3.0)}
 _SOURCES = ('geometry/camera_models.py', 'geometry/fisheye.py', 'geometry/erp.py',
-            'geometry/rig.py', 'params.py')
+            'geometry/rig.py', 'params.py', 'schema.py', 'config.py')
 
 
 def generator_stamp() -> str:

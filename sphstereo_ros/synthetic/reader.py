@@ -20,8 +20,8 @@ import cv2
 import numpy as np
 import yaml
 
-from ..params import load_rig
-from ..geometry.rig import ConfigError
+from ..config import load_rig
+from ..params import ConfigError
 
 IMAGE_FOLDERS = ('cam0', 'cam1')
 ARRAY_FOLDERS = ('gt_disparity', 'gt_range')

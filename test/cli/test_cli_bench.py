@@ -12,7 +12,7 @@ import pytest
 
 from sphstereo_ros.benchmarking import timing as bench
 from sphstereo_ros.cli import main
-from sphstereo_ros.params import make_rig
+from sphstereo_ros.geometry.rig import make_rig
 
 TINY = ['bench', '--erp', '64', '--fisheye', '96', '--warmup', '0', '--runs', '2',
         '--iterations', '1', '--images', 'random']

@@ -10,6 +10,7 @@ from sphstereo_ros.params import load_params_file
 from sphstereo_ros.disparity.pipeline import StereoPipeline, bgr_to_rgb
 from sphstereo_ros.synthetic.dataset import generate_dataset
 from sphstereo_ros.synthetic.reader import Dataset
+from sphstereo_ros.config import pipeline_config
 
 ERROR_PREFIX = 'sphstereo disparity: error: '
 
@@ -41,7 +42,7 @@ def test_disparity_writes_maps_and_pictures_of_the_pipeline(dataset, tmp_path, c
     disparity, range_m = np.load(out / 'disparity.npy'), np.load(out / 'range.npy')
     assert disparity.dtype == range_m.dtype == np.float32 and disparity.shape == (96, 96)
     # the same numbers as the library on the same files
-    pipeline = StereoPipeline.from_params(load_params_file(dataset / 'rig.yaml'))
+    pipeline = StereoPipeline.from_config(pipeline_config(load_params_file(dataset / 'rig.yaml')))
     images = [cv2.imread(str(dataset / f'cam{c}' / '000000.png'), cv2.IMREAD_UNCHANGED)
               for c in (0, 1)]
     result = pipeline(*(bgr_to_rgb(image) for image in images))

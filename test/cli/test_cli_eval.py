@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 
 from sphstereo_ros.cli import main
-from sphstereo_ros.params import flatten, rig_to_params
+from sphstereo_ros.params import flatten
+from sphstereo_ros.config import rig_to_params
 from sphstereo_ros.disparity.pipeline import StereoPipeline
 from sphstereo_ros.synthetic.dataset import generate_dataset
 from sphstereo_ros.synthetic.reader import Dataset
+from sphstereo_ros.config import pipeline_config
 
 ERROR_PREFIX = 'sphstereo eval: error: '
 JSON_KEYS = ('MAE', 'MSE', 'RMSE', 'D1_all', 'px1', 'px3', 'px5', 'density', 'fps')
@@ -56,7 +58,7 @@ def test_eval_figures_are_those_of_the_pipeline_against_the_ground_truth(dataset
     assert main(['eval', '--dataset', str(dataset), '--json', str(out), '--quiet']) == 0
     frames = json.loads(out.read_text())['frames']
     data = Dataset(dataset)
-    pipeline = StereoPipeline.from_params(flatten(rig_to_params(data.rig)))
+    pipeline = StereoPipeline.from_config(pipeline_config(flatten(rig_to_params(data.rig))))
     for index, figures in enumerate(frames):
         frame = data.read_frame(index)
         estimate = pipeline(frame.image0, frame.image1).disparity
@@ -133,7 +135,7 @@ def test_non_occluded_means_are_pooled_over_the_pixels_of_all_frames(dataset, tm
     assert main(['eval', '--dataset', str(dataset), '--json', str(out), '--quiet']) == 0
     summary = json.loads(out.read_text())
     data = Dataset(dataset)
-    pipeline = StereoPipeline.from_params(flatten(rig_to_params(data.rig)))
+    pipeline = StereoPipeline.from_config(pipeline_config(flatten(rig_to_params(data.rig))))
     errors, scored, truth = [], 0, 0
     for index in range(len(data)):
         frame = data.read_frame(index)

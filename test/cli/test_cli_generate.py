@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sphstereo_ros import params
+from sphstereo_ros import config
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.cli import main
 from sphstereo_ros.synthetic import benchmark
 from sphstereo_ros.synthetic.dataset import generate_dataset
@@ -47,9 +48,9 @@ def test_generate_writes_what_the_library_writes(tmp_path, capsys):
 
 
 def test_generate_renders_the_rig_of_a_params_file(tmp_path):
-    rig = params.make_rig(orientation='left_right', fisheye_size=128, erp_size=(64, 64),
+    rig = make_rig(orientation='left_right', fisheye_size=128, erp_size=(64, 64),
                           baseline=0.4, fov_deg=200.0)
-    params.write_params(rig, tmp_path / 'rig.yaml')
+    config.write_params(rig, tmp_path / 'rig.yaml')
     assert main(['generate', '--params', str(tmp_path / 'rig.yaml'), '--out',
                  str(tmp_path / 'data'), '--frames', '1', '--quiet']) == 0
     data = Dataset(tmp_path / 'data')

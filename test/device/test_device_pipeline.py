@@ -15,9 +15,11 @@ import pytest
 from sphstereo_ros.device.pipeline import DevicePipeline
 from sphstereo_ros.geometry.erp import remap
 from sphstereo_ros.disparity.flow.base import make_backend
-from sphstereo_ros.params import make_rig, rig_to_params
+from sphstereo_ros.geometry.rig import make_rig
+from sphstereo_ros.config import (DeviceConfig, EacsConfig, pipeline_config,
+                                  rig_to_params)
 from sphstereo_ros.disparity.pipeline import StereoPipeline
-from sphstereo_ros.geometry.rig import ConfigError
+from sphstereo_ros.params import ConfigError
 from sphstereo_ros.synthetic.render import render_pair
 from sphstereo_ros.synthetic.scenes import make_scene
 from sphstereo_ros.geometry.triangulation import range_from_disparity
@@ -56,7 +58,7 @@ def smooth_pair(rig):
 
 
 def test_remap_is_within_one_grey_level(rig, random_raft):
-    pipeline = DevicePipeline(rig=rig, raft=random_raft, download_extras=True)
+    pipeline = DevicePipeline(rig=rig, raft=random_raft, device=DeviceConfig(download_extras=True))
     image0, image1 = smooth_pair(rig)
     result = pipeline(image0, image1)
     for cam, (image, erp) in enumerate(((image0, result.erp0), (image1, result.erp1))):
@@ -69,9 +71,9 @@ def test_remap_is_within_one_grey_level(rig, random_raft):
 @pytest.mark.parametrize('kind', ['room', 'outdoor'])
 def test_disparity_agrees_with_stereo_pipeline(rig, raft, kind):
     image0, image1 = scene_pair(rig, kind)
-    eacs = {'consistency_px': 1.0, 'negative_tolerance_px': 0.5}  # what was measured
-    expected = StereoPipeline(rig=rig, backend=raft, **eacs)(image0, image1)
-    result = DevicePipeline(rig=rig, raft=raft, **eacs)(image0, image1)
+    eacs = EacsConfig(consistency_px=1.0, negative_tolerance_px=0.5)  # what was measured
+    expected = StereoPipeline(rig=rig, backend=raft, eacs=eacs)(image0, image1)
+    result = DevicePipeline(rig=rig, raft=raft, eacs=eacs)(image0, image1)
     assert result.disparity.shape == (64, 64) and result.disparity.dtype == np.float32
     assert (result.valid != expected.valid).mean() < 0.03  # measured: 1.6 %, 1.1 %
     both = result.valid & expected.valid
@@ -85,9 +87,9 @@ def test_disparity_agrees_with_stereo_pipeline(rig, raft, kind):
 
 def test_options_do_not_change_the_result(rig, raft):
     image0, image1 = scene_pair(rig, 'room', seed=4)
-    plain = DevicePipeline(rig=rig, raft=raft, corr='full')(image0, image1)
+    plain = DevicePipeline(rig=rig, raft=raft, device=DeviceConfig(corr='full'))(image0, image1)
     for options in ({'corr': 'lowmem', 'corr_chunk_mb': 0.05}, {'channels_last': True}):
-        pipeline = DevicePipeline(rig=rig, raft=raft, **options)
+        pipeline = DevicePipeline(rig=rig, raft=raft, device=DeviceConfig(**options))
         assert pipeline.corr == options.get('corr', 'full')  # 'auto' is full at this size
         result = pipeline(image0, image1)
         assert (result.valid == plain.valid).mean() > 0.998
@@ -96,7 +98,7 @@ def test_options_do_not_change_the_result(rig, raft):
 
 
 def test_grey_input_equals_replicated_rgb(rig, random_raft):
-    pipeline = DevicePipeline(rig=rig, raft=random_raft, download_extras=True)
+    pipeline = DevicePipeline(rig=rig, raft=random_raft, device=DeviceConfig(download_extras=True))
     grey = [np.ascontiguousarray(i[..., 1]) for i in smooth_pair(rig)]
     result = pipeline(*grey)
     rgb = pipeline(*(np.repeat(g[..., None], 3, axis=2) for g in grey))
@@ -106,8 +108,9 @@ def test_grey_input_equals_replicated_rgb(rig, random_raft):
 
 
 def test_buffers_are_reused_and_results_are_copies(rig, random_raft):
-    pipeline = DevicePipeline(rig=rig, raft=random_raft, consistency_check=False,
-                              compute_range=False)
+    pipeline = DevicePipeline(rig=rig, raft=random_raft,
+                              eacs=EacsConfig(consistency_check=False),
+                              device=DeviceConfig(compute_range=False))
     first_pair, second_pair = scene_pair(rig, 'room'), scene_pair(rig, 'outdoor')
     first = pipeline(*first_pair)
     buffers, kept = pipeline._buffers, first.disparity.copy()
@@ -135,7 +138,7 @@ def test_bad_images_are_refused(rig, random_raft):
 
 
 def test_corr_auto_follows_the_memory_budget(rig, random_raft):
-    small = DevicePipeline(rig=rig, raft=random_raft, corr_budget_mb=0.01)
+    small = DevicePipeline(rig=rig, raft=random_raft, device=DeviceConfig(corr_budget_mb=0.01))
     large = DevicePipeline(rig=rig, raft=random_raft)
     assert (small.corr, large.corr) == ('lowmem', 'full')
     # 64 x 64 pads to 128 x 128: 16 x 16 features, fp32, a forward-backward pair.
@@ -147,10 +150,10 @@ def params(rig, weights, **extra):
         'checkpoint': str(weights), 'iterations': 2, 'device': 'cpu'}}, **extra}
 
 
-def test_from_params_reads_flow_raft_and_device_keys(rig, raft_small_weights):
-    pipeline = DevicePipeline.from_params(params(
+def test_from_config_reads_flow_raft_and_device_keys(rig, raft_small_weights):
+    pipeline = DevicePipeline.from_config(pipeline_config(params(
         rig, raft_small_weights, device={'corr': 'lowmem', 'compute_range': False},
-        eacs={'consistency_check': False}))
+        eacs={'consistency_check': False})))
     assert pipeline.corr == 'lowmem' and not pipeline.compute_range
     assert not pipeline.consistency_check and pipeline.backend.iterations == 2
     assert pipeline.backend.weights_source == str(raft_small_weights)
@@ -166,16 +169,16 @@ def test_from_params_reads_flow_raft_and_device_keys(rig, raft_small_weights):
     ({'device': {'corr': 'sparse'}},
      r"device path: device.corr must be one of \('auto', 'full', 'lowmem'\)"),
     ({'device': {'corr_chunk_mb': 0}}, 'device path: device.corr_chunk_mb must be'),
-    ({'eacs': {'consistency_px': -1.0}}, 'device path: eacs.consistency_px'),
+    ({'eacs': {'consistency_px': -1.0}}, 'eacs.consistency_px: expected a finite number >= 0'),
     ({'flow': {'backend': 'raft_small', 'raft': {'precision': 'fp16', 'device': 'cpu'}}},
      'needs a CUDA device'),
 ])
-def test_from_params_names_the_bad_parameter(rig, raft_small_weights, change, message):
+def test_parsing_and_from_config_name_the_bad_parameter(rig, raft_small_weights, change, message):
     values = params(rig, raft_small_weights)
     for key, value in change.items():
         values[key] = value
     with pytest.raises(ConfigError, match=message):
-        DevicePipeline.from_params(values)
+        DevicePipeline.from_config(pipeline_config(values))
 
 
 def test_a_cpu_run_never_initialises_cuda(rig):
@@ -187,7 +190,7 @@ import sys, numpy as np, torch, torchvision
 before = set(sys.modules)
 from sphstereo_ros.device.pipeline import DevicePipeline
 from sphstereo_ros.disparity.flow.base import make_backend
-from sphstereo_ros.params import rig_from_params
+from sphstereo_ros.config import rig_from_params
 rig = rig_from_params({rig_to_params(rig)!r})
 pipeline = DevicePipeline(rig=rig, raft=make_backend('raft_small', iterations=1, device='cpu'))
 pipeline(np.zeros((160, 160, 3), np.uint8), np.zeros((160, 160, 3), np.uint8))

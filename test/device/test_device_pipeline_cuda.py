@@ -8,12 +8,16 @@ finding about the tolerance or the code, to be read, not a flake.
 import numpy as np
 import pytest
 
+from sphstereo_ros.config import DeviceConfig
 from sphstereo_ros.device.pipeline import DevicePipeline
 from sphstereo_ros.disparity.flow.base import make_backend
-from sphstereo_ros.params import make_rig
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.synthetic.render import render_pair
 from sphstereo_ros.synthetic.scenes import make_scene
 from test_flow_texture import texture
+
+#: The device options of a pipeline whose results carry the ERP pair and occlusions.
+EXTRAS = DeviceConfig(download_extras=True)
 
 pytestmark = pytest.mark.cuda
 
@@ -36,13 +40,14 @@ def scene_pair(rig):
 @pytest.fixture(scope='module')
 def cpu_result(rig, scene_pair, raft_small_weights):
     raft = make_backend('raft_small', checkpoint=raft_small_weights, iterations=6, device='cpu')
-    return DevicePipeline(rig=rig, raft=raft, download_extras=True)(*scene_pair)
+    return DevicePipeline(rig=rig, raft=raft, device=EXTRAS)(*scene_pair)
 
 
 def gpu_pipeline(rig, weights, precision='fp32', **options):
     raft = make_backend('raft_small', checkpoint=weights, iterations=6, device='cuda',
                         precision=precision)
-    return DevicePipeline(rig=rig, raft=raft, download_extras=True, **options)
+    return DevicePipeline(rig=rig, raft=raft,
+                          device=DeviceConfig(download_extras=True, **options))
 
 
 def mean_error(result, reference):
@@ -57,7 +62,7 @@ def test_gpu_remap_is_within_one_grey_level_of_the_cpu(rig, raft_small_weights):
               for s in (1, 2)]
     cpu_raft = make_backend('raft_small', checkpoint=raft_small_weights, iterations=1,
                             device='cpu')
-    cpu = DevicePipeline(rig=rig, raft=cpu_raft, download_extras=True)(*images)
+    cpu = DevicePipeline(rig=rig, raft=cpu_raft, device=EXTRAS)(*images)
     gpu = gpu_pipeline(rig, raft_small_weights)(*images)
     for a, b in ((gpu.erp0, cpu.erp0), (gpu.erp1, cpu.erp1)):
         assert np.abs(a.astype(int) - b.astype(int)).max() <= 1

@@ -89,7 +89,7 @@ def test_lines_shorter_than_search_range_are_refused():
 
 
 def test_a_pipeline_too_short_for_the_search_range_stops_at_construction():
-    from sphstereo_ros.params import make_rig
+    from sphstereo_ros.geometry.rig import make_rig
     from sphstereo_ros.disparity.pipeline import StereoPipeline
     rig = make_rig(fisheye_size=96, erp_size=(64, 64))
     with pytest.raises(ValueError, match=r"^flow backend 'sgbm' on the ERP grid: sgbm along "

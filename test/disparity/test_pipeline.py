@@ -1,5 +1,6 @@
 """StereoPipeline on small synthetic rigs: every backend against the geometric ground truth,
 the result's contract, and one set of defaults everywhere."""
+import inspect
 from pathlib import Path
 
 import numpy as np
@@ -8,11 +9,15 @@ import yaml
 
 from sphstereo_ros.disparity.flow.dis import DisFlow
 from sphstereo_ros.disparity.metrics import disparity_metrics
-from sphstereo_ros.params import flatten, load_params_file, rig_to_params
-from sphstereo_ros.disparity.pipeline import DEFAULTS, StereoPipeline
-from sphstereo_ros.geometry.rig import ConfigError
+from sphstereo_ros.params import flatten, load_params_file
+from sphstereo_ros.config import rig_to_params
+from sphstereo_ros import schema
+from sphstereo_ros.config import DepthConfig, EacsConfig
+from sphstereo_ros.disparity.pipeline import StereoPipeline
+from sphstereo_ros.params import ConfigError
 from sphstereo_ros.synthetic.dataset import generate_dataset
 from sphstereo_ros.synthetic.reader import Dataset
+from sphstereo_ros.config import pipeline_config
 
 ORIENTATIONS = ('left_right', 'top_bottom')
 #: A small rig like the standard benchmark's (misaligned, mild photometric differences).
@@ -56,7 +61,7 @@ def _pipeline(params, backend, raft_weights=None):
     if backend == 'raft_small':
         overrides.update({'flow.raft.checkpoint': str(raft_weights),
                           'flow.raft.iterations': 12, 'flow.raft.device': 'cpu'})
-    return StereoPipeline.from_params({**params, **overrides})
+    return StereoPipeline.from_config(pipeline_config({**params, **overrides}))
 
 
 @pytest.mark.parametrize('backend', ['dis', 'dis_seeded', 'sgbm', 'raft_small'])
@@ -76,7 +81,7 @@ def test_every_backend_beats_its_bound_against_ground_truth(room, backend, reque
 
 def test_result_contract(room):
     params, frame = room
-    pipeline = StereoPipeline.from_params(params)
+    pipeline = StereoPipeline.from_config(pipeline_config(params))
     result = pipeline(frame.image0, frame.image1)
     shape = (pipeline.rig.erp.height, pipeline.rig.erp.width)
     assert result.disparity.shape == result.range_m.shape == result.valid.shape == shape
@@ -99,8 +104,8 @@ def test_result_contract(room):
 
 def test_consistency_check_trades_density_for_accuracy(room):
     params, frame = room
-    checked = StereoPipeline.from_params({**params, 'eacs.consistency_check': True})
-    unchecked = StereoPipeline.from_params({**params, 'eacs.consistency_check': False})
+    checked, unchecked = (StereoPipeline.from_config(pipeline_config(
+        {**params, 'eacs.consistency_check': check})) for check in (True, False))
     on, off = checked(frame.image0, frame.image1), unchecked(frame.image0, frame.image1)
     assert not (on.valid & ~off.valid).any(), 'the check only removes pixels'
     assert not off.occluded.any() and on.occluded.any()
@@ -110,30 +115,37 @@ def test_consistency_check_trades_density_for_accuracy(room):
     assert scored(on, frame)['density'] < scored(off, frame)['density']
 
 
-def test_defaults_are_the_same_in_every_place(repo_root):
+def test_defaults_come_from_the_schema_in_every_place(repo_root):
     params = {**load_params_file(repo_root / 'config' / 'left_right.yaml')}
-    pipeline = StereoPipeline.from_params(params)
-    assert pipeline.backend.name == DEFAULTS['flow.backend'] == 'dis'
-    assert pipeline.consistency_check == DEFAULTS['eacs.consistency_check']
-    assert pipeline.consistency_px == DEFAULTS['eacs.consistency_px']
-    assert pipeline.negative_tolerance_px == DEFAULTS['eacs.negative_tolerance_px']
-    # the backend is built with DisFlow's own defaults, so the node (which leaves flow.dis.*
-    # unset) and the command line run the same DIS
+    pipeline = StereoPipeline.from_config(pipeline_config(params))
+    assert pipeline.backend.name == schema.spec('flow.backend').default == 'dis'
+    assert pipeline.eacs == EacsConfig() and pipeline.depth == DepthConfig()
+    for key in schema.keys('eacs'):
+        assert getattr(pipeline.eacs, key) == schema.spec(f'eacs.{key}').default, key
+    assert pipeline.min_range_m == schema.spec('depth.min_range_m').default
+    # the backend is built with DisFlow's own defaults, so the node and the command line
+    # run the same DIS
     assert pipeline.backend.params == DisFlow().params
     assert (pipeline.backend.match_brightness, pipeline.backend.blur_sigma) == \
         (DisFlow().match_brightness, DisFlow().blur_sigma)
-    # the node declares the same defaults, and leaves every flow.dis.* option to DisFlow
+    # every backend's keyword defaults are the schema's, and so are the config objects'
+    from sphstereo_ros.disparity.flow.raft import RaftFlow
+    from sphstereo_ros.disparity.flow.sgbm import SgbmFlow
+    for family, cls in (('dis', DisFlow), ('sgbm', SgbmFlow), ('raft', RaftFlow)):
+        options = {name: p.default for name, p in inspect.signature(cls.__init__).parameters.items()
+                   if p.kind is inspect.Parameter.KEYWORD_ONLY and name != 'axis'}
+        assert options == schema.defaults(f'flow.{family}'), family
+    # the node declares the schema itself
     from sphstereo_ros.ros.node_params import SPECS
-    declared = {spec.name: spec.default for spec in SPECS}
-    for key, value in DEFAULTS.items():
-        assert declared[key] == value, key
-    assert all(v is None for k, v in declared.items() if k.startswith('flow.dis.'))
+    assert SPECS is schema.SPECS
+    # the shipped rig files leave the pipeline settings at their defaults
+    pipeline_keys = {s.name: s.default for s in schema.PIPELINE_SPECS}
     for name in ('left_right.yaml', 'top_bottom.yaml'):
         flat = flatten(yaml.safe_load(Path(repo_root / 'config' / name).read_text()))
         for key, value in flat.items():
             short = key.split('ros__parameters.', 1)[-1]
-            if short in DEFAULTS:
-                assert value == DEFAULTS[short], (name, short)
+            if short in pipeline_keys:
+                assert value == pipeline_keys[short], (name, short)
 
 
 @pytest.mark.parametrize('key, value, message', [
@@ -162,14 +174,14 @@ def test_defaults_are_the_same_in_every_place(repo_root):
 def test_bad_pipeline_parameters_name_the_key(room, key, value, message):
     params, _ = room
     with pytest.raises((ValueError, ConfigError), match=message):
-        StereoPipeline.from_params({**params, key: value})
+        StereoPipeline.from_config(pipeline_config({**params, key: value}))
 
 
 def test_a_rig_whose_cameras_share_no_erp_pixel_is_refused():
     import dataclasses
-    from sphstereo_ros import params as params_module
     from sphstereo_ros.disparity.flow.base import make_backend
-    rig = params_module.make_rig(fisheye_size=160, erp_size=(96, 96))
+    from sphstereo_ros.geometry.rig import make_rig
+    rig = make_rig(fisheye_size=160, erp_size=(96, 96))
     StereoPipeline(rig=rig, backend=make_backend('dis'))  # the rig itself is fine
     thrown = dataclasses.replace(rig, cam0=dataclasses.replace(rig.cam0,
                                                                distortion=(1e6, 0, 0, 0)))

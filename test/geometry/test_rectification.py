@@ -7,7 +7,7 @@ import pytest
 
 from sphstereo_ros.geometry.camera_models import unproject
 from sphstereo_ros.geometry.erp import ErpGrid, build_maps
-from sphstereo_ros.params import make_rig
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.geometry.triangulation import (max_disparity_px, points_in_cam0,
                                                   range_from_angles, range_from_disparity)
 

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 import yaml
 
-from sphstereo_ros.params import (flatten, load_params_file, load_rig, make_rig, rig_from_params,
-                                  rig_to_params, write_params)
+from sphstereo_ros.params import flatten, load_params_file
+from sphstereo_ros.config import load_rig, rig_from_params, rig_to_params, write_params
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.geometry.rig import ConfigError, Rig, rect_rotation, rotation_from_euler_deg
 
 DELETE = object()

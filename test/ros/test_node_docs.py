@@ -3,7 +3,8 @@ import dataclasses
 
 import pytest
 
-from sphstereo_ros.ros import node_docs, node_params, sim_node
+from sphstereo_ros import schema
+from sphstereo_ros.ros import node_docs, sim_node
 
 
 @pytest.fixture(scope='module')
@@ -14,7 +15,7 @@ def node_md(repo_root):
 def test_parameter_tables_are_generated_from_the_declarations(node_md):
     assert node_docs.update(node_md) == node_md, (
         'docs/node.md is stale: run python -m sphstereo_ros.ros.node_docs docs/node.md')
-    for specs in (node_params.SPECS, sim_node.SPECS):
+    for specs in (schema.SPECS, sim_node.SPECS):
         for spec in specs:
             assert f'| `{spec.name}` |' in node_md, spec.name
 
@@ -29,13 +30,14 @@ def test_a_changed_declaration_shows_as_a_stale_table(node_md):
 
 
 def test_every_default_topic_is_documented(node_md):
-    topics = [s.default for s in node_params.SPECS if s.name.startswith('topics.')]
+    topics = [s.default for s in schema.SPECS if s.name.startswith('topics.')]
     for topic in [*topics, 'gt/disparity', '/diagnostics']:
         assert f'`{topic}`' in node_md, topic
 
 
 def test_a_pipe_in_a_value_does_not_split_the_table_row():
-    row = node_params.markdown_table([node_params.Spec(
-        name='x', kind='str', default='a', description='one | two', choices=('a', 'b'))])
+    row = schema.markdown_table([schema.Spec(
+        name='x', kind='str', default='a', description='one | two', change='frame',
+        choices=('a', 'b'))])
     cells = row.splitlines()[-1].replace('\\|', '').split('|')
-    assert len(cells) == 7  # five cells between six pipes
+    assert len(cells) == 9  # seven cells between eight pipes

@@ -23,6 +23,7 @@ from sensor_msgs.msg import Image
 from stereo_msgs.msg import DisparityImage
 
 from sphstereo_ros import params
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.ros import conversions
 from sphstereo_ros.ros.sync import stamp_to_ns
 from test_node_support import (RELIABLE, disparity_pixels, expected_image, pipeline_of,
@@ -179,7 +180,7 @@ def test_sigint_while_pairs_stream_in_and_frames_go_out_exits_cleanly(tmp_path, 
     publish on the dead context was logged as a pipeline error. Where the signal lands
     is chance: this catches such a race in some runs, not in every one.
     """
-    rig = params.make_rig(fisheye_size=640, erp_size=(96, 96))
+    rig = make_rig(fisheye_size=640, erp_size=(96, 96))
     params_file = write_small_params(tmp_path / 'params.yaml', rig)
     client = client_of({'disparity': DisparityImage})
     messages = [conversions.numpy_to_image(image, 'rgb8', frame_id=f'cam{cam}_optical')

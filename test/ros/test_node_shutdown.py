@@ -6,7 +6,8 @@ import time
 import numpy as np
 from stereo_msgs.msg import DisparityImage
 
-from sphstereo_ros import params
+from sphstereo_ros import config
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.ros import conversions
 from sphstereo_ros.ros.sync import stamp_to_ns
 from test_node_process import START_S, STOP_S, client_of, running  # noqa: F401 (fixture)
@@ -17,8 +18,8 @@ def test_sigint_during_a_raft_frame_exits_zero(tmp_path, client_of, raft_small_w
     # ERP 512 x 512 and 32 iterations: RAFT-small forward and backward take several
     # seconds on 2 cores, so the worker is still inside the frame a second after a SIGINT
     # sent 0.2 s after the pair.
-    rig = params.make_rig(fisheye_size=384, erp_size=(512, 512))
-    params_file = params.write_params(rig, tmp_path / 'raft.yaml', extra={
+    rig = make_rig(fisheye_size=384, erp_size=(512, 512))
+    params_file = config.write_params(rig, tmp_path / 'raft.yaml', extra={
         'flow': {'backend': 'raft_small', 'raft': {'checkpoint': str(raft_small_weights),
                                                    'iterations': 32}},
         'image_reliability': 'reliable'})

@@ -18,13 +18,15 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
-from sphstereo_ros import params
+from sphstereo_ros import config, params
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.disparity.pipeline import StereoPipeline
 from sphstereo_ros.ros import conversions
 from sphstereo_ros.ros.disparity_node import DisparityNode
 from sphstereo_ros.ros.sync import stamp_to_ns
 from sphstereo_ros.synthetic.render import render_pair
 from sphstereo_ros.synthetic.scenes import make_scene
+from sphstereo_ros.config import pipeline_config
 
 TIMEOUT_S = 10.0
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -35,13 +37,13 @@ OUTPUTS = {'disparity': DisparityImage, 'depth': Image, 'points': PointCloud2,
 
 def small_rig(orientation='left_right', **kwargs):
     """The test rig: 160 px fisheyes, a 96 x 96 ERP grid."""
-    return params.make_rig(orientation=orientation, fisheye_size=160, erp_size=(96, 96),
+    return make_rig(orientation=orientation, fisheye_size=160, erp_size=(96, 96),
                            **kwargs)
 
 
 def write_small_params(path, rig, **extra):
     """A params YAML of ``rig`` with the DIS backend, reliable images and ``extra`` keys."""
-    return params.write_params(rig, path, extra={
+    return config.write_params(rig, path, extra={
         'flow': {'backend': 'dis'}, 'image_reliability': 'reliable', **extra})
 
 
@@ -177,4 +179,4 @@ def pipeline_of(params_file, **changes):
     """The pipeline a node builds from ``params_file`` (flat keys in ``changes`` replaced)."""
     flat = params.load_params_file(params_file)
     flat.update(changes)
-    return StereoPipeline.from_params(flat)
+    return StereoPipeline.from_config(pipeline_config(flat))

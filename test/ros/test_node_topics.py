@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from sphstereo_ros import params
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.ros import conversions
 from sphstereo_ros.synthetic.groundtruth import compute_ground_truth
 from sphstereo_ros.synthetic.scenes import make_scene
@@ -393,7 +394,7 @@ def test_camera_info_arriving_during_a_failed_rebuild_is_not_lost(harness_of, mo
     harness = harness_of(small_rig(), 'use_camera_info:=true')
     node = harness.node
     rig_a = small_rig(fov_deg=185.0)
-    rig_b = params.make_rig(fisheye_size=176, erp_size=(96, 96))
+    rig_b = make_rig(fisheye_size=176, erp_size=(96, 96))
     real_rebuild = disparity_node.rebuilt_pipeline
 
     def rebuild_while_b_arrives(*args, **kwargs):

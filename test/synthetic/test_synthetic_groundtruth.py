@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sphstereo_ros.params import make_rig
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.synthetic.groundtruth import compute_ground_truth
 from sphstereo_ros.synthetic.primitives import Material, Plane, Sphere
 from sphstereo_ros.synthetic.scenes import make_scene

@@ -3,7 +3,7 @@ import cv2
 import numpy as np
 import pytest
 
-from sphstereo_ros.params import make_rig
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.synthetic.primitives import Box, Plane
 from sphstereo_ros.synthetic.render import render_camera
 from sphstereo_ros.synthetic.scenes import SCENE_KINDS, make_scene

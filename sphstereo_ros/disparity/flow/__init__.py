@@ -3,6 +3,8 @@
 `make_backend('dis' | 'sgbm' | 'raft_small' | 'raft_large', **options)` builds one;
 importing this package does not import torch (the RAFT modules load on demand).
 """
-from .base import FlowBackend, available_backends, backend_options, make_backend
+from .base import (FlowBackend, available_backends, backend_from_config, backend_options,
+                   make_backend)
 
-__all__ = ['FlowBackend', 'available_backends', 'backend_options', 'make_backend']
+__all__ = ['FlowBackend', 'available_backends', 'backend_from_config', 'backend_options',
+           'make_backend']

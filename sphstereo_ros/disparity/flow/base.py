@@ -14,6 +14,12 @@ import inspect
 import cv2
 import numpy as np
 
+from ...config import FlowConfig, check_option
+from ...params import ConfigError
+
+__all__ = ['FlowBackend', 'available_backends', 'backend_class', 'backend_from_config',
+           'backend_options', 'check_image_pair', 'check_option', 'make_backend', 'to_gray']
+
 # name -> 'module:Class' relative to this package. Modules are imported only when their
 # backend is asked for, so a CPU pipeline never pays for importing torch.
 _BACKENDS = {
@@ -41,23 +47,6 @@ def check_image_pair(image0, image1) -> None:
     if image0.shape != image1.shape:
         raise ValueError(f'image1 must have the shape of image0 {image0.shape}, '
                          f'got {image1.shape}')
-
-
-def check_option(name: str, value, kind: type, minimum):
-    """value converted to kind (int, float or bool), checked to be >= minimum and finite.
-
-    Raises ValueError naming the option if value has the wrong type or range.
-    """
-    if kind is bool:
-        if not isinstance(value, (bool, np.bool_)):
-            raise ValueError(f'{name} must be a bool, got {value!r}')
-        return bool(value)
-    numeric = (int, np.integer) if kind is int else (int, float, np.integer, np.floating)
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numeric):
-        raise ValueError(f'{name} must be {kind.__name__}, got {value!r}')
-    if not (value >= minimum and np.isfinite(value)):
-        raise ValueError(f'{name} must be finite and >= {minimum}, got {value!r}')
-    return kind(value)
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -133,8 +122,9 @@ class FlowBackend(abc.ABC):
 
 
 def available_backends() -> tuple[str, ...]:
-    """Names accepted by `make_backend`, sorted."""
+    """Names accepted by `make_backend`, sorted (the schema's ``flow.backend`` choices)."""
     return tuple(sorted(_BACKENDS))
+
 
 
 def backend_class(name: str) -> type[FlowBackend]:
@@ -175,3 +165,18 @@ def make_backend(name: str, *, axis: int | None = None, **options) -> FlowBacken
     if cls.uses_axis and axis is not None:
         options = {**options, 'axis': axis}
     return cls(**options)
+
+
+def backend_from_config(flow: FlowConfig, *, axis: int | None = None,
+                        **overrides) -> FlowBackend:
+    """The backend ``flow.backend`` with the options of its family
+    (``flow.dis``, ``flow.sgbm`` or ``flow.raft``); ``overrides`` win over them.
+
+    Raises:
+        ConfigError: ``flow.backend 'NAME': `` and what the backend refused.
+    """
+    try:
+        options = flow.options() if flow.backend in _BACKENDS else {}
+        return make_backend(flow.backend, axis=axis, **{**options, **overrides})
+    except ValueError as exc:
+        raise ConfigError(f'flow.backend {flow.backend!r}: {exc}') from None

@@ -15,7 +15,7 @@ onto image0's mean and standard deviation (the two cameras of a rig rarely share
 exposure and gain; DIS's patch mean normalisation removes an offset, not a gain), and
 `blur_sigma` smooths both grey images (sensor noise against weak texture).
 
-The defaults are the result of `benchmarks/tune_dis.py` on the standard synthetic benchmark
+The defaults are the result of `benchmarks/experiments/tune_dis.py` on the standard synthetic benchmark
 (docs/accuracy.md): the ultrafast preset at full resolution (finest_scale 0) with patches
 every 3 pixels (patch_stride 3) and matched brightness. Finer settings (the medium preset,
 variational refinement) are about as accurate per pixel there but cost more than the time
@@ -28,15 +28,16 @@ import math
 import cv2
 import numpy as np
 
+from ...schema import defaults, spec
 from .base import FlowBackend, check_option, to_gray
 from .sgbm import SgbmFlow
 
-SEEDS = ('none', 'sgbm')
-PRESETS = {
-    'ultrafast': cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
-    'fast': cv2.DISOPTICAL_FLOW_PRESET_FAST,
-    'medium': cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
-}
+#: The defaults of every option: the schema's ``flow.dis.*`` (sphstereo_ros.schema).
+DEFAULTS = defaults('flow.dis')
+SEEDS = spec('flow.dis.seed').choices
+#: The schema's ``flow.dis.preset`` choices -> OpenCV's presets.
+PRESETS = {name: getattr(cv2, f'DISOPTICAL_FLOW_PRESET_{name.upper()}')
+           for name in spec('flow.dis.preset').choices}
 
 #: OpenCV builds before 4.13 have no DISOpticalFlow.setCoarsestScale: there the coarsest
 #: level always follows the image size, and the option coarsest_scale is refused.
@@ -62,7 +63,8 @@ _PARAMETERS = {
 class DisFlow(FlowBackend):
     """Dense Inverse Search flow on the grey images (RGB is converted inside).
 
-    Keyword options (None = keep the preset's value; ranges checked at construction):
+    Keyword options (None = keep the preset's value; ranges checked at construction;
+    the defaults are the schema's ``flow.dis.*``):
         preset: 'ultrafast' | 'fast' | 'medium' (default 'ultrafast').
         finest_scale: finest pyramid level used, 0 = full resolution (>= 0). Default 0, not
             the preset's: stopping at a coarser level costs sub-pixel accuracy, which
@@ -105,19 +107,29 @@ class DisFlow(FlowBackend):
     name = 'dis'
     uses_axis = True
 
-    def __init__(self, *, preset: str = 'ultrafast', finest_scale: int | None = 0,
-                 coarsest_scale: int | None = None, patch_size: int | None = None,
-                 patch_stride: int | None = 3, gradient_descent_iterations: int | None = None,
-                 variational_refinement_iterations: int | None = None,
-                 variational_refinement_alpha: float | None = None,
-                 variational_refinement_gamma: float | None = None,
-                 variational_refinement_delta: float | None = None,
-                 variational_refinement_epsilon: float | None = None,
-                 use_mean_normalization: bool | None = None,
-                 use_spatial_propagation: bool | None = None,
-                 match_brightness: bool = True, blur_sigma: float = 0.0,
-                 backward_finest_scale: int | None = None, seed: str = 'none',
-                 seed_search_px: int = 96, seed_texture: float = 50.0, axis: int = 0):
+    def __init__(self, *, preset: str = DEFAULTS['preset'],
+                 finest_scale: int | None = DEFAULTS['finest_scale'],
+                 coarsest_scale: int | None = DEFAULTS['coarsest_scale'],
+                 patch_size: int | None = DEFAULTS['patch_size'],
+                 patch_stride: int | None = DEFAULTS['patch_stride'],
+                 gradient_descent_iterations: int | None = DEFAULTS['gradient_descent_iterations'],
+                 variational_refinement_iterations: int | None = (
+                     DEFAULTS['variational_refinement_iterations']),
+                 variational_refinement_alpha: float | None = (
+                     DEFAULTS['variational_refinement_alpha']),
+                 variational_refinement_gamma: float | None = (
+                     DEFAULTS['variational_refinement_gamma']),
+                 variational_refinement_delta: float | None = (
+                     DEFAULTS['variational_refinement_delta']),
+                 variational_refinement_epsilon: float | None = (
+                     DEFAULTS['variational_refinement_epsilon']),
+                 use_mean_normalization: bool | None = DEFAULTS['use_mean_normalization'],
+                 use_spatial_propagation: bool | None = DEFAULTS['use_spatial_propagation'],
+                 match_brightness: bool = DEFAULTS['match_brightness'],
+                 blur_sigma: float = DEFAULTS['blur_sigma'],
+                 backward_finest_scale: int | None = DEFAULTS['backward_finest_scale'],
+                 seed: str = DEFAULTS['seed'], seed_search_px: int = DEFAULTS['seed_search_px'],
+                 seed_texture: float = DEFAULTS['seed_texture'], axis: int = 0):
         if preset not in PRESETS:
             raise ValueError(f'preset must be one of {tuple(PRESETS)}, got {preset!r}')
         if coarsest_scale is not None and not HAS_COARSEST_SCALE:

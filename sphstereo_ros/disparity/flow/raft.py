@@ -19,9 +19,13 @@ import torch
 import torch.nn.functional as F
 
 from . import raft_weights
+from ...schema import defaults
 from .base import FlowBackend, check_image_pair, check_option
 
 _LOG = logging.getLogger(__name__)
+#: The defaults of every option: the schema's ``flow.raft.*`` (sphstereo_ros.schema).
+_D = defaults('flow.raft')
+#: The schema's ``flow.raft.precision`` choices -> autocast dtypes (None: no autocast).
 PRECISIONS = {'fp32': None, 'fp16': torch.float16, 'bf16': torch.bfloat16}
 # The network works at 1/8 resolution, and torchvision refuses feature maps smaller than
 # 16 pixels for its 4-level correlation pyramid: the padded input must be a multiple of 8
@@ -87,9 +91,10 @@ class RaftFlow(FlowBackend):
 
     variant = ''
 
-    def __init__(self, *, checkpoint: str | os.PathLike | None = None,
-                 weights: str | None = None, download: bool = True,
-                 iterations: int = 12, device: str = 'auto', precision: str = 'fp32'):
+    def __init__(self, *, checkpoint: str | os.PathLike | None = _D['checkpoint'],
+                 weights: str | None = _D['weights'], download: bool = _D['download'],
+                 iterations: int = _D['iterations'], device: str = _D['device'],
+                 precision: str = _D['precision']):
         if checkpoint is not None and weights is not None:
             raise ValueError(f'give checkpoint or weights, not both: got checkpoint={checkpoint!r}'
                              f', weights={weights!r}')
@@ -206,3 +211,23 @@ class RaftSmallFlow(RaftFlow):
 
     name = 'raft_small'
     variant = 'small'
+
+
+def plain_raft_flows(model: torch.nn.Module, erp0: np.ndarray, erp1: np.ndarray, *, device,
+                     iterations: int, backward: bool) -> list[np.ndarray]:
+    """The flows of an RGB uint8 pair as a plain torchvision RAFT call computes them: fresh
+    fp32 tensors uploaded per image, ``iterations`` updates, the last prediction; the
+    forward flow, and with ``backward`` the flow from ``erp1`` back to ``erp0`` too (each
+    ``(H, W, 2)`` float32). The published recipe that ``sphstereo bench --baseline``
+    compares the pipeline with (sphstereo_ros.benchmarking.paths)."""
+    tensors = [torch.from_numpy(erp).to(device).permute(2, 0, 1)[None].float()
+               for erp in (erp0, erp1)]
+    padded = [pad_to_multiple(t * (2.0 / 255.0) - 1.0) for t in tensors]
+    pads = padded[0][1]
+    with torch.no_grad():
+        flows = [unpad(model(padded[0][0], padded[1][0], num_flow_updates=iterations)[-1],
+                       pads)]
+        if backward:
+            flows.append(unpad(model(padded[1][0], padded[0][0],
+                                     num_flow_updates=iterations)[-1], pads))
+    return [f[0].permute(1, 2, 0).cpu().numpy() for f in flows]

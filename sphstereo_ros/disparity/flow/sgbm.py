@@ -14,14 +14,14 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ...schema import defaults, spec
 from .base import FlowBackend, check_option, to_gray
 
-MODES = {
-    'sgbm': cv2.STEREO_SGBM_MODE_SGBM,
-    'hh': cv2.STEREO_SGBM_MODE_HH,
-    'sgbm_3way': cv2.STEREO_SGBM_MODE_SGBM_3WAY,
-    'hh4': cv2.STEREO_SGBM_MODE_HH4,
-}
+#: The defaults of every option: the schema's ``flow.sgbm.*`` (sphstereo_ros.schema).
+_D = defaults('flow.sgbm')
+#: The schema's ``flow.sgbm.mode`` choices -> OpenCV's modes.
+MODES = {name: getattr(cv2, f'STEREO_SGBM_MODE_{name.upper()}')
+         for name in spec('flow.sgbm.mode').choices}
 
 # OpenCV returns fixed-point disparities with 4 fractional bits.
 _DISPARITY_SCALE = 16.0
@@ -50,11 +50,14 @@ class SgbmFlow(FlowBackend):
     name = 'sgbm'
     uses_axis = True
 
-    def __init__(self, *, axis: int = 0, num_disparities: int = 64, min_disparity: int = 0,
-                 block_size: int = 5, p1: int | None = None, p2: int | None = None,
-                 uniqueness_ratio: int = 10, speckle_window_size: int = 100,
-                 speckle_range: int = 2, disp12_max_diff: int = 1, pre_filter_cap: int = 63,
-                 mode: str = 'sgbm'):
+    def __init__(self, *, axis: int = 0, num_disparities: int = _D['num_disparities'],
+                 min_disparity: int = _D['min_disparity'], block_size: int = _D['block_size'],
+                 p1: int | None = _D['p1'], p2: int | None = _D['p2'],
+                 uniqueness_ratio: int = _D['uniqueness_ratio'],
+                 speckle_window_size: int = _D['speckle_window_size'],
+                 speckle_range: int = _D['speckle_range'],
+                 disp12_max_diff: int = _D['disp12_max_diff'],
+                 pre_filter_cap: int = _D['pre_filter_cap'], mode: str = _D['mode']):
         if axis not in (0, 1):
             raise ValueError(f'axis must be 0 or 1, got {axis!r}')
         num_disparities = check_option('num_disparities', num_disparities, int, 16)

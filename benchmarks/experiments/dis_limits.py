@@ -1,7 +1,9 @@
 """What DIS can reach on the standard benchmark: started from the truth, started from
 SGBM, and fused with SGBM.
 
-    .venv/bin/python benchmarks/dis_limits.py [--frames N]
+Reproduces docs/accuracy.md, "What DIS can reach".
+
+    .venv/bin/python benchmarks/experiments/dis_limits.py [--frames N]
 
 On `std512_left_right` and `std512_top_bottom`, every frame is rectified with the
 pipeline's maps and scored as `sphstereo eval` scores (`disparity_metrics`: ground truth
@@ -37,17 +39,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from sphstereo_ros.disparity.eacs import select_disparity  # noqa: E402
 from sphstereo_ros.disparity.flow.sgbm import SgbmFlow  # noqa: E402
 from sphstereo_ros.disparity.metrics import disparity_metrics, mean_metrics  # noqa: E402
-from sphstereo_ros.params import flatten, rig_to_params  # noqa: E402
 from sphstereo_ros.disparity.pipeline import StereoPipeline  # noqa: E402
 from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.dataset import scene_kinds  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402
+from sphstereo_ros.config import PipelineConfig  # noqa: E402
 
 BENCHMARKS = ('std512_left_right', 'std512_top_bottom')
 KINDS = scene_kinds('mixed')
@@ -132,7 +134,7 @@ def main(argv=None) -> int:
     scores = {}
     for name in BENCHMARKS:
         dataset = Dataset(benchmark_dataset(name))
-        pipeline = StereoPipeline.from_params(flatten(rig_to_params(dataset.rig)))
+        pipeline = StereoPipeline.from_config(PipelineConfig(rig=dataset.rig))
         sgbm = SgbmFlow(axis=pipeline.rig.erp.disparity_axis, num_disparities=96)
         count = len(dataset) if args.frames is None else min(args.frames, len(dataset))
         for index in range(count):

@@ -1,6 +1,9 @@
 """Small, reproducible grid search for the default CPU path (DIS + EACS) on the standard benchmark.
 
-    .venv/bin/python benchmarks/tune_dis.py [--frames N] [--rounds 2] [--max-cpu-seconds 0.2]
+Reproduces docs/accuracy.md, "How the defaults were chosen" (the DIS and EACS
+defaults of sphstereo_ros/schema.py).
+
+    .venv/bin/python benchmarks/experiments/tune_dis.py [--frames N] [--rounds 2] [--max-cpu-seconds 0.2]
                                             [--json tune.json]
 
 Runs on `std512_left_right` and `std512_top_bottom` (generated into the benchmark cache on
@@ -41,17 +44,17 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from sphstereo_ros.cli.evaluate import score_frame  # noqa: E402
 from sphstereo_ros.disparity.eacs import select_disparity  # noqa: E402
-from sphstereo_ros.disparity.flow.base import make_backend  # noqa: E402
+from sphstereo_ros.disparity.flow.base import backend_from_config  # noqa: E402
 from sphstereo_ros.disparity.metrics import mean_metrics  # noqa: E402
-from sphstereo_ros.params import flatten, rig_to_params  # noqa: E402
 from sphstereo_ros.disparity.pipeline import StereoPipeline  # noqa: E402
 from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402
+from sphstereo_ros.config import DisConfig, FlowConfig, PipelineConfig  # noqa: E402
 
 BENCHMARKS = ('std512_left_right', 'std512_top_bottom')
 TARGETS = {'MAE': 0.15, 'D1_all': 0.5, 'invalid': 2.0}
@@ -84,7 +87,7 @@ class Bench:
     def __init__(self, name: str, frames: int | None):
         dataset = Dataset(benchmark_dataset(name))
         self.name = name
-        self.pipeline = StereoPipeline.from_params(flatten(rig_to_params(dataset.rig)))
+        self.pipeline = StereoPipeline.from_config(PipelineConfig(rig=dataset.rig))
         count = len(dataset) if frames is None else min(frames, len(dataset))
         self.frames, self.pairs, self.rectify_s = [], [], []
         for index in range(count):
@@ -96,7 +99,7 @@ class Bench:
 
     def evaluate(self, options: dict) -> dict:
         """{(consistency, negative_tolerance): (mean metrics, seconds per frame)}."""
-        backend = make_backend('dis', **options)
+        backend = backend_from_config(FlowConfig(dis=DisConfig(**options)))
         axis = self.pipeline.rig.erp.disparity_axis
         in_view = self.pipeline.maps.valid
         scores = {key: [] for key in _settings()}

@@ -2,6 +2,9 @@
 (``sphstereo_ros.pipeline_process.PipelineProcess``, the node's ``worker_process``), with
 the caller's process otherwise idle and with GIL-heavy work beside it.
 
+Reproduces docs/benchmarks.md, "Interleaved runs: the node against the bare pipeline
+around it" (the worker_process experiment).
+
 For each case in turn (``--repeats`` times, alternating) the pipeline of ``--params``
 (with ``--set`` options) runs on the fisheye pair ``sim_node`` renders for that rig, for
 ``--seconds``, while the calling process also runs one of:
@@ -15,7 +18,7 @@ Reported: frames per second of each (path, load) pair. Compare rows of one run o
 machine's speed drifts between runs.
 
 Usage (from the checkout):
-    .venv/bin/python benchmarks/bench_pipeline_process.py [--seconds 10] [--repeats 2]
+    .venv/bin/python benchmarks/experiments/bench_pipeline_process.py [--seconds 10] [--repeats 2]
         [--params config/left_right.yaml] [--set flow.dis.finest_scale=1 ...]
 """
 from __future__ import annotations
@@ -29,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 
@@ -65,19 +68,21 @@ def main() -> None:
     parser.add_argument('--repeats', type=int, default=2)
     parser.add_argument('--numpy-hz', type=float, default=60.0)
     args = parser.parse_args()
-    from sphstereo_ros.params import load_params_file, rig_from_params
+    from sphstereo_ros.config import pipeline_config
     from sphstereo_ros.disparity.pipeline import StereoPipeline
+    from sphstereo_ros.params import load_params_file
     from sphstereo_ros.pipeline_process import PipelineProcess
     from sphstereo_ros.ros.sim_node import render
     flat = {**load_params_file(args.params),
             **{k: yaml.safe_load(v) for k, v in (s.split('=', 1) for s in args.set)}}
-    rendered = render(rig_from_params(flat), scene='room', seed=0, supersampling=1,
+    config = pipeline_config(flat)
+    rendered = render(config.rig, scene='room', seed=0, supersampling=1,
                       with_gt=False)
     images = (rendered.image0, rendered.image1)
     loads = {'none': None, 'busy Python thread': busy_python,
              f'numpy images at {args.numpy_hz:g} Hz': lambda s: numpy_images(s, args.numpy_hz)}
-    with PipelineProcess(flat, with_erp=True, with_range=True) as child:
-        paths = {'thread': StereoPipeline.from_params(flat), 'process': child}
+    with PipelineProcess(config, with_erp=True, with_range=True) as child:
+        paths = {'thread': StereoPipeline.from_config(config), 'process': child}
         rows = {(p, l): [] for l in loads for p in paths}
         for _ in range(args.repeats):
             for load_name, load in loads.items():

@@ -1,6 +1,8 @@
 """Post-processing of the EACS disparity on the standard benchmark: what each candidate does.
 
-    .venv/bin/python benchmarks/postprocess_eacs.py [--frames N]
+Reproduces docs/accuracy.md, "Post-processing tried".
+
+    .venv/bin/python benchmarks/experiments/postprocess_eacs.py [--frames N]
 
 On `std512_left_right` and `std512_top_bottom`, the default DIS flows (forward and backward)
 are computed once per frame; every candidate then starts from the EACS disparity of the
@@ -37,15 +39,15 @@ from pathlib import Path
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from sphstereo_ros.disparity.eacs import remove_speckles, round_trip_px, select_disparity  # noqa: E402
 from sphstereo_ros.disparity.metrics import disparity_metrics, mean_metrics  # noqa: E402
-from sphstereo_ros.params import flatten, rig_to_params  # noqa: E402
 from sphstereo_ros.disparity.pipeline import StereoPipeline  # noqa: E402
 from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402
+from sphstereo_ros.config import PipelineConfig  # noqa: E402
 
 BENCHMARKS = ('std512_left_right', 'std512_top_bottom')
 
@@ -135,7 +137,7 @@ def orthogonal(t: float, check_px: float):
 
 def load(name: str, frames: int | None):
     dataset = Dataset(benchmark_dataset(name))
-    pipeline = StereoPipeline.from_params(flatten(rig_to_params(dataset.rig)))
+    pipeline = StereoPipeline.from_config(PipelineConfig(rig=dataset.rig))
     context = {'in_view': pipeline.maps.valid, 'axis': pipeline.rig.erp.disparity_axis}
     loaded = []
     for index in range(len(dataset) if frames is None else min(frames, len(dataset))):

@@ -1,0 +1,425 @@
+"""Every parameter of the package, declared once.
+
+A :class:`Spec` gives one parameter's dotted name (the ROS parameter name, and the
+nested key of a params file), its type, default, what is allowed, a one-line
+description, its unit, and its **change class**: what it costs to change it.
+
+- ``frame``: takes effect from the next frame (EACS thresholds, depth limits, publish
+  switches, most flow options);
+- ``rebuild``: the maps or the flow model are built anew (rig, cameras, ERP grid,
+  backend, RAFT weights and device, device-path options);
+- ``fixed``: part of the node's interface (topics, QoS, queues), set at start-up.
+
+Everything reads this one table: ``disparity_node`` declares its parameters from it
+(:mod:`sphstereo_ros.ros.node_params`), :mod:`sphstereo_ros.config` parses params files
+and node values into typed configuration objects with it, the flow backends and the
+pipelines take their defaults from it, and the parameter tables of docs/node.md are
+generated from it (:func:`markdown_table`). A ``None`` default means "not set": required
+for the rig keys marked so, and for a flow option "the preset's value" or "follows
+another option", as its description says.
+
+This module imports no torch, no OpenCV and no ROS.
+"""
+from __future__ import annotations
+
+import array
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from .geometry.camera_models import MODELS
+from .geometry.erp import ORIENTATIONS
+from .params import ConfigError
+
+KINDS = ('bool', 'int', 'float', 'str', 'floats')
+FRAME, REBUILD, FIXED = 'frame', 'rebuild', 'fixed'
+CHANGE_CLASSES = (FRAME, REBUILD, FIXED)
+#: What each change class means, in the words of the docs.
+CHANGE_MEANING = {FRAME: 'takes effect from the next frame',
+                  REBUILD: 'the maps or the flow model are built anew',
+                  FIXED: "part of the node's interface, set at start-up"}
+
+#: Flow backends (``flow.backend``); sphstereo_ros.disparity.flow registers one class each.
+BACKENDS = ('dis', 'raft_large', 'raft_small', 'sgbm')
+#: Families of the ``flow.<family>.<option>`` keys (``raft``: both RAFT sizes).
+FLOW_FAMILIES = ('dis', 'raft', 'sgbm')
+#: Per-frame paths (``pipeline.path``).
+PATHS = ('auto', 'host', 'device')
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One parameter. Bounds and choices are checked by :meth:`check`."""
+
+    name: str
+    kind: str                        # one of KINDS
+    default: Any
+    description: str
+    change: str                      # one of CHANGE_CLASSES
+    unit: str = ''
+    choices: tuple = ()
+    low: float | None = None         # inclusive unless low_open
+    high: float | None = None        # inclusive
+    low_open: bool = False
+    length: int | None = None        # for 'floats'
+    required: bool = False           # reported missing by the rig loader when unset
+
+    def __post_init__(self):
+        if self.kind not in KINDS or self.change not in CHANGE_CLASSES:
+            raise ValueError(f'{self.name}: kind {self.kind!r} / change {self.change!r}')
+
+    @property
+    def section(self) -> str:
+        """The part of the name before the last dot (``flow.dis``); '' for a node key."""
+        return self.name.rpartition('.')[0]
+
+    @property
+    def key(self) -> str:
+        """The part of the name after the last dot (``finest_scale``)."""
+        return self.name.rpartition('.')[2]
+
+    @property
+    def allowed(self) -> str:
+        """What is allowed, in words (used in errors, descriptors and docs)."""
+        if self.choices:
+            return ' | '.join(self.choices)
+        words = {'bool': 'true | false', 'int': 'integer', 'float': 'number',
+                 'str': 'string', 'floats': 'list of numbers'}[self.kind]
+        if self.length is not None:
+            words = f'{self.length} numbers'
+        if self.low is not None:
+            words += f" {'>' if self.low_open else '>='} {self.low:g}"
+        if self.high is not None:
+            words += f' and <= {self.high:g}' if self.low is not None else f' <= {self.high:g}'
+        return words
+
+    def check(self, value):
+        """``value`` checked against this spec, ints widened to float where a float is
+        expected. ``None`` (not set) passes through; an unset list becomes ``[]``.
+
+        Raises:
+            ConfigError: naming the parameter, the value and what is allowed.
+        """
+        if value is None:
+            return [] if self.kind == 'floats' and self.default is None and \
+                self.length is None else None
+        ok = {'bool': lambda v: isinstance(v, bool), 'str': lambda v: isinstance(v, str),
+              'int': lambda v: isinstance(v, int) and not isinstance(v, bool),
+              'float': lambda v: _number(v) and math.isfinite(v),
+              'floats': lambda v: isinstance(v, (list, tuple, array.array)) and all(
+                  _number(x) and math.isfinite(x) for x in v)}[self.kind](value)
+        if ok and self.kind == 'floats':
+            value = [float(x) for x in value]
+            ok = self.length is None or len(value) == self.length
+        elif ok and self.kind == 'float':
+            value = float(value)
+        if ok and self.choices:
+            ok = value in self.choices
+        if ok and self.low is not None:
+            ok = value > self.low if self.low_open else value >= self.low
+        if ok and self.high is not None:
+            ok = value <= self.high
+        if not ok:
+            raise ConfigError(f'parameter {self.name}: got {value!r}, expected {self.allowed}')
+        return value
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _s(name, kind, default, description, change, unit='', **limits) -> Spec:
+    return Spec(name=name, kind=kind, default=default, description=description,
+                change=change, unit=unit, **limits)
+
+
+def _required(name, kind, description, change, unit='', **limits) -> Spec:
+    return _s(name, kind, None, description, change, unit, required=True, **limits)
+
+
+# -- the rig: cameras, extrinsics, ERP grid --------------------------------------------
+
+def _camera(cam: str) -> list[Spec]:
+    return [
+        _required(f'{cam}.model', 'str', f'{cam} camera model', REBUILD, choices=MODELS),
+        _required(f'{cam}.width', 'int', f'{cam} image width', REBUILD, 'px', low=1),
+        _required(f'{cam}.height', 'int', f'{cam} image height', REBUILD, 'px', low=1),
+        _s(f'{cam}.intrinsics', 'floats', None,
+           f'{cam} [fx, fy, cx, cy]; empty for equirectangular', REBUILD, 'px'),
+        _s(f'{cam}.distortion', 'floats', None,
+           f'{cam} distortion: k1..k4 (equidistant), [xi, alpha] (double_sphere), '
+           '[xi] (unified), [] (equirectangular)', REBUILD),
+        _s(f'{cam}.fov_deg', 'float', 180.0, f'{cam} full field of view of the lens',
+           REBUILD, 'deg', low=0.0, low_open=True, high=360.0),
+    ]
+
+
+RIG_SPECS = (
+    _required('rig.orientation', 'str', 'cam1 right of cam0 (left_right) or below it '
+              '(top_bottom)', REBUILD, choices=ORIENTATIONS),
+    _required('rig.rotation', 'floats', 'R of T_cam1_cam0, row-major: X1 = R X0 + t',
+              REBUILD, length=9),
+    _required('rig.translation', 'floats', 't of T_cam1_cam0', REBUILD, 'm', length=3),
+    _s('rig.reference_direction', 'floats', None, 'direction [x, y, z] in cam0 that the rect '
+       'z axis follows; empty: cam0 optical axis', REBUILD),
+    *_camera('cam0'), *_camera('cam1'),
+    _required('erp.width', 'int', 'ERP (output) width', REBUILD, 'px', low=1),
+    _required('erp.height', 'int', 'ERP (output) height', REBUILD, 'px', low=1),
+    _s('erp.alpha_range_deg', 'floats', [-90.0, 90.0], '[min, max] baseline angle, '
+       'within [-90, 90]', REBUILD, 'deg', length=2),
+    _s('erp.beta_range_deg', 'floats', [-90.0, 90.0], '[min, max] epipolar angle, '
+       'within [-180, 180]', REBUILD, 'deg', length=2),
+)
+
+# -- the disparity path: backend, EACS, depth --------------------------------------------
+
+PIPELINE_SPECS = (
+    _s('flow.backend', 'str', 'dis', 'optical-flow backend', REBUILD, choices=BACKENDS),
+    # The EACS values come with the DIS defaults from benchmarks/experiments/tune_dis.py
+    # (docs/accuracy.md): a 3 px round trip keeps most pixels at the poles and on weak
+    # texture and still rejects occlusions and gross mismatches. The speckle filter is
+    # off: at equal density it lowers the errors by about 10 %, not enough to be worth the
+    # pixels it costs elsewhere (docs/accuracy.md, "Post-processing tried").
+    _s('eacs.consistency_check', 'bool', True,
+       'reject pixels failing the forward-backward flow check (occlusions); costs a second '
+       'flow computation', FRAME),
+    _s('eacs.consistency_px', 'float', 3.0, 'round-trip tolerance of that check', FRAME,
+       'px', low=0.0),
+    _s('eacs.negative_tolerance_px', 'float', 1.0, 'disparities down to -tol count as 0 '
+       '(sky)', FRAME, 'px', low=0.0),
+    _s('eacs.speckle_size', 'int', 0,
+       'after the check, mark invalid the valid regions of at most this many pixels whose '
+       'disparity steps by at most eacs.speckle_range_px; 0: off (host path only)', FRAME,
+       'px', low=0),
+    _s('eacs.speckle_range_px', 'float', 0.5,
+       'largest disparity step between neighbours inside such a region', FRAME, 'px',
+       low=0.0),
+    _s('depth.min_range_m', 'float', 0.0,
+       'closer points are invalid; sets max_disparity; 0: no limit (max_disparity is '
+       'then the ERP length along the disparity axis), else more than the baseline', FRAME,
+       'm', low=0.0),
+)
+
+DEVICE_SPECS = (
+    _s('pipeline.path', 'str', 'auto', 'per-frame path: host (OpenCV remap, any backend), '
+       'device (upload, remap, RAFT, EACS on the RAFT device; docs/gpu.md), auto (device for '
+       'a RAFT backend when CUDA is present and flow.raft.device is not cpu, unless '
+       'eacs.speckle_size is set)', REBUILD, choices=PATHS),
+    _s('device.corr', 'str', 'auto', 'device path: RAFT correlation, full (all-pairs '
+       'pyramid), lowmem (per lookup) or auto (full if it fits the budget)', REBUILD,
+       choices=('auto', 'full', 'lowmem')),
+    _s('device.corr_budget_mb', 'float', 6144.0,
+       'device path: largest full correlation pyramid for corr auto', REBUILD, 'MiB',
+       low=0.0),
+    _s('device.corr_chunk_mb', 'float', 256.0,
+       'device path: lowmem features gathered at once', REBUILD, 'MiB', low=0.0,
+       low_open=True),
+    _s('device.channels_last', 'bool', False, 'device path: run RAFT on NHWC tensors',
+       REBUILD),
+    _s('device.cudnn_benchmark', 'bool', True,
+       'device path: let cuDNN pick the fastest kernels (CUDA only)', REBUILD),
+    _s('device.compile', 'bool', False,
+       'device path: torch.compile RAFT for the fixed ERP size (slow first frame)', REBUILD),
+    _s('device.cuda_graphs', 'bool', False,
+       'device path: capture a frame as a CUDA graph and replay it (CUDA only)', REBUILD),
+    _s('device.compute_range', 'bool', True, 'device path: compute and download the range '
+       'too', REBUILD),
+    _s('device.download_extras', 'bool', False, 'device path: also download the ERP pair and '
+       'the occlusion mask (pictures, tests; the node sets it when publish_erp is true)',
+       REBUILD),
+)
+
+# -- flow backend options ------------------------------------------------------------------
+
+_PRESET = "the preset's value when unset"
+
+FLOW_SPECS = (
+    # DIS: the defaults are the result of benchmarks/experiments/tune_dis.py on the
+    # standard synthetic benchmark (docs/accuracy.md): the ultrafast preset at full
+    # resolution (finest_scale 0) with patches every 3 pixels and matched brightness.
+    _s('flow.dis.preset', 'str', 'ultrafast', 'DIS preset; the options below that are '
+       'unset keep its values', FRAME, choices=('ultrafast', 'fast', 'medium')),
+    _s('flow.dis.finest_scale', 'int', 0, 'DIS finest pyramid level, 0 = full resolution; '
+       'at most the coarsest level DIS builds for the ERP size (4 at 512 or 640 px with 8 px '
+       'patches), else refused at start-up', FRAME, low=0),
+    _s('flow.dis.coarsest_scale', 'int', None, 'DIS coarsest pyramid level, -1 = from the '
+       'image size; unset: from the image size (needs OpenCV 4.13 or newer when set)', FRAME,
+       low=-1),
+    _s('flow.dis.patch_size', 'int', None, f'DIS patch side ({_PRESET})', FRAME, 'px',
+       low=1),
+    _s('flow.dis.patch_stride', 'int', 3, 'DIS patch distance (<= patch_size)', FRAME, 'px',
+       low=1),
+    _s('flow.dis.gradient_descent_iterations', 'int', None,
+       f'DIS inverse-search iterations per patch ({_PRESET})', FRAME, low=1),
+    _s('flow.dis.variational_refinement_iterations', 'int', None,
+       f'DIS refinement iterations, 0 = off ({_PRESET})', FRAME, low=0),
+    _s('flow.dis.backward_finest_scale', 'int', None, 'DIS finest pyramid level of the '
+       'backward flow, for the consistency check only, with the same upper bound; unset: '
+       'follows finest_scale', FRAME, low=0),
+    _s('flow.dis.variational_refinement_alpha', 'float', None,
+       f'DIS refinement smoothness weight ({_PRESET})', FRAME, low=0.0),
+    _s('flow.dis.variational_refinement_gamma', 'float', None,
+       f'DIS refinement gradient-constancy weight ({_PRESET})', FRAME, low=0.0),
+    _s('flow.dis.variational_refinement_delta', 'float', None,
+       f'DIS refinement colour-constancy weight ({_PRESET})', FRAME, low=0.0),
+    _s('flow.dis.variational_refinement_epsilon', 'float', None,
+       f'DIS refinement robust-penalty epsilon ({_PRESET})', FRAME, low=0.0),
+    _s('flow.dis.use_mean_normalization', 'bool', None,
+       f'DIS patch mean normalisation ({_PRESET})', FRAME),
+    _s('flow.dis.use_spatial_propagation', 'bool', None,
+       f'DIS spatial propagation ({_PRESET})', FRAME),
+    _s('flow.dis.match_brightness', 'bool', True,
+       "DIS: map cam1's grey levels onto cam0's mean and spread first", FRAME),
+    _s('flow.dis.blur_sigma', 'float', 0.0,
+       'DIS: Gaussian pre-blur of both grey images, 0 = off', FRAME, 'px', low=0.0),
+    _s('flow.dis.seed', 'str', 'none', 'DIS: start from SGBM where textured (none: from '
+       'zero)', FRAME, choices=('none', 'sgbm')),
+    _s('flow.dis.seed_search_px', 'int', 96,
+       'DIS seed: SGBM search range, a multiple of 16', FRAME, 'px', low=16),
+    _s('flow.dis.seed_texture', 'float', 50.0, 'DIS seed: no seed where the mean squared '
+       'gradient along the disparity axis (9 x 9 pixels) is at most this', FRAME, low=0.0),
+    _s('flow.sgbm.num_disparities', 'int', 64, 'SGBM search range, a multiple of 16', FRAME,
+       'px', low=16),
+    _s('flow.sgbm.min_disparity', 'int', 0, 'SGBM smallest disparity searched', FRAME, 'px'),
+    _s('flow.sgbm.block_size', 'int', 5, 'SGBM odd block side, 1 .. 255', FRAME, 'px',
+       low=1),
+    _s('flow.sgbm.p1', 'int', None, 'SGBM penalty of a 1 px disparity change; unset: '
+       '8 block_size^2', FRAME, low=0),
+    _s('flow.sgbm.p2', 'int', None, 'SGBM penalty of larger changes (> p1); unset: '
+       '32 block_size^2', FRAME, low=0),
+    _s('flow.sgbm.uniqueness_ratio', 'int', 10, 'SGBM uniqueness margin', FRAME, '%', low=0),
+    _s('flow.sgbm.speckle_window_size', 'int', 100, 'SGBM speckle filter region, 0 = off',
+       FRAME, 'px', low=0),
+    _s('flow.sgbm.speckle_range', 'int', 2, 'SGBM speckle disparity variation', FRAME, 'px',
+       low=0),
+    _s('flow.sgbm.disp12_max_diff', 'int', 1, 'SGBM left-right check tolerance, -1 = off',
+       FRAME, 'px', low=-1),
+    _s('flow.sgbm.pre_filter_cap', 'int', 63, 'SGBM prefilter clip, 1 .. 63', FRAME, low=1),
+    _s('flow.sgbm.mode', 'str', 'sgbm', 'SGBM mode', FRAME,
+       choices=('sgbm', 'hh', 'sgbm_3way', 'hh4')),
+    _s('flow.raft.checkpoint', 'str', None, 'RAFT weights file (original or torchvision '
+       'layout)', REBUILD),
+    _s('flow.raft.weights', 'str', None, "RAFT torchvision weights name, e.g. 'C_T_V2'",
+       REBUILD),
+    _s('flow.raft.device', 'str', 'auto', 'RAFT device: auto | cpu | cuda | cuda:N',
+       REBUILD),
+    _s('flow.raft.download', 'bool', True, 'RAFT: may download named weights missing from '
+       'the torch cache', REBUILD),
+    _s('flow.raft.iterations', 'int', 12, 'RAFT refinement iterations', FRAME, low=1),
+    _s('flow.raft.precision', 'str', 'fp32', 'RAFT precision (fp16, bf16: CUDA only)',
+       REBUILD, choices=('fp32', 'fp16', 'bf16')),
+)
+
+# -- disparity_node itself -----------------------------------------------------------------
+
+NODE_SPECS = (
+    _s('frame_id', 'str', '', 'frame_id of every output; empty: the cam0 image frame_id',
+       FRAME),
+    _s('hardware_id', 'str', 'fisheye_stereo_rig', 'hardware_id of the diagnostics', FRAME),
+    _s('use_camera_info', 'bool', False, 'take equidistant intrinsics from camN/camera_info '
+       '(replacing the YAML ones); pairs wait until both have arrived', FIXED),
+    _s('approximate_sync', 'bool', False, 'pair stamps that differ by up to sync_tolerance_s '
+       '(false: identical stamps only)', FIXED),
+    _s('sync_tolerance_s', 'float', 0.01, 'largest stamp difference of a pair', FIXED, 's',
+       low=0.0),
+    _s('queue_size', 'int', 5, 'messages kept per camera while waiting for a partner', FIXED,
+       low=1),
+    _s('clock_jump_s', 'float', 1.0, 'a stamp this much older than its camera previous one '
+       'restarts the pairing (bag loop, simulator reset); 0: never', FRAME, 's', low=0.0),
+    _s('image_reliability', 'str', 'best_effort', 'reliability of the image subscriptions',
+       FIXED, choices=('best_effort', 'reliable')),
+    _s('image_bit_depth', 'int', 16, 'significant bits of mono16 / 16UC1 images (12 for a '
+       '12-bit camera whose values reach 4095); the top 8 of them are used', FRAME,
+       low=9, high=16),
+    _s('worker_process', 'bool', False, 'run the pipeline in a child process fed through '
+       'shared memory, so that taking images does not hold up its Python steps (GIL); '
+       'false: a worker thread', FIXED),
+    _s('delta_d', 'float', 0.0625, 'DisparityImage.delta_d: the claimed sub-pixel '
+       'resolution', FRAME, 'px', low=0.0, low_open=True),
+    _s('publish_depth', 'bool', False, 'publish the range image on depth (32FC1, metres)',
+       FRAME),
+    _s('publish_points', 'bool', False, 'publish points (PointCloud2, cam0 frame)', FRAME),
+    _s('publish_erp', 'bool', False, 'publish the rectified pair on camN/image_erp', FRAME),
+    _s('publish_disparity_image', 'bool', False, 'publish the disparity as a plain 32FC1 '
+       'Image on disparity/image (the DisparityImage pixels, -1 invalid)', FRAME),
+    _s('publish_disparity_colour', 'bool', False, 'publish a bgr8 colour view on '
+       'disparity/colour (turbo up to the disparity at depth.min_range_m, or at twice the '
+       'baseline without one; black invalid)', FRAME),
+    _s('expected_rate_hz', 'float', 0.0, 'WARN below this output rate; 0: off', FRAME, 'Hz',
+       low=0.0),
+    _s('max_latency_s', 'float', 1.0, 'WARN above this p95 stamp-to-publish latency; 0: off',
+       FRAME, 's', low=0.0),
+    _s('max_orthogonal_px', 'float', 1.0, 'WARN above this median orthogonal flow '
+       '(calibration drift); 0: off', FRAME, 'px', low=0.0),
+    _s('stale_s', 'float', 5.0, 'ERROR after this long without a pair, or with pairs but '
+       'no disparity; WARN for a silent camera; 0: off', FRAME, 's', low=0.0),
+    *(_s(f'topics.{key}', 'str', topic, f'topic name of {what}', FIXED)
+      for key, topic, what in (
+          ('cam0_image', 'cam0/image_raw', 'the cam0 images'),
+          ('cam1_image', 'cam1/image_raw', 'the cam1 images'),
+          ('cam0_info', 'cam0/camera_info', 'the cam0 CameraInfo'),
+          ('cam1_info', 'cam1/camera_info', 'the cam1 CameraInfo'),
+          ('disparity', 'disparity', 'the DisparityImage'),
+          ('depth', 'depth', 'the range image'),
+          ('points', 'points', 'the point cloud'),
+          ('cam0_erp', 'cam0/image_erp', 'the rectified cam0 image'),
+          ('cam1_erp', 'cam1/image_erp', 'the rectified cam1 image'),
+          ('disparity_image', 'disparity/image', 'the disparity as a plain Image'),
+          ('disparity_colour', 'disparity/colour', 'the colour disparity view'))),
+)
+
+#: Every parameter of disparity_node, in the order of docs/node.md.
+SPECS = (*RIG_SPECS, *PIPELINE_SPECS, *DEVICE_SPECS, *FLOW_SPECS, *NODE_SPECS)
+BY_NAME = {spec.name: spec for spec in SPECS}
+#: The sections whose keys the pipelines read (a params file's other keys are the node's).
+PIPELINE_SECTIONS = ('rig', 'cam0', 'cam1', 'erp', 'flow', 'eacs', 'depth', 'pipeline',
+                     'device')
+GEOMETRY_SECTIONS = ('rig', 'cam0', 'cam1', 'erp')
+
+
+def spec(name: str) -> Spec:
+    """The spec of the parameter ``name``; ``KeyError`` for one the package has not."""
+    return BY_NAME[name]
+
+
+def specs_in(section: str) -> tuple[Spec, ...]:
+    """The specs directly under ``section`` (``'flow.dis'``, ``'eacs'``, ``''`` for the
+    node's own keys), in table order."""
+    return tuple(s for s in SPECS if s.section == section)
+
+
+def defaults(section: str) -> dict:
+    """``{key: default}`` of the specs directly under ``section`` (``'flow.dis'`` ->
+    ``{'preset': 'ultrafast', 'finest_scale': 0, ...}``)."""
+    return {s.key: s.default for s in specs_in(section)}
+
+
+def keys(section: str) -> tuple[str, ...]:
+    """The keys directly under ``section``, in table order."""
+    return tuple(s.key for s in specs_in(section))
+
+
+def _format_default(s: Spec) -> str:
+    if s.default is None:
+        return 'required' if s.required else 'unset'
+    if isinstance(s.default, bool):
+        return f'`{str(s.default).lower()}`'
+    return f'`{s.default!r}`'
+
+
+def _cell(text: str) -> str:
+    """Markdown table cell text: a literal ``|`` must not end the cell."""
+    return text.replace('|', '\\|')
+
+
+_TYPES = {'floats': 'float[]'}
+
+
+def markdown_table(specs=SPECS) -> str:
+    """The parameter table of docs/node.md, one row per spec."""
+    rows = ['| parameter | type | default | unit | allowed | change | description |',
+            '|---|---|---|---|---|---|---|']
+    rows += [f'| `{s.name}` | {_TYPES.get(s.kind, s.kind)} | {_cell(_format_default(s))} | '
+             f'{s.unit} | {_cell(s.allowed)} | {s.change} | '
+             f'{_cell(s.description)} |' for s in specs]
+    return '\n'.join(rows)
