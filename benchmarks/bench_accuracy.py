@@ -58,14 +58,13 @@ sys.path.insert(0, str(ROOT))
 from sphstereo_ros.cli import main as sphstereo  # noqa: E402
 from sphstereo_ros.cli.disparity import pipeline_from_args  # noqa: E402
 from sphstereo_ros.cli.evaluate import _settings  # noqa: E402
+from sphstereo_ros.config import load_rig, pipeline_config  # noqa: E402
 from sphstereo_ros.disparity.metrics import mean_metrics  # noqa: E402
-from sphstereo_ros.params import load_params_file  # noqa: E402
-from sphstereo_ros.config import load_rig  # noqa: E402
 from sphstereo_ros.disparity.pipeline import StereoPipeline  # noqa: E402
+from sphstereo_ros.params import load_params_file  # noqa: E402
 from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.dataset import generate_dataset  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402
-from sphstereo_ros.config import pipeline_config  # noqa: E402
 
 BENCHMARKS = ('std512_left_right', 'std512_top_bottom')
 WEIGHTS = ROOT.parent / 'shared' / 'models' / 'raft-small.pth'

@@ -185,10 +185,10 @@ def sim_args(args) -> list:
 def describe(pipeline) -> str:
     """What the run measured: the installed package, the backend's options, EACS settings."""
     import sphstereo_ros
-    options = getattr(pipeline.backend, 'params', {})
+    options, eacs = getattr(pipeline.backend, 'params', {}), pipeline.eacs
     return (f'{Path(sphstereo_ros.__file__).parent} ({checkout_commit()}), backend '
-            f'{pipeline.backend.name} {options}, consistency_check {pipeline.consistency_check}'
-            f' ({pipeline.consistency_px} px), ERP {pipeline.rig.erp.width} x '
+            f'{pipeline.backend.name} {options}, consistency_check {eacs.consistency_check}'
+            f' ({eacs.consistency_px} px), ERP {pipeline.rig.erp.width} x '
             f'{pipeline.rig.erp.height}')
 
 

@@ -333,10 +333,10 @@ def pipeline_config(params: Mapping, *, rig: Rig | None = None) -> PipelineConfi
             rig, EACS, depth or device settings refuse. Flow option values are checked
             when the backend is built (they need its library).
     """
-    flat = flatten(params)
+    flat = flatten(params)  # the one flattening; everything below reads ``flat``
     check_setting_keys(flat)
     if rig is None:
-        rig = rig_from_params(flat)
+        rig = _rig_of(flat)
     flow = FlowConfig(backend=str(flat.get('flow.backend', _d('flow.backend'))),
                       **{family: cls(**_section(flat, f'flow.{family}', cls))
                          for family, cls in _FAMILY_CONFIGS.items()})
@@ -424,6 +424,11 @@ def rig_from_params(params: Mapping) -> Rig:
     """
     flat = flatten(params)
     check_geometry_keys(flat)
+    return _rig_of(flat)
+
+
+def _rig_of(flat: Mapping) -> Rig:
+    """The :class:`Rig` of flat parameters whose geometry keys have been checked."""
     orientation = _get(flat, 'rig.orientation', str)
     cams = [_camera(flat, f'cam{i}') for i in (0, 1)]
     reference = flat.get('rig.reference_direction')

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from sphstereo_ros import config, params
-from sphstereo_ros.disparity.pipeline import PipelineResult, StereoPipeline
-from sphstereo_ros.pipeline_process import PipelineProcess, PipelineProcessError
 from sphstereo_ros.config import pipeline_config
+from sphstereo_ros.disparity.pipeline import PipelineResult, StereoPipeline
 from sphstereo_ros.params import ConfigError
+from sphstereo_ros.pipeline_process import PipelineProcess, PipelineProcessError
 from test_node_support import render, small_rig
 
 FIELDS = [f.name for f in dataclasses.fields(PipelineResult)]

@@ -3,11 +3,11 @@ import numpy as np
 import pytest
 
 from sphstereo_ros import config, params, pipelines
-from sphstereo_ros.geometry.rig import make_rig
+from sphstereo_ros.config import pipeline_config
 from sphstereo_ros.device.pipeline import DevicePipeline
 from sphstereo_ros.disparity.pipeline import StereoPipeline
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.params import ConfigError
-from sphstereo_ros.config import pipeline_config
 from test_node_support import (Harness, disparity_pixels, expected_image, render, small_rig,
                                write_small_params)
 

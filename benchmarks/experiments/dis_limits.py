@@ -42,6 +42,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from sphstereo_ros.config import PipelineConfig  # noqa: E402
 from sphstereo_ros.disparity.eacs import select_disparity  # noqa: E402
 from sphstereo_ros.disparity.flow.sgbm import SgbmFlow  # noqa: E402
 from sphstereo_ros.disparity.metrics import disparity_metrics, mean_metrics  # noqa: E402
@@ -49,7 +50,6 @@ from sphstereo_ros.disparity.pipeline import StereoPipeline  # noqa: E402
 from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.dataset import scene_kinds  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402
-from sphstereo_ros.config import PipelineConfig  # noqa: E402
 
 BENCHMARKS = ('std512_left_right', 'std512_top_bottom')
 KINDS = scene_kinds('mixed')
@@ -100,8 +100,8 @@ def rows_of(pipeline, frame, sgbm):
 
     def eacs(forward, backward=None):
         return select_disparity(forward, axis=axis, in_view=in_view, backward_flow=backward,
-                                consistency_px=pipeline.consistency_px,
-                                negative_tolerance_px=pipeline.negative_tolerance_px
+                                consistency_px=pipeline.eacs.consistency_px,
+                                negative_tolerance_px=pipeline.eacs.negative_tolerance_px
                                 ).disparity
     forward, backward = backend.forward_backward(erp0, erp1)
     sgbm_forward, sgbm_backward = sgbm.forward_backward(erp0, erp1)

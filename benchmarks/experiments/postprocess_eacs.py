@@ -42,12 +42,12 @@ from numpy.lib.stride_tricks import sliding_window_view
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from sphstereo_ros.config import PipelineConfig  # noqa: E402
 from sphstereo_ros.disparity.eacs import remove_speckles, round_trip_px, select_disparity  # noqa: E402
 from sphstereo_ros.disparity.metrics import disparity_metrics, mean_metrics  # noqa: E402
 from sphstereo_ros.disparity.pipeline import StereoPipeline  # noqa: E402
 from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402
-from sphstereo_ros.config import PipelineConfig  # noqa: E402
 
 BENCHMARKS = ('std512_left_right', 'std512_top_bottom')
 
@@ -145,7 +145,7 @@ def load(name: str, frames: int | None):
         erp0, erp1 = pipeline.rectify(frame.image0, frame.image1)
         forward, backward = pipeline.backend.forward_backward(erp0, erp1)
         eacs = select_disparity(forward, axis=context['axis'], in_view=context['in_view'],
-                                negative_tolerance_px=pipeline.negative_tolerance_px)
+                                negative_tolerance_px=pipeline.eacs.negative_tolerance_px)
         scored = np.isfinite(frame.disparity)
         if frame.sky is not None:
             scored &= ~frame.sky

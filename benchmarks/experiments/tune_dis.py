@@ -48,13 +48,13 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from sphstereo_ros.cli.evaluate import score_frame  # noqa: E402
+from sphstereo_ros.config import DisConfig, FlowConfig, PipelineConfig  # noqa: E402
 from sphstereo_ros.disparity.eacs import select_disparity  # noqa: E402
 from sphstereo_ros.disparity.flow.base import backend_from_config  # noqa: E402
 from sphstereo_ros.disparity.metrics import mean_metrics  # noqa: E402
 from sphstereo_ros.disparity.pipeline import StereoPipeline  # noqa: E402
 from sphstereo_ros.synthetic.benchmark import benchmark_dataset  # noqa: E402
 from sphstereo_ros.synthetic.reader import Dataset  # noqa: E402
-from sphstereo_ros.config import DisConfig, FlowConfig, PipelineConfig  # noqa: E402
 
 BENCHMARKS = ('std512_left_right', 'std512_top_bottom')
 TARGETS = {'MAE': 0.15, 'D1_all': 0.5, 'invalid': 2.0}

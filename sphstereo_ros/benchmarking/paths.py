@@ -20,9 +20,9 @@ import time
 import cv2
 import numpy as np
 
+from ..config import DepthConfig, EacsConfig
 from ..disparity.eacs import select_disparity
 from ..geometry.erp import build_maps
-from ..config import DepthConfig, EacsConfig
 from ..geometry.triangulation import max_disparity_px, range_from_disparity
 
 #: Iterations of the published recipe (RAFT's evaluation setting on Sintel/KITTI).

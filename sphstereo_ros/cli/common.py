@@ -6,8 +6,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..params import replace_text
 from ..config import load_rig
+from ..params import replace_text
 
 
 class CliError(Exception):

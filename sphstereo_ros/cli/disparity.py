@@ -3,15 +3,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry.erp import fixed_point_maps, remap
-from ..disparity.flow.base import available_backends
 from ..config import pipeline_config
-from ..params import load_params_file
-from ..schema import spec
+from ..disparity.flow.base import available_backends
 from ..disparity.pipeline import bgr_to_rgb
-from ..pipelines import make_pipeline
-from ..params import ConfigError
 from ..disparity.visualize import colour_disparity
+from ..geometry.erp import fixed_point_maps, remap
+from ..params import ConfigError, load_params_file
+from ..pipelines import make_pipeline
+from ..schema import spec
 from .common import CliError, check_size, out_dir, read_image, write_outputs
 
 HELP = 'disparity and range of one fisheye pair (writes .npy maps and pictures)'

@@ -3,11 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..config import rig_from_params, write_params
 from ..geometry.erp import ORIENTATIONS, build_maps, fixed_point_maps, remap
 from ..geometry.kalibr import params_from_camchain, read_camchain
-from ..params import flatten, load_params_file, nest
-from ..config import rig_from_params, write_params
-from ..params import ConfigError
+from ..params import ConfigError, flatten, load_params_file, nest
 from .common import CliError, check_size, out_dir, read_image, rig_from_args, write_outputs
 
 HELP = 'rectify a fisheye pair to the ERP grid, or import a Kalibr camchain'

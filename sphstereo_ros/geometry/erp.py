@@ -208,7 +208,7 @@ def fixed_point_maps(maps: ErpMaps, cam: int):
     Sub-pixel positions are quantised to 1/32 pixel (at most 1/64 px off), so
     a sample differs from the float-map one by at most |gradient| / 64 per axis
     plus rounding: at most one grey level on 8-bit images of smooth content
-    (test/test_erp_remap.py). Remapping is faster (docs/benchmarks.md).
+    (test/geometry/test_erp_remap.py). Remapping is faster (docs/benchmarks.md).
     """
     map_xy, _, _ = maps.camera(cam)
     return cv2.convertMaps(map_xy, None, cv2.CV_16SC2)

@@ -41,12 +41,12 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Image
 from stereo_msgs.msg import DisparityImage
 
-from ..geometry.erp import ORIENTATIONS, build_maps, remap
-from ..disparity.metrics import disparity_metrics
-from ..params import load_params_file
 from ..config import rig_from_params
-from ..disparity.visualize import overview
 from ..device import runtime
+from ..disparity.metrics import disparity_metrics
+from ..disparity.visualize import overview
+from ..geometry.erp import ORIENTATIONS, build_maps, remap
+from ..params import load_params_file
 from . import conversions
 from .sync import stamp_to_ns
 

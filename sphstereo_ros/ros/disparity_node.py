@@ -28,16 +28,15 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
-from ..geometry import triangulation
 from ..config import node_config, pipeline_config
-from ..params import NODE_NAME
+from ..geometry import triangulation
+from ..params import ConfigError, NODE_NAME
 from ..pipeline_process import PipelineProcess
 from ..pipelines import make_pipeline, rebuilt_pipeline
-from ..params import ConfigError
 from . import conversions, node_params
 from .diagnostics import Limits, PipelineMonitor
-from .sync import StereoSync, stamp_to_ns
 from .spin import spin_node
+from .sync import StereoSync, stamp_to_ns
 from .worker import LatestSlot, Worker
 
 #: Seconds between two log lines of one rejection reason.

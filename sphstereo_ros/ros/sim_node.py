@@ -31,16 +31,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
-from ..params import load_params_file
 from ..config import rig_from_params
-from ..params import ConfigError
+from ..params import ConfigError, load_params_file
 from ..schema import FIXED, Spec
 from ..synthetic.groundtruth import compute_ground_truth
 from ..synthetic.render import render_pair
 from ..synthetic.scenes import SCENE_KINDS, make_scene
 from . import conversions, node_params
-from .spin import spin_node
 from .disparity_node import image_qos
+from .spin import spin_node
 
 SIM_NODE_NAME = 'sim_node'
 PACKAGE = 'sphstereo_ros'

@@ -18,8 +18,8 @@ import cv2
 import numpy as np
 import yaml
 
-from ..geometry.rig import make_rig
 from ..config import write_params
+from ..geometry.rig import make_rig
 from .groundtruth import compute_ground_truth
 from .reader import ARRAY_FOLDERS, IMAGE_FOLDERS, MASK_FOLDERS
 from .render import Photometric, render_pair, sample_offsets

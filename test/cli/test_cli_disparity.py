@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from sphstereo_ros.cli import main
+from sphstereo_ros.config import pipeline_config
+from sphstereo_ros.disparity.pipeline import StereoPipeline, bgr_to_rgb
 from sphstereo_ros.geometry.erp import fixed_point_maps, remap
 from sphstereo_ros.params import load_params_file
-from sphstereo_ros.disparity.pipeline import StereoPipeline, bgr_to_rgb
 from sphstereo_ros.synthetic.dataset import generate_dataset
 from sphstereo_ros.synthetic.reader import Dataset
-from sphstereo_ros.config import pipeline_config
 
 ERROR_PREFIX = 'sphstereo disparity: error: '
 

@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 
 from sphstereo_ros.cli import main
-from sphstereo_ros.params import flatten
-from sphstereo_ros.config import rig_to_params
+from sphstereo_ros.config import pipeline_config, rig_to_params
 from sphstereo_ros.disparity.pipeline import StereoPipeline
+from sphstereo_ros.params import flatten
 from sphstereo_ros.synthetic.dataset import generate_dataset
 from sphstereo_ros.synthetic.reader import Dataset
-from sphstereo_ros.config import pipeline_config
 
 ERROR_PREFIX = 'sphstereo eval: error: '
 JSON_KEYS = ('MAE', 'MSE', 'RMSE', 'D1_all', 'px1', 'px3', 'px5', 'density', 'fps')

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from sphstereo_ros import config
-from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.cli import main
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.synthetic import benchmark
 from sphstereo_ros.synthetic.dataset import generate_dataset
 from sphstereo_ros.synthetic.reader import Dataset

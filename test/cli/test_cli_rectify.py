@@ -10,14 +10,13 @@ import numpy as np
 import pytest
 import yaml
 
+from sphstereo_ros.cli import main
+from sphstereo_ros.config import load_rig, write_params
 from sphstereo_ros.geometry import erp
 from sphstereo_ros.geometry.camera_models import CameraParams
-from sphstereo_ros.cli import main
 from sphstereo_ros.geometry.erp import ErpGrid
+from sphstereo_ros.geometry.rig import Rig, make_rig
 from sphstereo_ros.params import load_params_file
-from sphstereo_ros.config import load_rig, write_params
-from sphstereo_ros.geometry.rig import make_rig
-from sphstereo_ros.geometry.rig import Rig
 
 FISHEYE = 96
 ERP_SIZE = (64, 56)

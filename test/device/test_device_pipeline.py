@@ -12,17 +12,17 @@ import sys
 import numpy as np
 import pytest
 
-from sphstereo_ros.device.pipeline import DevicePipeline
-from sphstereo_ros.geometry.erp import remap
-from sphstereo_ros.disparity.flow.base import make_backend
-from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.config import (DeviceConfig, EacsConfig, pipeline_config,
                                   rig_to_params)
+from sphstereo_ros.device.pipeline import DevicePipeline
+from sphstereo_ros.disparity.flow.base import make_backend
 from sphstereo_ros.disparity.pipeline import StereoPipeline
+from sphstereo_ros.geometry.erp import remap
+from sphstereo_ros.geometry.rig import make_rig
+from sphstereo_ros.geometry.triangulation import range_from_disparity
 from sphstereo_ros.params import ConfigError
 from sphstereo_ros.synthetic.render import render_pair
 from sphstereo_ros.synthetic.scenes import make_scene
-from sphstereo_ros.geometry.triangulation import range_from_disparity
 from test_flow_texture import texture
 
 

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 import torch
 
-from sphstereo_ros.disparity.eacs import select_disparity
 from sphstereo_ros.device.eacs import masked_percentiles, select_disparity_torch
+from sphstereo_ros.device.triangulation import alpha0_tensor, range_from_disparity_torch
+from sphstereo_ros.disparity.eacs import select_disparity
 from sphstereo_ros.geometry.erp import ErpGrid
 from sphstereo_ros.geometry.triangulation import range_from_disparity
-from sphstereo_ros.device.triangulation import alpha0_tensor, range_from_disparity_torch
 
 SETTINGS = dict(negative_tolerance_px=0.5, max_disparity_px=6.0)
 

@@ -11,10 +11,10 @@ import pytest
 import torch
 from torchvision.models.optical_flow.raft import CorrBlock
 
-from sphstereo_ros.disparity.flow import raft_weights
 from sphstereo_ros.device.corr import FullCorrBlock
 from sphstereo_ros.device.corr_lowmem import LowMemCorrBlock
 from sphstereo_ros.device.raft import full_pyramid_bytes
+from sphstereo_ros.disparity.flow import raft_weights
 from test_flow_texture import shifted_pair
 
 

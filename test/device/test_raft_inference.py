@@ -4,8 +4,8 @@ import pytest
 import torch
 
 from sphstereo_ros.device import raft as raft_inference
-from sphstereo_ros.disparity.flow import raft_weights
 from sphstereo_ros.device.raft import RaftInference
+from sphstereo_ros.disparity.flow import raft_weights
 from test_flow_texture import shifted_pair
 
 

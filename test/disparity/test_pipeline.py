@@ -7,17 +7,14 @@ import numpy as np
 import pytest
 import yaml
 
+from sphstereo_ros import schema
+from sphstereo_ros.config import DepthConfig, EacsConfig, pipeline_config, rig_to_params
 from sphstereo_ros.disparity.flow.dis import DisFlow
 from sphstereo_ros.disparity.metrics import disparity_metrics
-from sphstereo_ros.params import flatten, load_params_file
-from sphstereo_ros.config import rig_to_params
-from sphstereo_ros import schema
-from sphstereo_ros.config import DepthConfig, EacsConfig
 from sphstereo_ros.disparity.pipeline import StereoPipeline
-from sphstereo_ros.params import ConfigError
+from sphstereo_ros.params import ConfigError, flatten, load_params_file
 from sphstereo_ros.synthetic.dataset import generate_dataset
 from sphstereo_ros.synthetic.reader import Dataset
-from sphstereo_ros.config import pipeline_config
 
 ORIENTATIONS = ('left_right', 'top_bottom')
 #: A small rig like the standard benchmark's (misaligned, mild photometric differences).

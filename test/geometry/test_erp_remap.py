@@ -7,11 +7,10 @@ import numpy as np
 import pytest
 import torch
 
+from sphstereo_ros.device.erp import TorchRemapper
 from sphstereo_ros.geometry.camera_models import CameraParams
 from sphstereo_ros.geometry.erp import ErpGrid, build_maps, fixed_point_maps, remap
-from sphstereo_ros.device.erp import TorchRemapper
-from sphstereo_ros.geometry.rig import make_rig
-from sphstereo_ros.geometry.rig import Rig
+from sphstereo_ros.geometry.rig import Rig, make_rig
 
 
 def textured(shape, seed=0):

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import yaml
 
+from sphstereo_ros.config import load_rig, rig_from_params
 from sphstereo_ros.geometry import erp
 from sphstereo_ros.geometry.kalibr import guess_orientation, params_from_camchain, read_camchain
-from sphstereo_ros.config import load_rig, rig_from_params
 from sphstereo_ros.geometry.rig import ConfigError, rotation_from_euler_deg
 
 FOV_DEG = 160.0  # narrower than the ERP grid, so every map has invalid pixels

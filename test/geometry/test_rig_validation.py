@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
-from sphstereo_ros.params import flatten, load_params_file
 from sphstereo_ros.config import load_rig, rig_from_params, rig_to_params, write_params
-from sphstereo_ros.geometry.rig import make_rig
-from sphstereo_ros.geometry.rig import ConfigError, Rig, rect_rotation, rotation_from_euler_deg
+from sphstereo_ros.geometry.rig import (ConfigError, Rig, make_rig, rect_rotation,
+                                        rotation_from_euler_deg)
+from sphstereo_ros.params import flatten, load_params_file
 
 DELETE = object()
 IDENTITY = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]

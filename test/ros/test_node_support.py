@@ -19,14 +19,14 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
 from sphstereo_ros import config, params
-from sphstereo_ros.geometry.rig import make_rig
+from sphstereo_ros.config import pipeline_config
 from sphstereo_ros.disparity.pipeline import StereoPipeline
+from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.ros import conversions
 from sphstereo_ros.ros.disparity_node import DisparityNode
 from sphstereo_ros.ros.sync import stamp_to_ns
 from sphstereo_ros.synthetic.render import render_pair
 from sphstereo_ros.synthetic.scenes import make_scene
-from sphstereo_ros.config import pipeline_config
 
 TIMEOUT_S = 10.0
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)

@@ -15,11 +15,11 @@ import pytest
 
 from sphstereo_ros import params
 from sphstereo_ros.geometry.rig import make_rig
+from sphstereo_ros.geometry.triangulation import points_in_cam0
 from sphstereo_ros.ros import conversions
+from sphstereo_ros.ros.sync import stamp_to_ns
 from sphstereo_ros.synthetic.groundtruth import compute_ground_truth
 from sphstereo_ros.synthetic.scenes import make_scene
-from sphstereo_ros.geometry.triangulation import points_in_cam0
-from sphstereo_ros.ros.sync import stamp_to_ns
 from test_node_sim import SimHarness
 from test_node_support import (Harness, disparity_pixels, expected_image, pipeline_of, render,
                                small_rig, wait_until, write_small_params)
@@ -214,8 +214,10 @@ def test_camera_info_from_sim_node_drives_the_node_without_a_rebuild(harness_of)
     sim = SimHarness(f'rig_params_file:={harness.params_file}', 'rate_hz:=10.0')
     try:
         wait_until(lambda: len(harness.received['disparity']) >= 2, what='2 disparities')
-        status = harness.diagnostic_values(0, until=lambda d: int(
-            d['disparity_node: cameras'][2].get('CameraInfo received cam1', '0')) >= 2)
+        # /diagnostics also carries sim_node's own arrays: wait for the node's
+        status = harness.diagnostic_values(0, until=lambda d: 'disparity_node: cameras' in d
+                                           and int(d['disparity_node: cameras'][2].get(
+                                               'CameraInfo received cam1', '0')) >= 2)
     finally:
         sim.close()
     cameras = status['disparity_node: cameras'][2]

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from sphstereo_ros.geometry.rig import make_rig
+from sphstereo_ros.geometry.triangulation import range_from_disparity
 from sphstereo_ros.synthetic.groundtruth import compute_ground_truth
 from sphstereo_ros.synthetic.primitives import Material, Plane, Sphere
 from sphstereo_ros.synthetic.scenes import make_scene
 from sphstereo_ros.synthetic.tracer import Scene, trace
-from sphstereo_ros.geometry.triangulation import range_from_disparity
 
 MISALIGNMENT = (1.5, -2.0, 2.5)
 

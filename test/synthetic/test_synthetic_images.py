@@ -8,8 +8,7 @@ import pytest
 
 from sphstereo_ros.geometry.camera_models import CameraParams
 from sphstereo_ros.geometry.erp import ErpGrid, build_maps, remap
-from sphstereo_ros.geometry.rig import make_rig
-from sphstereo_ros.geometry.rig import Rig, rotation_from_euler_deg
+from sphstereo_ros.geometry.rig import Rig, make_rig, rotation_from_euler_deg
 from sphstereo_ros.synthetic.groundtruth import compute_ground_truth
 from sphstereo_ros.synthetic.primitives import Box, Cylinder, Material, Sphere
 from sphstereo_ros.synthetic.render import (Photometric, render_camera, render_linear, render_pair,

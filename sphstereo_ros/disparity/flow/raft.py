@@ -18,8 +18,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from . import raft_weights
 from ...schema import defaults
+from . import raft_weights
 from .base import FlowBackend, check_image_pair, check_option
 
 _LOG = logging.getLogger(__name__)
