@@ -335,6 +335,7 @@ def pipeline_config(params: Mapping, *, rig: Rig | None = None) -> PipelineConfi
     """
     flat = flatten(params)  # the one flattening; everything below reads ``flat``
     check_setting_keys(flat)
+    check_values(flat)
     if rig is None:
         rig = _rig_of(flat)
     flow = FlowConfig(backend=str(flat.get('flow.backend', _d('flow.backend'))),
@@ -362,7 +363,7 @@ def check_setting_keys(flat: Mapping) -> None:
     setting would otherwise be ignored without a word), or a section that is not a
     mapping."""
     check_geometry_keys(flat)
-    for section in ('flow', 'eacs', 'depth'):
+    for section in ('flow', 'eacs', 'depth', 'device', 'pipeline'):
         if section in flat:
             raise ConfigError(f'{section}: got {flat[section]!r}, expected a mapping of '
                               f'{section}.* settings')
@@ -377,20 +378,36 @@ def check_setting_keys(flat: Mapping) -> None:
     if unknown:
         raise ConfigError(f'{unknown[0]}: unknown parameter; the device path reads '
                           f'{sorted(device)}')
+    unknown = sorted(k for k in flat if str(k).startswith('pipeline.') and
+                     k != 'pipeline.path')
+    if unknown:
+        raise ConfigError(f'{unknown[0]}: unknown parameter; the pipeline.* key is '
+                          'pipeline.path')
+
+
+def check_values(flat: Mapping) -> None:
+    """``ConfigError`` for a number the schema bounds that lies outside its range, or a
+    value of the wrong type, under every key of the schema (the node's own included, so
+    that one file is refused by the command line as by the node). The rig's lists and
+    strings are checked where the rig is built, with messages of their own."""
+    for name, value in flat.items():
+        spec = schema.BY_NAME.get(name)
+        if spec is None or value is None:
+            continue
+        if spec.section in schema.GEOMETRY_SECTIONS and spec.kind in ('floats', 'str'):
+            continue
+        spec.check(value)
 
 
 def check_flow_keys(flat: Mapping) -> None:
-    """``ConfigError`` for a ``flow.*`` key no backend reads. ``flow.raft.*`` keys are
-    checked only when the backend is a RAFT one."""
-    backend = str(flat.get('flow.backend', _d('flow.backend')))
+    """``ConfigError`` for a ``flow.*`` key no backend reads (whatever the backend: the
+    schema knows every family's options without importing any backend)."""
     for key in sorted(k for k in flat if str(k).startswith('flow.') and k != 'flow.backend'):
         parts = key.split('.')
         if len(parts) != 3 or parts[1] not in schema.FLOW_FAMILIES:
             raise ConfigError(f"{key}: unknown parameter; known are flow.backend and "
                               f"flow.<{' | '.join(schema.FLOW_FAMILIES)}>.<option>")
         family = parts[1]
-        if family == 'raft' and not backend.startswith('raft'):
-            continue
         options = schema.keys(f'flow.{family}')
         if parts[2] not in options:
             raise ConfigError(f"{key}: unknown parameter; the flow.{family}.* options are "
@@ -424,6 +441,7 @@ def rig_from_params(params: Mapping) -> Rig:
     """
     flat = flatten(params)
     check_geometry_keys(flat)
+    check_values(flat)
     return _rig_of(flat)
 
 

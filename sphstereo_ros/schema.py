@@ -103,6 +103,7 @@ class Spec:
         if value is None:
             return [] if self.kind == 'floats' and self.default is None and \
                 self.length is None else None
+        given = value
         ok = {'bool': lambda v: isinstance(v, bool), 'str': lambda v: isinstance(v, str),
               'int': lambda v: isinstance(v, int) and not isinstance(v, bool),
               'float': lambda v: _number(v) and math.isfinite(v),
@@ -120,7 +121,7 @@ class Spec:
         if ok and self.high is not None:
             ok = value <= self.high
         if not ok:
-            raise ConfigError(f'parameter {self.name}: got {value!r}, expected {self.allowed}')
+            raise ConfigError(f'parameter {self.name}: got {given!r}, expected {self.allowed}')
         return value
 
 
@@ -142,8 +143,10 @@ def _required(name, kind, description, change, unit='', **limits) -> Spec:
 def _camera(cam: str) -> list[Spec]:
     return [
         _required(f'{cam}.model', 'str', f'{cam} camera model', REBUILD, choices=MODELS),
-        _required(f'{cam}.width', 'int', f'{cam} image width', REBUILD, 'px', low=1),
-        _required(f'{cam}.height', 'int', f'{cam} image height', REBUILD, 'px', low=1),
+        _required(f'{cam}.width', 'int', f'{cam} image width', REBUILD, 'px', low=1,
+                  high=16384),
+        _required(f'{cam}.height', 'int', f'{cam} image height', REBUILD, 'px', low=1,
+                  high=16384),
         _s(f'{cam}.intrinsics', 'floats', None,
            f'{cam} [fx, fy, cx, cy]; empty for equirectangular', REBUILD, 'px'),
         _s(f'{cam}.distortion', 'floats', None,
@@ -163,8 +166,8 @@ RIG_SPECS = (
     _s('rig.reference_direction', 'floats', None, 'direction [x, y, z] in cam0 that the rect '
        'z axis follows; empty: cam0 optical axis', REBUILD),
     *_camera('cam0'), *_camera('cam1'),
-    _required('erp.width', 'int', 'ERP (output) width', REBUILD, 'px', low=1),
-    _required('erp.height', 'int', 'ERP (output) height', REBUILD, 'px', low=1),
+    _required('erp.width', 'int', 'ERP (output) width', REBUILD, 'px', low=8, high=16384),
+    _required('erp.height', 'int', 'ERP (output) height', REBUILD, 'px', low=8, high=16384),
     _s('erp.alpha_range_deg', 'floats', [-90.0, 90.0], '[min, max] baseline angle, '
        'within [-90, 90]', REBUILD, 'deg', length=2),
     _s('erp.beta_range_deg', 'floats', [-90.0, 90.0], '[min, max] epipolar angle, '
@@ -184,20 +187,20 @@ PIPELINE_SPECS = (
        'reject pixels failing the forward-backward flow check (occlusions); costs a second '
        'flow computation', FRAME),
     _s('eacs.consistency_px', 'float', 3.0, 'round-trip tolerance of that check', FRAME,
-       'px', low=0.0),
+       'px', low=0.0, high=1000.0),
     _s('eacs.negative_tolerance_px', 'float', 1.0, 'disparities down to -tol count as 0 '
-       '(sky)', FRAME, 'px', low=0.0),
+       '(sky)', FRAME, 'px', low=0.0, high=1000.0),
     _s('eacs.speckle_size', 'int', 0,
        'after the check, mark invalid the valid regions of at most this many pixels whose '
        'disparity steps by at most eacs.speckle_range_px; 0: off (host path only)', FRAME,
-       'px', low=0),
+       'px', low=0, high=10000000),
     _s('eacs.speckle_range_px', 'float', 0.5,
        'largest disparity step between neighbours inside such a region', FRAME, 'px',
-       low=0.0),
+       low=0.0, high=1000.0),
     _s('depth.min_range_m', 'float', 0.0,
        'closer points are invalid; sets max_disparity; 0: no limit (max_disparity is '
        'then the ERP length along the disparity axis), else more than the baseline', FRAME,
-       'm', low=0.0),
+       'm', low=0.0, high=10000.0),
 )
 
 DEVICE_SPECS = (
@@ -210,10 +213,10 @@ DEVICE_SPECS = (
        choices=('auto', 'full', 'lowmem')),
     _s('device.corr_budget_mb', 'float', 6144.0,
        'device path: largest full correlation pyramid for corr auto', REBUILD, 'MiB',
-       low=0.0),
+       low=0.0, high=1048576.0),
     _s('device.corr_chunk_mb', 'float', 256.0,
        'device path: lowmem features gathered at once', REBUILD, 'MiB', low=0.0,
-       low_open=True),
+       low_open=True, high=65536.0),
     _s('device.channels_last', 'bool', False, 'device path: run RAFT on NHWC tensors',
        REBUILD),
     _s('device.cudnn_benchmark', 'bool', True,
@@ -241,29 +244,29 @@ FLOW_SPECS = (
        'unset keep its values', FRAME, choices=('ultrafast', 'fast', 'medium')),
     _s('flow.dis.finest_scale', 'int', 0, 'DIS finest pyramid level, 0 = full resolution; '
        'at most the coarsest level DIS builds for the ERP size (4 at 512 or 640 px with 8 px '
-       'patches), else refused at start-up', FRAME, low=0),
+       'patches), else refused at start-up', FRAME, low=0, high=10),
     _s('flow.dis.coarsest_scale', 'int', None, 'DIS coarsest pyramid level, -1 = from the '
        'image size; unset: from the image size (needs OpenCV 4.13 or newer when set)', FRAME,
-       low=-1),
+       low=-1, high=10),
     _s('flow.dis.patch_size', 'int', None, f'DIS patch side ({_PRESET})', FRAME, 'px',
-       low=1),
+       low=1, high=64),
     _s('flow.dis.patch_stride', 'int', 3, 'DIS patch distance (<= patch_size)', FRAME, 'px',
-       low=1),
+       low=1, high=64),
     _s('flow.dis.gradient_descent_iterations', 'int', None,
-       f'DIS inverse-search iterations per patch ({_PRESET})', FRAME, low=1),
+       f'DIS inverse-search iterations per patch ({_PRESET})', FRAME, low=1, high=1000),
     _s('flow.dis.variational_refinement_iterations', 'int', None,
-       f'DIS refinement iterations, 0 = off ({_PRESET})', FRAME, low=0),
+       f'DIS refinement iterations, 0 = off ({_PRESET})', FRAME, low=0, high=100),
     _s('flow.dis.backward_finest_scale', 'int', None, 'DIS finest pyramid level of the '
        'backward flow, for the consistency check only, with the same upper bound; unset: '
-       'follows finest_scale', FRAME, low=0),
+       'follows finest_scale', FRAME, low=0, high=10),
     _s('flow.dis.variational_refinement_alpha', 'float', None,
-       f'DIS refinement smoothness weight ({_PRESET})', FRAME, low=0.0),
+       f'DIS refinement smoothness weight ({_PRESET})', FRAME, low=0.0, high=1000.0),
     _s('flow.dis.variational_refinement_gamma', 'float', None,
-       f'DIS refinement gradient-constancy weight ({_PRESET})', FRAME, low=0.0),
+       f'DIS refinement gradient-constancy weight ({_PRESET})', FRAME, low=0.0, high=1000.0),
     _s('flow.dis.variational_refinement_delta', 'float', None,
-       f'DIS refinement colour-constancy weight ({_PRESET})', FRAME, low=0.0),
+       f'DIS refinement colour-constancy weight ({_PRESET})', FRAME, low=0.0, high=1000.0),
     _s('flow.dis.variational_refinement_epsilon', 'float', None,
-       f'DIS refinement robust-penalty epsilon ({_PRESET})', FRAME, low=0.0),
+       f'DIS refinement robust-penalty epsilon ({_PRESET})', FRAME, low=0.0, high=10.0),
     _s('flow.dis.use_mean_normalization', 'bool', None,
        f'DIS patch mean normalisation ({_PRESET})', FRAME),
     _s('flow.dis.use_spatial_propagation', 'bool', None,
@@ -271,30 +274,34 @@ FLOW_SPECS = (
     _s('flow.dis.match_brightness', 'bool', True,
        "DIS: map cam1's grey levels onto cam0's mean and spread first", FRAME),
     _s('flow.dis.blur_sigma', 'float', 0.0,
-       'DIS: Gaussian pre-blur of both grey images, 0 = off', FRAME, 'px', low=0.0),
+       'DIS: Gaussian pre-blur of both grey images, 0 = off', FRAME, 'px', low=0.0, high=5.0),
     _s('flow.dis.seed', 'str', 'none', 'DIS: start from SGBM where textured (none: from '
        'zero)', FRAME, choices=('none', 'sgbm')),
     _s('flow.dis.seed_search_px', 'int', 96,
-       'DIS seed: SGBM search range, a multiple of 16', FRAME, 'px', low=16),
+       'DIS seed: SGBM search range, a multiple of 16', FRAME, 'px', low=16, high=1024),
     _s('flow.dis.seed_texture', 'float', 50.0, 'DIS seed: no seed where the mean squared '
-       'gradient along the disparity axis (9 x 9 pixels) is at most this', FRAME, low=0.0),
+       'gradient along the disparity axis (9 x 9 pixels) is at most this', FRAME,
+       low=0.0, high=1000000.0),
     _s('flow.sgbm.num_disparities', 'int', 64, 'SGBM search range, a multiple of 16', FRAME,
-       'px', low=16),
-    _s('flow.sgbm.min_disparity', 'int', 0, 'SGBM smallest disparity searched', FRAME, 'px'),
+       'px', low=16, high=1024),
+    _s('flow.sgbm.min_disparity', 'int', 0, 'SGBM smallest disparity searched', FRAME, 'px',
+       low=-1024, high=1024),
     _s('flow.sgbm.block_size', 'int', 5, 'SGBM odd block side, 1 .. 255', FRAME, 'px',
-       low=1),
+       low=1, high=255),
     _s('flow.sgbm.p1', 'int', None, 'SGBM penalty of a 1 px disparity change; unset: '
-       '8 block_size^2', FRAME, low=0),
+       '8 block_size^2', FRAME, low=0, high=10000000),
     _s('flow.sgbm.p2', 'int', None, 'SGBM penalty of larger changes (> p1); unset: '
-       '32 block_size^2', FRAME, low=0),
-    _s('flow.sgbm.uniqueness_ratio', 'int', 10, 'SGBM uniqueness margin', FRAME, '%', low=0),
+       '32 block_size^2', FRAME, low=0, high=10000000),
+    _s('flow.sgbm.uniqueness_ratio', 'int', 10, 'SGBM uniqueness margin', FRAME, '%',
+       low=0, high=100),
     _s('flow.sgbm.speckle_window_size', 'int', 100, 'SGBM speckle filter region, 0 = off',
-       FRAME, 'px', low=0),
+       FRAME, 'px', low=0, high=1000000),
     _s('flow.sgbm.speckle_range', 'int', 2, 'SGBM speckle disparity variation', FRAME, 'px',
-       low=0),
+       low=0, high=1024),
     _s('flow.sgbm.disp12_max_diff', 'int', 1, 'SGBM left-right check tolerance, -1 = off',
-       FRAME, 'px', low=-1),
-    _s('flow.sgbm.pre_filter_cap', 'int', 63, 'SGBM prefilter clip, 1 .. 63', FRAME, low=1),
+       FRAME, 'px', low=-1, high=1024),
+    _s('flow.sgbm.pre_filter_cap', 'int', 63, 'SGBM prefilter clip, 1 .. 63', FRAME,
+       low=1, high=63),
     _s('flow.sgbm.mode', 'str', 'sgbm', 'SGBM mode', FRAME,
        choices=('sgbm', 'hh', 'sgbm_3way', 'hh4')),
     _s('flow.raft.checkpoint', 'str', None, 'RAFT weights file (original or torchvision '
@@ -305,7 +312,7 @@ FLOW_SPECS = (
        REBUILD),
     _s('flow.raft.download', 'bool', True, 'RAFT: may download named weights missing from '
        'the torch cache', REBUILD),
-    _s('flow.raft.iterations', 'int', 12, 'RAFT refinement iterations', FRAME, low=1),
+    _s('flow.raft.iterations', 'int', 12, 'RAFT refinement iterations', FRAME, low=1, high=100),
     _s('flow.raft.precision', 'str', 'fp32', 'RAFT precision (fp16, bf16: CUDA only)',
        REBUILD, choices=('fp32', 'fp16', 'bf16')),
 )
@@ -321,11 +328,12 @@ NODE_SPECS = (
     _s('approximate_sync', 'bool', False, 'pair stamps that differ by up to sync_tolerance_s '
        '(false: identical stamps only)', FIXED),
     _s('sync_tolerance_s', 'float', 0.01, 'largest stamp difference of a pair', FIXED, 's',
-       low=0.0),
+       low=0.0, high=10.0),
     _s('queue_size', 'int', 5, 'messages kept per camera while waiting for a partner', FIXED,
-       low=1),
+       low=1, high=100),
     _s('clock_jump_s', 'float', 1.0, 'a stamp this much older than its camera previous one '
-       'restarts the pairing (bag loop, simulator reset); 0: never', FRAME, 's', low=0.0),
+       'restarts the pairing (bag loop, simulator reset); 0: never', FRAME, 's',
+       low=0.0, high=3600.0),
     _s('image_reliability', 'str', 'best_effort', 'reliability of the image subscriptions',
        FIXED, choices=('best_effort', 'reliable')),
     _s('image_bit_depth', 'int', 16, 'significant bits of mono16 / 16UC1 images (12 for a '
@@ -335,7 +343,7 @@ NODE_SPECS = (
        'shared memory, so that taking images does not hold up its Python steps (GIL); '
        'false: a worker thread', FIXED),
     _s('delta_d', 'float', 0.0625, 'DisparityImage.delta_d: the claimed sub-pixel '
-       'resolution', FRAME, 'px', low=0.0, low_open=True),
+       'resolution', FRAME, 'px', low=0.0, low_open=True, high=1.0),
     _s('publish_depth', 'bool', False, 'publish the range image on depth (32FC1, metres)',
        FRAME),
     _s('publish_points', 'bool', False, 'publish points (PointCloud2, cam0 frame)', FRAME),
@@ -346,13 +354,13 @@ NODE_SPECS = (
        'disparity/colour (turbo up to the disparity at depth.min_range_m, or at twice the '
        'baseline without one; black invalid)', FRAME),
     _s('expected_rate_hz', 'float', 0.0, 'WARN below this output rate; 0: off', FRAME, 'Hz',
-       low=0.0),
+       low=0.0, high=1000.0),
     _s('max_latency_s', 'float', 1.0, 'WARN above this p95 stamp-to-publish latency; 0: off',
-       FRAME, 's', low=0.0),
+       FRAME, 's', low=0.0, high=3600.0),
     _s('max_orthogonal_px', 'float', 1.0, 'WARN above this median orthogonal flow '
-       '(calibration drift); 0: off', FRAME, 'px', low=0.0),
+       '(calibration drift); 0: off', FRAME, 'px', low=0.0, high=1000.0),
     _s('stale_s', 'float', 5.0, 'ERROR after this long without a pair, or with pairs but '
-       'no disparity; WARN for a silent camera; 0: off', FRAME, 's', low=0.0),
+       'no disparity; WARN for a silent camera; 0: off', FRAME, 's', low=0.0, high=3600.0),
     *(_s(f'topics.{key}', 'str', topic, f'topic name of {what}', FIXED)
       for key, topic, what in (
           ('cam0_image', 'cam0/image_raw', 'the cam0 images'),

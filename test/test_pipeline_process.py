@@ -93,8 +93,11 @@ def test_grey_images_and_the_childs_errors(process_of):
 
 
 def test_bad_parameters_are_a_config_error_at_construction():
-    with pytest.raises(ConfigError, match="flow.backend 'dis'.*patch_size"):
-        PipelineProcess(pipeline_config(flat_of(small_rig(), **{'flow.dis.patch_size': 0})))
+    # within the schema's ranges, refused by DIS itself in the child
+    with pytest.raises(ConfigError, match="flow.backend 'dis'.*patch_stride must be <= "
+                                          'patch_size'):
+        PipelineProcess(pipeline_config(flat_of(small_rig(), **{'flow.dis.patch_size': 4,
+                                                                'flow.dis.patch_stride': 8})))
 
 
 def test_a_killed_child_fails_one_call_and_the_next_starts_a_new_one(process_of):

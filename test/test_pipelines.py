@@ -106,9 +106,10 @@ def test_outputs_that_need_the_range_get_it_on_the_device_path(raft_small_weight
 @pytest.mark.parametrize('key, value, message', [
     ('depth.min_range_m', 0.1, 'depth.min_range_m: got 0.1, expected 0 (no limit) or more '
                                'than the baseline 0.25 m'),
-    ('eacs.consistency_check', 'false', "eacs.consistency_check: expected true or false, "
-                                        "got 'false'"),
-    ('eacs.consistency_px', None, 'eacs.consistency_px: expected a finite number >= 0'),
+    ('eacs.consistency_check', 'false', "parameter eacs.consistency_check: got 'false', "
+                                        'expected true | false'),
+    ('eacs.consistency_px', None, 'eacs.consistency_px: expected a finite number >= 0, got '
+                                  'None'),  # a YAML null
 ])
 def test_pipeline_parameters_are_checked_not_coerced(key, value, message):
     with pytest.raises(ConfigError) as info:

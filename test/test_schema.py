@@ -106,10 +106,11 @@ def _same(a: PipelineConfig, b: PipelineConfig) -> bool:
 
 
 @pytest.mark.parametrize('extra, message', [
-    ({'eacs': {'consistency_px': -1}}, 'eacs.consistency_px: expected a finite number >= 0'),
+    ({'eacs': {'consistency_px': -1}}, 'parameter eacs.consistency_px: got -1, expected '
+                                       'number >= 0 and <= 1000'),
     ({'depth': {'min_range_m': 0.1}}, r'depth.min_range_m: got 0.1, expected 0 \(no limit\) '
                                       'or more than the baseline'),
-    ({'device': {'corr': 'sparse'}}, 'device path: device.corr must be one of'),
+    ({'device': {'corr': 'sparse'}}, r"device.corr: got 'sparse', expected auto \| full"),
     ({'pipeline': {'path': 'gpu'}}, r'pipeline.path: got .gpu., expected auto \| host'),
     ({'device': {'corrr': 1}}, 'device.corrr: unknown parameter'),
     ({'flow': {'dis': {'finest': 1}}}, r'flow.dis.finest: unknown parameter'),

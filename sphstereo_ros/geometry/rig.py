@@ -21,6 +21,21 @@ from .erp import ORIENTATIONS, ErpGrid
 
 __all__ = ['ConfigError', 'Rig', 'make_rig', 'rotation_from_euler_deg', 'validate_rig']
 
+#: Peak memory per ERP pixel of building the maps and running the host pipeline, bytes:
+#: about 270 measured (peak resident size of ``sphstereo disparity`` and of ``sphstereo
+#: rectify`` at 500 x 500 and 1500 x 1500 ERP, docs/benchmarks.md), with a margin.
+ERP_BYTES_PER_PIXEL = 300
+#: The most memory an ERP grid may need (maps and buffers), MiB: a grid that needs more is
+#: refused before anything is allocated.
+ERP_MEMORY_BUDGET_MB = 8192
+
+
+def erp_memory_mb(width: int, height: int) -> float:
+    """About how much memory, MiB, the maps and per-frame buffers of a width x height ERP
+    grid take at their peak (:data:`ERP_BYTES_PER_PIXEL`)."""
+    return float(width) * float(height) * ERP_BYTES_PER_PIXEL / 2 ** 20
+
+
 #: Closest angle (degrees) between the baseline and the rect z reference.
 MIN_REFERENCE_ANGLE_DEG = 25.0
 #: Largest angle (degrees) between the baseline and the axis its orientation names.
@@ -165,11 +180,18 @@ def _check_orientation(orientation: str, e_b: np.ndarray) -> None:
 
 
 def validate_grid(grid: ErpGrid) -> None:
-    """Check the ERP size and angle ranges; raise :class:`ConfigError`."""
+    """Check the ERP size (also against :data:`ERP_MEMORY_BUDGET_MB`, before anything is
+    allocated) and the angle ranges; raise :class:`ConfigError`."""
     for name in ('width', 'height'):
         value = getattr(grid, name)
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
             raise ConfigError(f'erp.{name}: got {value!r}, expected a positive integer')
+    need_mb = erp_memory_mb(grid.width, grid.height)
+    if need_mb > ERP_MEMORY_BUDGET_MB:
+        raise ConfigError(f'erp.width x erp.height: {grid.width} x {grid.height} needs about '
+                          f'{need_mb / 1024:.1f} GiB for its maps and per-frame buffers, more '
+                          f'than the {ERP_MEMORY_BUDGET_MB / 1024:g} GiB budget; use a smaller '
+                          'grid')
     for name, limit in (('alpha_range', 90.0), ('beta_range', 180.0)):
         lo, hi = (math.degrees(v) for v in getattr(grid, name))
         if not (-limit - 1e-9 <= lo < hi <= limit + 1e-9):

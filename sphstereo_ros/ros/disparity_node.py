@@ -177,6 +177,7 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         self._worker.start()
 
     def _configure(self) -> None:
+        node_params.check_given(self)  # a misspelt key is refused, not silently ignored
         values = node_params.declare(self)
         self._settings = node_config(values)
         try:

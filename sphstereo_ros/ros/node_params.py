@@ -14,10 +14,12 @@ which the ROS YAML parser turns into "not set") reads as an empty list.
 from __future__ import annotations
 
 import contextlib
+import difflib
 from typing import Mapping
 
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
+from ..config import check_setting_keys
 from ..params import ConfigError
 from ..schema import PIPELINE_SECTIONS, SPECS, Spec
 
@@ -27,27 +29,80 @@ PIPELINE_PREFIXES = tuple(f'{section}.' for section in PIPELINE_SECTIONS)
 
 def descriptor(spec: Spec) -> ParameterDescriptor:
     """The read-only, dynamically typed descriptor of ``spec`` (checked by
-    :meth:`Spec.check`); the description ends with the unit and the change class."""
+    :meth:`Spec.check`); the description ends with the unit and the change class. A number
+    bounded on both sides carries its range (``IntegerRange`` / ``FloatingPointRange``:
+    rqt shows a slider)."""
     unit = f'; {spec.unit}' if spec.unit else ''
+    ranges = {}
+    if spec.low is not None and spec.high is not None:
+        if spec.kind == 'int':
+            ranges['integer_range'] = [IntegerRange(from_value=int(spec.low),
+                                                    to_value=int(spec.high), step=1)]
+        elif spec.kind == 'float':
+            ranges['floating_point_range'] = [FloatingPointRange(
+                from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
     return ParameterDescriptor(name=spec.name,
                                description=f'{spec.description} ({spec.change}{unit})',
                                additional_constraints=spec.allowed, read_only=True,
-                               dynamic_typing=True)
+                               dynamic_typing=True, **ranges)
 
 
 def declare(node, specs=SPECS) -> dict:
     """Declare ``specs`` on ``node``; return ``{name: checked value}`` (None: not set).
 
     Raises:
-        ConfigError: the first value that is not allowed.
+        ConfigError: the first value that is not allowed (one line naming it, also where
+            rclpy refuses a value outside the descriptor's range first).
     """
+    from rclpy.exceptions import InvalidParameterValueException
     values = {}
     for spec in specs:
-        parameter = node.declare_parameter(spec.name, spec.default, descriptor(spec))
+        try:
+            parameter = node.declare_parameter(spec.name, spec.default, descriptor(spec))
+        except InvalidParameterValueException as exc:
+            given = overrides(node).get(spec.name)
+            spec.check(given)  # raises with the key, the value and what is allowed
+            raise ConfigError(f'parameter {spec.name}: got {given!r}, refused: '
+                              f'{" ".join(str(exc).split())}') from None
         values[spec.name] = spec.check(parameter.value)
         if spec.name.startswith('topics.') and values[spec.name] is not None:
             check_topic_name(node, spec.name, values[spec.name])
     return values
+
+
+#: Parameters of ROS itself that a node accepts besides its own (REP-2003 QoS overrides,
+#: simulated time, the type description service of Jazzy).
+ROS_OWN = ('use_sim_time', 'start_type_description_service')
+ROS_OWN_PREFIXES = ('qos_overrides.',)
+
+
+def overrides(node) -> dict:
+    """``{name: value}`` of every parameter given to ``node`` (params files, ``-p``,
+    ``parameter_overrides``), declared or not. rclpy keeps them on the node as
+    ``_parameter_overrides``, which has no public accessor."""
+    return {name: parameter.value
+            for name, parameter in getattr(node, '_parameter_overrides', {}).items()}
+
+
+def check_given(node, specs=SPECS) -> None:
+    """``ConfigError`` for a parameter given to ``node`` that it does not have: under the
+    pipeline's sections with the command line's own text (``flow.backnd: unknown
+    parameter; ...``, a mapping where a list belongs), elsewhere naming the closest
+    parameter. ROS's own parameters (``use_sim_time``, ``qos_overrides.*``) pass."""
+    given = overrides(node)
+    known = {spec.name for spec in specs}
+    unknown = {name: value for name, value in given.items() if name not in known
+               and name not in ROS_OWN and not name.startswith(ROS_OWN_PREFIXES)}
+    if not unknown:
+        return
+    if any(k.split('.')[0] in PIPELINE_SECTIONS for k in unknown):
+        check_setting_keys({k: v for k, v in given.items()
+                            if k.split('.')[0] in PIPELINE_SECTIONS})
+    name = sorted(unknown)[0]
+    close = difflib.get_close_matches(name, sorted(known), n=1)
+    hint = f'; did you mean {close[0]}?' if close else ''
+    raise ConfigError(f'{name}: unknown parameter of {node.get_name()}{hint} (docs/node.md '
+                      'lists them all)')
 
 
 def check_topic_name(node, name: str, topic: str) -> str:

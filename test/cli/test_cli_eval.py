@@ -178,7 +178,7 @@ def test_json_has_no_nan(dataset, tmp_path):
     settings = tmp_path / 'far.yaml'  # every pixel rejected: nothing is scored
     settings.write_text('disparity_node:\n  ros__parameters:\n'
                         '    eacs: {negative_tolerance_px: 0.0, consistency_px: 0.0}\n'
-                        '    depth: {min_range_m: 1.0e+6}\n')
+                        '    depth: {min_range_m: 1.0e+4}\n')
     out = tmp_path / 'eval.json'
     assert main(['eval', '--dataset', str(dataset), '--json', str(out), '--quiet',
                  '--params', str(settings)]) == 0

@@ -146,13 +146,19 @@ def test_defaults_come_from_the_schema_in_every_place(repo_root):
 
 
 @pytest.mark.parametrize('key, value, message', [
-    ('eacs.consistency_px', -1.0, 'consistency_px: expected a finite number >= 0, got -1.0'),
-    ('eacs.speckle_size', -1, 'speckle_size: expected an integer >= 0, got -1'),
-    ('eacs.speckle_size', 2.5, 'speckle_size: expected an integer >= 0, got 2.5'),
-    ('eacs.speckle_range_px', -0.5, 'speckle_range_px: expected a finite number >= 0'),
-    ('flow.backend', 'farneback', "flow.backend 'farneback': flow backend must be one of"),
-    ('flow.dis.blur_sigma', -0.5, 'blur_sigma must be finite and >= 0.0, got -0.5'),
-    ('flow.dis.match_brightness', 'yes', "match_brightness must be a bool, got 'yes'"),
+    ('eacs.consistency_px', -1.0, 'eacs.consistency_px: got -1.0, expected number >= 0 and '
+     '<= 1000'),
+    ('eacs.speckle_size', -1, 'eacs.speckle_size: got -1, expected integer >= 0'),
+    ('eacs.speckle_size', 2.5, 'eacs.speckle_size: got 2.5, expected integer >= 0'),
+    ('eacs.speckle_range_px', -0.5, 'eacs.speckle_range_px: got -0.5, expected number >= 0'),
+    ('flow.backend', 'farneback', "flow.backend: got 'farneback', expected dis | raft_large"),
+    ('flow.dis.blur_sigma', -0.5, r'flow.dis.blur_sigma: got -0.5, expected number >= 0 and '
+     '<= 5'),
+    ('flow.dis.blur_sigma', 100.0, 'flow.dis.blur_sigma: got 100.0, expected number >= 0 and '
+     '<= 5'),  # one frame took 2.4 s at 100
+    ('flow.dis.match_brightness', 'yes', "flow.dis.match_brightness: got 'yes', expected "
+     r'true \| false'),
+    ('flow.dis.patch_stride', 9, 'patch_stride must be <= patch_size 8'),  # DIS's own check
     ('eacs.consistancy_px', 0.5, 'eacs.consistancy_px: unknown parameter; known are '
      'eacs.consistency_check, eacs.consistency_px'),
     ('depth.min_range', 5.0, 'depth.min_range: unknown parameter'),
