@@ -128,14 +128,28 @@ class Dataset:
 
     def _array(self, folder: str, name: str) -> np.ndarray:
         path = self.path / folder / (name + '.npy')
+        grid = self.rig.erp
+        expected = (grid.height, grid.width)
+        try:
+            # The header is checked before the data is read: a file of a few bytes can
+            # declare an array of any size.
+            with open(path, 'rb') as stream:
+                major, _ = np.lib.format.read_magic(stream)
+                read_header = (np.lib.format.read_array_header_1_0 if major == 1
+                               else np.lib.format.read_array_header_2_0)
+                shape, _, dtype = read_header(stream)
+        except (OSError, ValueError, EOFError) as exc:
+            reason = getattr(exc, 'strerror', None) or str(exc).splitlines()[0]
+            raise DatasetError(f'{path}: not a readable .npy array ({reason})') from None
+        if shape != expected or dtype != np.float32:
+            raise DatasetError(f'{path}: expected float32 {expected}, got {dtype} {shape}')
         try:
             array = np.load(path)  # never pickles (allow_pickle is off)
         except (OSError, ValueError, EOFError) as exc:
             reason = getattr(exc, 'strerror', None) or str(exc).splitlines()[0]
             raise DatasetError(f'{path}: not a readable .npy array ({reason})') from None
-        grid = self.rig.erp
-        if array.shape != (grid.height, grid.width) or array.dtype != np.float32:
-            raise DatasetError(f'{path}: expected float32 {(grid.height, grid.width)}, '
+        if array.shape != expected or array.dtype != np.float32:
+            raise DatasetError(f'{path}: expected float32 {expected}, '
                                f'got {array.dtype} {array.shape}')
         return array
 

@@ -226,8 +226,11 @@ def test_a_bad_dataset_yaml_is_named(small_dataset, tmp_path, text, message):
     assert len(Dataset(broken)) == len(Dataset(small_dataset))
 
 
-@pytest.mark.parametrize('content', [b'', b'\x93NUMPY garbage', None])
-def test_a_corrupt_ground_truth_file_is_named(small_dataset, tmp_path, content):
+@pytest.mark.parametrize('content, message', [
+    (b'', 'not a readable .npy array'), (b'\x93NUMPY garbage', 'not a readable .npy array'),
+    (None, r'expected float32 \(80, 96\), got object \(1,\)'),  # pickled: never loaded
+])
+def test_a_corrupt_ground_truth_file_is_named(small_dataset, tmp_path, content, message):
     broken = tmp_path / 'npy'
     shutil.copytree(small_dataset, broken)
     path = broken / 'gt_disparity' / '000000.npy'
@@ -235,5 +238,26 @@ def test_a_corrupt_ground_truth_file_is_named(small_dataset, tmp_path, content):
         np.save(path, np.array([{'a': 1}], dtype=object), allow_pickle=True)  # pickled
     else:
         path.write_bytes(content)
-    with pytest.raises(DatasetError, match=f'{path}: not a readable .npy array'):
+    with pytest.raises(DatasetError, match=f'{path}: {message}'):
         Dataset(broken).read_frame(0)
+
+
+def crafted_npy(path, shape) -> None:
+    """A .npy file of 128 bytes whose header declares float32 ``shape``: no data."""
+    header = "{'descr': '<f4', 'fortran_order': False, 'shape': %r, }" % (tuple(shape),)
+    header = header.ljust(128 - 10 - 1) + '\n'
+    path.write_bytes(b'\x93NUMPY\x01\x00' + len(header).to_bytes(2, 'little')
+                     + header.encode('latin1'))
+    assert path.stat().st_size == 128
+
+
+def test_a_header_declaring_a_huge_array_is_refused_before_loading(small_dataset, tmp_path):
+    broken = tmp_path / 'huge'
+    shutil.copytree(small_dataset, broken)
+    path = broken / 'gt_disparity' / '000000.npy'
+    crafted_npy(path, (100000, 100000))  # 37 GB if it were loaded
+    with pytest.raises(DatasetError, match=r'expected float32 \(80, 96\), got float32 '
+                                           r'\(100000, 100000\)'):
+        Dataset(broken).read_frame(0)
+    from sphstereo_ros.cli import main
+    assert main(['eval', '--dataset', str(broken), '--quiet']) == 2
