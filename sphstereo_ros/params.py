@@ -10,6 +10,8 @@ module is the bottom layer of the package: it imports nothing else of it.
 """
 from __future__ import annotations
 
+import os
+import uuid
 from pathlib import Path
 from typing import Mapping
 
@@ -92,12 +94,22 @@ def load_params_file(path, node_name: str = NODE_NAME) -> dict:
     return merged
 
 
+def partial_name(path) -> Path:
+    """A hidden file beside ``path`` that no other writer uses (the process and a random
+    part in its name), for writing ``path`` completely before renaming it into place."""
+    path = Path(path)
+    return path.with_name(f'.{path.stem}.{os.getpid()}-{uuid.uuid4().hex[:8]}.partial'
+                          f'{path.suffix}')
+
+
 def replace_text(path, text: str) -> None:
     """Write ``text`` to ``path`` through a hidden partial file beside it and a rename, so
-    that an earlier file is only ever replaced by a complete one. On an ``OSError`` the
-    partial file is removed (where the file system lets it) and the error raised."""
+    that an earlier file is only ever replaced by a complete one, also with several
+    writers at once (each has a partial file of its own: :func:`partial_name`). On an
+    ``OSError`` the partial file is removed (where the file system lets it) and the error
+    raised."""
     path = Path(path)
-    partial = path.with_name(f'.{path.name}.partial')
+    partial = partial_name(path)
     try:
         partial.write_text(text)
         partial.replace(path)

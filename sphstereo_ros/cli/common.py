@@ -1,13 +1,15 @@
 """Helpers shared by the ``sphstereo`` subcommands: reading images and rigs."""
 from __future__ import annotations
 
+import fcntl
+import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from ..config import load_rig
-from ..params import replace_text
+from ..params import partial_name, replace_text
 
 
 class CliError(Exception):
@@ -41,25 +43,26 @@ def _reason(exc: OSError) -> str:
 
 def write_outputs(folder, outputs: dict) -> None:
     """Write ``outputs`` (file name -> array: ``.npy`` with numpy, images with OpenCV)
-    into ``folder``, all or none: each goes to a hidden partial file first, and only when
-    every one is written are they renamed into place. On an error (a full disk, say) the
-    partial files are removed and a ``CliError`` names the file and the reason."""
+    into ``folder``, all or none: each goes to a hidden partial file of this writer's own
+    first (:func:`~sphstereo_ros.params.partial_name`), and only when every one is
+    written are they renamed into place, under a lock on the folder, so that with two
+    writers at once the folder ends with one writer's whole set. On an error (a full disk,
+    say) the partial files are removed and a ``CliError`` names the file and the reason."""
     folder, written = Path(folder), []
     try:
         for name, array in outputs.items():
-            stem, suffix = name.rsplit('.', 1)
-            partial = folder / f'.{stem}.partial.{suffix}'
-            written.append((partial, folder / name))
-            if suffix == 'npy':
+            final = folder / name
+            partial = partial_name(final)
+            written.append((partial, final))
+            if final.suffix == '.npy':
                 try:
                     with open(partial, 'wb') as stream:
                         np.save(stream, array)
                 except OSError as exc:
-                    raise CliError(f'{folder / name}: cannot write it ({_reason(exc)})') from None
-            elif not cv2.imwrite(str(partial), array):
-                raise CliError(f'{folder / name}: could not write the image')
-        for partial, final in written:
-            partial.replace(final)
+                    raise CliError(f'{final}: cannot write it ({_reason(exc)})') from None
+            else:
+                _write_image(partial, final, array)
+        _publish(folder, written)
     except BaseException:
         for partial, _ in written:
             try:
@@ -67,6 +70,30 @@ def write_outputs(folder, outputs: dict) -> None:
             except OSError:
                 pass
         raise
+
+
+def _write_image(partial: Path, final: Path, array: np.ndarray) -> None:
+    """Encode in memory (so that the image library prints nothing of its own) and write
+    the bytes; ``CliError`` naming ``final``."""
+    ok, encoded = cv2.imencode(final.suffix, array)
+    if not ok:
+        raise CliError(f'{final}: could not encode the image')
+    try:
+        partial.write_bytes(encoded.tobytes())
+    except OSError as exc:
+        raise CliError(f'{final}: cannot write it ({_reason(exc)})') from None
+
+
+def _publish(folder: Path, written: list) -> None:
+    """Rename every ``(partial, final)`` pair into place while holding an exclusive lock
+    on ``folder``: another writer's renames come wholly before or after these."""
+    descriptor = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_EX)
+        for partial, final in written:
+            partial.replace(final)
+    finally:
+        os.close(descriptor)  # releases the lock
 
 
 def write_text(path, text: str, what: str) -> None:

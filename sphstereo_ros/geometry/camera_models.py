@@ -62,6 +62,32 @@ class CameraParams:
         for name in ('intrinsics', 'distortion'):
             object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
 
+    def close_to(self, other: 'CameraParams') -> bool:
+        """True when ``other`` is this camera up to a calibration's numeric noise: the same
+        model, size and field of view, intrinsics within :data:`INTRINSICS_TOLERANCE_PX`
+        and distortion terms within :data:`DISTORTION_TOLERANCE`. Maps of two such cameras
+        differ by far less than 0.01 px, so a driver whose CameraInfo jitters in the last
+        digits does not make the maps rebuilt."""
+        if not isinstance(other, CameraParams) or (self.model, self.width, self.height) != (
+                other.model, other.width, other.height) or \
+                len(self.intrinsics) != len(other.intrinsics) or \
+                len(self.distortion) != len(other.distortion):
+            return False
+        return (abs(self.fov_deg - other.fov_deg) <= 1e-9 and
+                all(abs(a - b) <= INTRINSICS_TOLERANCE_PX
+                    for a, b in zip(self.intrinsics, other.intrinsics)) and
+                all(abs(a - b) <= DISTORTION_TOLERANCE
+                    for a, b in zip(self.distortion, other.distortion)))
+
+
+#: Intrinsics (fx, fy, cx, cy) closer than this, pixels, are one calibration: moving the
+#: principal point or the focal length by it moves no ERP sample by more than about
+#: 2e-4 px (a ray at most ~2 rad off the axis).
+INTRINSICS_TOLERANCE_PX = 1e-4
+#: Distortion terms closer than this are one calibration (k4 times theta^9 stays below
+#: 1e-3 px for a 600 px focal length within 1.7 rad of the axis).
+DISTORTION_TOLERANCE = 1e-8
+
 
 def check_params(params: CameraParams) -> None:
     """Raise ``ValueError`` naming the field when ``params`` is not usable."""

@@ -312,8 +312,9 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         last, jump_s = self._last_stamp_ns[cam], self._settings.clock_jump_s
         if jump_s > 0 and last is not None and 0 < stamp_ns < last - jump_s * 1e9:
             self._jumps += 1
-            self.get_logger().warning(f'cam{cam} stamp jumped back {(last - stamp_ns) * 1e-9:.3f}'
-                                      ' s: pairing restarted')
+            self._log_throttled('clock jump', f'cam{cam} stamp jumped back '
+                                f'{(last - stamp_ns) * 1e-9:.3f} s: pairing restarted '
+                                f'({self._jumps} so far)')
             self._sync.reset()
             self._last_stamp_ns = [None, None]
 
@@ -354,7 +355,9 @@ class DisparityNode(node_params.StartupQosErrors, Node):
             self._reject('camera_info', f'cam{cam}/camera_info: {exc}')
             return
         with self._lock:
-            if camera != self._info[cam]:
+            # A CameraInfo equal up to numeric noise is no new calibration (drivers that
+            # publish K with jitter in the last digits would rebuild the maps every frame).
+            if self._info[cam] is None or not camera.close_to(self._info[cam]):
                 self._info[cam], self._info_pending = camera, True
                 self._sizes[cam] = (camera.width, camera.height)
 
@@ -365,8 +368,8 @@ class DisparityNode(node_params.StartupQosErrors, Node):
             cameras = list(self._info) if self._info_pending else None
             self._info_pending = False
         old = self._state
-        if cameras is None or (cameras[0], cameras[1]) == (old.pipeline.rig.cam0,
-                                                           old.pipeline.rig.cam1):
+        if cameras is None or None in cameras or (cameras[0].close_to(old.pipeline.rig.cam0) and
+                               cameras[1].close_to(old.pipeline.rig.cam1)):
             return old
         try:
             config = self._config.with_cameras(*cameras)
@@ -386,7 +389,8 @@ class DisparityNode(node_params.StartupQosErrors, Node):
                          'the YAML rig stays in use')
             return old
         self._state, self._rebuilds = self._state_of(pipe), self._rebuilds + 1
-        self.get_logger().info(f'maps rebuilt from CameraInfo ({self._rebuilds} so far)')
+        if self._throttle.allow('rebuild'):
+            self.get_logger().info(f'maps rebuilt from CameraInfo ({self._rebuilds} so far)')
         return self._state
 
     def _process(self, job) -> None:

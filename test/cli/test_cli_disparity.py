@@ -1,5 +1,7 @@
 """``sphstereo disparity``: one fisheye pair of files end to end, against ground truth, and
 each bad-input error."""
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -134,7 +136,21 @@ def test_the_device_path_writes_the_range_even_when_told_not_to_compute_it(
         'disparity.npy', 'disparity.png', 'erp0.png', 'erp1.png', 'range.npy']
 
 
-def test_an_output_that_cannot_be_written_leaves_none_of_them(dataset, tmp_path, capsys):
+def fixed_partial_names(monkeypatch):
+    """Partial files named ``.NAME.partial`` (each writer has names of its own otherwise),
+    so that a test can put something in one's way."""
+    from sphstereo_ros import params
+    from sphstereo_ros.cli import common
+    def fixed(path):
+        path = Path(path)
+        return path.with_name(f'.{path.stem}.partial{path.suffix}')
+    monkeypatch.setattr(common, 'partial_name', fixed)
+    monkeypatch.setattr(params, 'partial_name', fixed)
+
+
+def test_an_output_that_cannot_be_written_leaves_none_of_them(dataset, tmp_path, capsys,
+                                                              monkeypatch):
+    fixed_partial_names(monkeypatch)
     out = tmp_path / 'out'
     out.mkdir()
     (out / 'disparity.npy').write_bytes(b'an earlier result')

@@ -13,6 +13,7 @@ from sphstereo_ros.disparity.pipeline import StereoPipeline
 from sphstereo_ros.params import flatten
 from sphstereo_ros.synthetic.dataset import generate_dataset
 from sphstereo_ros.synthetic.reader import Dataset
+from test_cli_disparity import fixed_partial_names
 
 ERROR_PREFIX = 'sphstereo eval: error: '
 JSON_KEYS = ('MAE', 'MSE', 'RMSE', 'D1_all', 'px1', 'px3', 'px5', 'density', 'fps')
@@ -112,7 +113,7 @@ def test_unreadable_image_and_image_of_the_wrong_size(dataset, tmp_path, capsys)
     _one_error_line(capsys, 'expected a (160, 160, 3) colour PNG, got (100, 120, 3)')
 
 
-def test_bad_options(dataset, tmp_path, capsys):
+def test_bad_options(dataset, tmp_path, capsys, monkeypatch):
     assert main(['eval', '--dataset', str(dataset), '--frames', '0']) == 2
     _one_error_line(capsys, '--frames: expected a positive number of frames, got 0')
     assert main(['eval', '--dataset', str(dataset), '--backend', 'sgbm', '--weights',
@@ -123,7 +124,8 @@ def test_bad_options(dataset, tmp_path, capsys):
     _one_error_line(capsys, f'--json {tmp_path / "no" / "such" / "dir.json"}: cannot write it')
     earlier = tmp_path / 'earlier.json'
     earlier.write_text('{"an": "earlier result"}')
-    (tmp_path / '.earlier.json.partial').mkdir()  # the new one cannot be written
+    fixed_partial_names(monkeypatch)
+    (tmp_path / '.earlier.partial.json').mkdir()  # the new one cannot be written
     assert main(['eval', '--dataset', str(dataset), '--quiet', '--json', str(earlier)]) == 2
     _one_error_line(capsys, f'--json {earlier}: cannot write it')
     assert earlier.read_text() == '{"an": "earlier result"}'  # not truncated

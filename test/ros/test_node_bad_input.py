@@ -205,3 +205,24 @@ def test_refusals_name_the_problem():
     with pytest.raises(Rejected, match='shorter than step') as caught:
         image_for_pipeline(_image('mono16', width=10, height=4, size=79), (10, 4))
     assert caught.value.reason == 'data'
+
+
+def test_repeated_clock_jumps_are_counted_each_and_logged_once_per_period(rig, images,
+                                                                          tmp_path, capfd):
+    """A second publisher 100 s behind on cam1: every one of its images restarts the
+    pairing and is counted, but the warning comes once per 5 s, as for every reason."""
+    harness = Harness(write_small_params(tmp_path / 'params.yaml', rig))
+    try:
+        good_pair_is_correct(harness, images)
+        capfd.readouterr()
+        for _ in range(6):
+            harness.send(1, harness.image_message(images[1], stamp=harness.stamp(-100.0)))
+            harness.send(1, harness.image_message(images[1]))
+            time.sleep(0.05)
+        after = good_pair_is_correct(harness, images)
+        counter(harness, CAMERAS, 'Clock jumps', 6, after)
+        logged = [line for line in capfd.readouterr().err.splitlines()
+                  if 'stamp jumped back' in line]
+        assert len(logged) == 1, logged
+    finally:
+        harness.close()

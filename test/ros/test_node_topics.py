@@ -182,6 +182,40 @@ def test_camera_info_replaces_intrinsics_and_rebuilds_only_on_change(harness_of)
     assert status['disparity_node: input pairs'][2]['Rejected: camera_info'] == '1'
 
 
+def test_camera_info_jittering_in_the_last_digits_rebuilds_nothing(harness_of):
+    """A driver that publishes K with noise of 1e-6 px: one rebuild (YAML -> CameraInfo
+    intrinsics), not one per message; a real change (0.01 px) rebuilds again."""
+    yaml_rig = small_rig()
+    true_rig = small_rig(fov_deg=185.0, distortion=(0.01, -0.002, 0.0, 0.0))
+    harness = harness_of(yaml_rig, 'use_camera_info:=true')
+    image0, image1 = render(true_rig)
+    msg = _infos_then_pair(harness, true_rig, image0, image1, wait=True)
+    for repeat in range(1, 8):
+        info = _camera_info(true_rig.cam0)
+        info.k[0] += 1e-6 * repeat
+        info.k[2] -= 1e-6 * repeat
+        for cam in (0, 1):
+            info.header.stamp = harness.stamp()
+            harness.infos[cam].publish(info)
+        msg = harness.output(harness.send_pair(image0, image1))
+    _assert_intrinsics_used(harness, msg, true_rig, image0, image1)
+    stamp = stamp_to_ns(msg.header.stamp)
+    status = harness.diagnostic_values(stamp, until=lambda d: int(
+        d['disparity_node: cameras'][2].get('CameraInfo received cam1', '0')) >= 8)
+    assert status['disparity_node: cameras'][2]['Map rebuilds'] == '1'
+    moved = _camera_info(true_rig.cam0)
+    moved.k[2] += 0.01  # cx by 0.01 px: another calibration
+    for cam in (0, 1):
+        moved.header.stamp = harness.stamp()
+        harness.infos[cam].publish(moved)
+    time.sleep(0.3)
+    stamp = harness.send_pair(image0, image1)
+    harness.output(stamp)
+    status = harness.diagnostic_values(stamp, until=lambda d: d['disparity_node: cameras'][2]
+                                       ['Map rebuilds'] == '2')
+    assert status['disparity_node: cameras'][2]['Map rebuilds'] == '2'
+
+
 @pytest.mark.parametrize('garble, reason', [
     (lambda info: info.k.__setitem__(0, 1e12), 'fx = 1e+12 px is no focal length'),
     (lambda info: info.k.__setitem__(2, -1e9), 'principal point'),
