@@ -24,9 +24,9 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-            'disparity_node = sphstereo_ros.ros.disparity_node:main',
-            'sim_node = sphstereo_ros.ros.sim_node:main',
-            'sphstereo = sphstereo_ros.cli:main',
+            'disparity_node = sphstereo_ros.ros.entry:disparity_node',
+            'sim_node = sphstereo_ros.ros.entry:sim_node',
+            'sphstereo = sphstereo_ros.cli:console_main',
         ],
     },
 )

@@ -11,6 +11,7 @@ module is the bottom layer of the package: it imports nothing else of it.
 from __future__ import annotations
 
 import os
+import stat
 import uuid
 from pathlib import Path
 from typing import Mapping
@@ -58,15 +59,7 @@ def load_params_file(path, node_name: str = NODE_NAME) -> dict:
         ConfigError: missing or unreadable file, invalid YAML, no such section.
     """
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f'params file {path}: cannot read it ({exc.strerror})') from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f'params file {path}: not UTF-8 text ({exc.reason} at byte '
-                          f'{exc.start})') from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f'params file {path}: {yaml_error(exc)}') from None
+    document = read_params_document(path)
     if not isinstance(document, Mapping):
         raise ConfigError(f'params file {path}: expected a mapping of node names, got '
                           f'{type(document).__name__}')
@@ -94,12 +87,47 @@ def load_params_file(path, node_name: str = NODE_NAME) -> dict:
     return merged
 
 
+def read_params_document(path):
+    """The YAML document of the params file ``path``, whatever its sections.
+
+    Raises:
+        ConfigError: one line naming the file: not a regular file (a FIFO would block),
+            missing or unreadable, not UTF-8, or not valid YAML.
+    """
+    path = Path(path)
+    check_regular_file(path)
+    try:
+        return yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f'params file {path}: cannot read it ({exc.strerror})') from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f'params file {path}: not UTF-8 text ({exc.reason} at byte '
+                          f'{exc.start})') from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f'params file {path}: {yaml_error(exc)}') from None
+
+
 def partial_name(path) -> Path:
     """A hidden file beside ``path`` that no other writer uses (the process and a random
     part in its name), for writing ``path`` completely before renaming it into place."""
     path = Path(path)
     return path.with_name(f'.{path.stem}.{os.getpid()}-{uuid.uuid4().hex[:8]}.partial'
                           f'{path.suffix}')
+
+
+def check_regular_file(path) -> None:
+    """``ConfigError`` for a params file that exists but is not a regular file (a FIFO,
+    a device, a folder): reading one would block or fail. A missing file is left to the
+    reader, whose error names it."""
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        return
+    if not stat.S_ISREG(mode):
+        kind = 'a folder' if stat.S_ISDIR(mode) else 'a FIFO' if stat.S_ISFIFO(mode) else \
+            'not a regular file'
+        raise ConfigError(f'params file {path}: {kind}; expected a regular YAML file')
 
 
 def replace_text(path, text: str) -> None:
@@ -125,4 +153,5 @@ def yaml_error(exc) -> str:
     """One line for a YAML parse error: where and what."""
     mark = getattr(exc, 'problem_mark', None)
     where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
-    return f'not valid YAML{where}: {getattr(exc, "problem", None) or exc}'
+    what = ' '.join(str(getattr(exc, 'problem', None) or exc).split())  # one line
+    return f'not valid YAML{where}: {what}'

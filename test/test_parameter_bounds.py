@@ -13,11 +13,18 @@ from test_node_support import small_rig, write_small_params
 NUMERIC = [s for s in schema.SPECS if s.kind in ('int', 'float')]
 
 
-def outside(spec: schema.Spec):
-    """A value just above the range of ``spec`` (every number of the schema has a top)."""
+def outside(spec: schema.Spec, side: str = 'above'):
+    """A value just above or just below the range of ``spec`` (every number of the schema
+    has both ends)."""
+    if side == 'above':
+        if spec.kind == 'int':
+            return int(spec.high) + 1
+        return float(spec.high) + max(1e-3, abs(spec.high) * 1e-3)
     if spec.kind == 'int':
-        return int(spec.high) + 1
-    return float(spec.high) + max(1e-3, abs(spec.high) * 1e-3)
+        return int(spec.low) - 1
+    if spec.low_open:
+        return float(spec.low)
+    return float(spec.low) - max(1e-3, abs(spec.low) * 1e-3)
 
 
 def _lines(text: str) -> list:
@@ -58,15 +65,17 @@ def rig_files(tmp_path_factory):
 def test_every_number_has_a_documented_range():
     for spec in NUMERIC:
         assert spec.low is not None and spec.high is not None, spec.name
-        assert spec.low < spec.high and math.isfinite(spec.high), spec.name
+        assert math.isfinite(spec.low) and math.isfinite(spec.high), spec.name
+        assert spec.low < spec.high, spec.name
         assert f'<= {spec.high:g}' in spec.allowed, spec.name
 
 
+@pytest.mark.parametrize('side', ['above', 'below'])
 @pytest.mark.parametrize('spec', NUMERIC, ids=[s.name for s in NUMERIC])
-def test_a_number_just_outside_its_range_is_refused_by_node_and_cli(spec, rig_files, capfd,
-                                                                   tmp_path):
+def test_a_number_just_outside_its_range_is_refused_by_node_and_cli(spec, side, rig_files,
+                                                                   capfd, tmp_path):
     path, (cam0, cam1) = rig_files
-    value = outside(spec)
+    value = outside(spec, side)
     code, lines = run_node(capfd, '--params-file', str(path), '-p', f'{spec.name}:={value}')
     assert code == 1 and len(lines) == 1, (code, lines)
     assert f'parameter {spec.name}: got {value!r}' in lines[0], lines[0]
@@ -160,3 +169,15 @@ def test_an_erp_grid_over_the_memory_budget_is_refused_before_anything_is_alloca
     assert code == 2 and len(lines) == 1 and 'GiB' in lines[0], (code, lines)
     code, lines = run_node(capfd, '--params-file', str(big))
     assert code == 1 and len(lines) == 1 and '17.9 GiB' in lines[0], (code, lines)
+
+
+def test_an_erp_grid_too_small_for_the_backend_names_the_grid(rig_files, capfd, tmp_path):
+    path, (cam0, cam1) = rig_files
+    tiny = with_value(path, tmp_path / 'tiny.yaml', 'erp', {'width': 8, 'height': 8})
+    message = ("erp.width x erp.height: 8 x 8 is too small for flow backend 'dis' as set "
+               '(dis with patch_size 8 needs images of at least 16x16 pixels, got 8x8)')
+    code, lines = run_cli(capfd, 'disparity', '--params', str(tiny), '--cam0', str(cam0),
+                          '--cam1', str(cam1), '--out', str(tmp_path / 'out'))
+    assert code == 2 and lines == [f'sphstereo disparity: error: {message}'], (code, lines)
+    code, lines = run_node(capfd, '--params-file', str(tiny))
+    assert code == 1 and len(lines) == 1 and lines[0].endswith(message), (code, lines)

@@ -83,7 +83,7 @@ def test_ros2_run_targets_are_installed_console_scripts(readme, repo_root):
     assert 'disparity_node' in named
     setup = (repo_root / 'setup.py').read_text()
     for name in named | set(CONSOLE_SCRIPTS):
-        assert re.search(rf"'{name} = sphstereo_ros\.[\w.]+:main'", setup), name
+        assert re.search(rf"'{name} = sphstereo_ros\.[\w.]+:\w+'", setup), name
         assert (Path(sys.prefix) / 'lib' / 'sphstereo_ros' / name).exists(), name
 
 
@@ -96,3 +96,26 @@ def test_local_links_and_pictures_resolve(readme, repo_root):
     for option in re.findall(r'--params-file (\S+\.yaml)', readme):
         path = option.replace('src/sphstereo_ros/', '')
         assert (repo_root / path).is_file(), option
+
+
+def promises(text: str) -> str:
+    """The section '## Promises' of a Markdown text, up to the next section."""
+    found = re.search(r'^## Promises\n(.*?)(?=^## )', text, re.M | re.S)
+    assert found, 'no "## Promises" section'
+    return found.group(1)
+
+
+def test_the_promises_are_stated_once_in_the_same_words_and_name_real_tests(readme,
+                                                                            repo_root):
+    node_md = (repo_root / 'docs' / 'node.md').read_text()
+    assert readme.count('## Promises') == node_md.count('## Promises') == 1
+    stated = promises(readme)
+    assert stated == promises(node_md)
+    names = re.findall(r'\*\*(.+?)\*\*', stated)
+    assert names == ['Never dies of a bad message.', 'One line per reason every 5 s.',
+                     'All or none.', 'Every parameter bounded, and checked the same way.']
+    for item in stated.split('\n- ')[1:]:
+        tests = re.findall(r'`(test/[\w/]+\.py)`', item)
+        assert tests, item
+        for path in tests:
+            assert 'def test_' in (repo_root / path).read_text(), path

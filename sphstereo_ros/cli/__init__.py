@@ -5,19 +5,33 @@ module collects them. ``main(argv=None)`` returns the exit code: 0 on success,
 2 for bad input (a missing or unreadable file, an invalid parameter file, an
 image that does not match the rig, an output the file system refuses), with one
 line on stderr saying which; 130 after Ctrl-C and 143 after SIGTERM, with one line
-too, once the subcommand has cleaned up what it had begun to write.
+too, once the subcommand has cleaned up what it had begun to write. A Python warning
+raised meanwhile (a library's ``UserWarning``, say) is one line too, ``sphstereo
+COMMAND: warning: ...``, printed once per text.
+
+Importing this package is cheap: the subcommands (numpy, OpenCV, torch for RAFT) are
+imported by :func:`main`, after its signal handlers are in place, so that a Ctrl-C in
+the first moments ends with the same one line as later. The console script is
+:func:`console_main`.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
+import warnings
 
-from . import bench, disparity, evaluate, generate, rectify
-from .common import CliError
 
-SUBCOMMANDS = (rectify, generate, disparity, evaluate, bench)
+class CliError(Exception):
+    """Bad input on the command line; the message says which file and why."""
+
+
+def subcommands() -> tuple:
+    """The subcommand modules, in the order of ``sphstereo --help``."""
+    from . import bench, disparity, evaluate, generate, rectify
+    return (rectify, generate, disparity, evaluate, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         description='Omnidirectional stereo with baseline-aligned equirectangular '
                     'rectification (sphstereo_ros).')
     subparsers = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
-    for module in SUBCOMMANDS:
+    for module in subcommands():
         module.add_parser(subparsers)
     return parser
 
@@ -40,27 +54,68 @@ def _terminate(signum, frame):
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _terminate)
+    state = {'command': 'sphstereo'}
     try:
-        return int(args.func(args) or 0)
-    except (CliError, ValueError) as exc:
-        print(f'sphstereo {args.command}: error: {exc}', file=sys.stderr)
-        return 2
-    except OSError as exc:  # an output the file system refuses (full, read-only, ...)
-        where = f'{exc.filename}: ' if getattr(exc, 'filename', None) else ''
-        print(f'sphstereo {args.command}: error: {where}{exc.strerror or exc}',
-              file=sys.stderr)
-        return 2
-    except KeyboardInterrupt as exc:
-        terminated = isinstance(exc, Terminated)
-        print(f"\nsphstereo {args.command}: {'terminated' if terminated else 'interrupted'}",
-              file=sys.stderr)
-        return 143 if terminated else 130
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warnings(state)
+            return _run(argv, state)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 
+
+def _run(argv, state: dict) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        state['command'] = f'sphstereo {args.command}'
+        return int(args.func(args) or 0)
+    except (CliError, ValueError) as exc:
+        print(f"{state['command']}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output the file system refuses (full, read-only, ...)
+        where = f'{exc.filename}: ' if getattr(exc, 'filename', None) else ''
+        print(f"{state['command']}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:
+        word = 'terminated' if isinstance(exc, Terminated) else 'interrupted'
+        print(f"\n{state['command']}: {word}", file=sys.stderr)
+        return 143 if word == 'terminated' else 130
+
+
+def _one_line_warnings(state: dict):
+    """A ``warnings.showwarning`` that prints each text once, on one line, after the
+    command's name (the default adds the source line of the warning as a second)."""
+    shown = set()
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = ' '.join(str(message).split())
+        if text not in shown:
+            shown.add(text)
+            print(f"{state['command']}: warning: {text}", file=sys.stderr)
+    return show
+
+
+def console_main() -> None:
+    """The ``sphstereo`` console script: :func:`main`, then the process ends at once.
+
+    Its outputs are complete and closed when :func:`main` returns; ending with
+    ``os._exit`` skips the interpreter's tear-down of torch and OpenCV (up to a second),
+    during which a Ctrl-C or SIGTERM would otherwise kill the process with no word. A
+    signal in the few instructions before that still gets its line and 130 or 143.
+    """
+    code = main()
+    for signum, status, word in ((signal.SIGINT, 130, 'interrupted'),
+                                 (signal.SIGTERM, 143, 'terminated')):
+        signal.signal(signum, lambda *_, s=status, w=word: _end(s, f'sphstereo: {w}'))
+    _end(code)
+
+
+def _end(code: int, line: str | None = None) -> None:
+    if line:
+        print(f'\n{line}', file=sys.stderr)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

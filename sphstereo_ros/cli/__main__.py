@@ -1,6 +1,4 @@
 """``python -m sphstereo_ros.cli`` is the ``sphstereo`` command."""
-import sys
+from . import console_main
 
-from . import main
-
-sys.exit(main())
+console_main()

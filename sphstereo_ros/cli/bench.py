@@ -12,7 +12,7 @@ from ..device import runtime
 from ..disparity.flow.base import available_backends
 from ..geometry.erp import ORIENTATIONS
 from ..geometry.rig import make_rig
-from .common import CliError, write_text
+from .common import CliError, check_output_file, write_text
 
 HELP = 'time the pipeline stage by stage (table on stdout, optional JSON)'
 # Options a --variant may set on the device path, with their parsers.
@@ -62,6 +62,8 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     _check_counts(args)
+    if args.json:
+        check_output_file(args.json, '--json')  # before the whole benchmark runs
     backends = args.backend or list(available_backends())
     variants = [_parse_variant(v) for v in (args.variant or ['device'])]
     devices = _devices(args.device, backends)

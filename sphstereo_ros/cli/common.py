@@ -10,10 +10,7 @@ import numpy as np
 
 from ..config import load_rig
 from ..params import partial_name, replace_text
-
-
-class CliError(Exception):
-    """Bad input on the command line; the message says which file and why."""
+from . import CliError
 
 
 def read_image(path, what: str) -> np.ndarray:
@@ -94,6 +91,19 @@ def _publish(folder: Path, written: list) -> None:
             partial.replace(final)
     finally:
         os.close(descriptor)  # releases the lock
+
+
+def check_output_file(path, what: str) -> None:
+    """``CliError`` before any work when ``path`` cannot become a file: a folder is in its
+    place, or the folder it goes in is missing or not writable."""
+    path = Path(path)
+    if path.is_dir():
+        raise CliError(f'{what} {path}: cannot write it (a folder is in its place)')
+    parent = path.parent if str(path.parent) else Path('.')
+    if not parent.is_dir():
+        raise CliError(f'{what} {path}: cannot write it (no folder {parent})')
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise CliError(f'{what} {path}: cannot write it (folder {parent} is not writable)')
 
 
 def write_text(path, text: str, what: str) -> None:

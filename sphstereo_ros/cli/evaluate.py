@@ -11,7 +11,7 @@ from ..disparity.metrics import KEYS, disparity_metrics, mean_metrics
 from ..params import load_params_file
 from ..schema import GEOMETRY_SECTIONS
 from ..synthetic.reader import Dataset, DatasetError
-from .common import CliError, write_text
+from .common import CliError, check_output_file, write_text
 from .disparity import add_backend_arguments, pipeline_from_args
 
 HELP = 'evaluate the pipeline on a dataset folder with ground truth (MAE, D1-all, ...)'
@@ -56,6 +56,8 @@ def score_frame(result, frame) -> dict:
 def run(args) -> int:
     if args.frames is not None and args.frames < 1:
         raise CliError(f'--frames: expected a positive number of frames, got {args.frames}')
+    if args.json:
+        check_output_file(args.json, '--json')  # before every frame is computed
     try:
         dataset = Dataset(args.dataset)
     except DatasetError as exc:

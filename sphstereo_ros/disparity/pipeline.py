@@ -74,7 +74,9 @@ class StereoPipeline:
         try:
             backend.check_size(rig.erp.height, rig.erp.width)
         except ValueError as exc:
-            raise ValueError(f'flow backend {backend.name!r} on the ERP grid: {exc}') from None
+            raise ValueError(f'erp.width x erp.height: {rig.erp.width} x {rig.erp.height} is '
+                             f'too small for flow backend {backend.name!r} as set ({exc})'
+                             ) from None
         self.rig, self.backend, self.eacs, self.depth = rig, backend, eacs, depth
         self.min_range_m = float(depth.min_range_m)
         self.max_disparity_px = (max_disparity_px(rig.erp, rig.baseline, self.min_range_m)

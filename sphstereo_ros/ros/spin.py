@@ -14,6 +14,8 @@ from typing import Callable
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
+from ..params import read_params_document
+
 
 #: How long an exception from spinning may precede the context's shutdown by a SIGINT.
 SHUTDOWN_GRACE_S = 1.0
@@ -57,6 +59,14 @@ def spin_node(make_node: Callable[[], object], name: str, args=None, *,
     """
     logger = rclpy.logging.get_logger(name)
     try:
+        # Read here first: ROS's parser would wait on a FIFO for ever, and its errors take
+        # two lines without saying what is wrong.
+        for path in params_files(sys.argv if args is None else args):
+            read_params_document(path)
+    except ValueError as exc:
+        logger.error(f'cannot start: {exc}')
+        return 2
+    try:
         rclpy.init(args=args)
     except Exception as exc:  # the rcl error text names the file and the line
         logger.error(f'cannot start: {exc}')
@@ -90,3 +100,10 @@ def spin_node(make_node: Callable[[], object], name: str, args=None, *,
         sys.stderr.flush()
         os._exit(code)
     return code
+
+
+def params_files(arguments) -> list:
+    """The files named by ``--params-file`` in ROS arguments."""
+    arguments = list(arguments)
+    return [arguments[i + 1] for i, word in enumerate(arguments[:-1])
+            if word == '--params-file']

@@ -7,6 +7,7 @@ folder is a pure function of the arguments: same arguments, same bytes.
 """
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 import shutil
@@ -75,8 +76,16 @@ def photometric_pair(preset, seed: int, index: int) -> tuple[Photometric, Photom
 
 
 def _imwrite(path: Path, image: np.ndarray) -> None:
-    if not cv2.imwrite(str(path), image):  # OpenCV reports a failed write by returning False
-        raise OSError(f'{path}: could not write the image')
+    """Encode in memory, then write: a full disk is an ``OSError`` with its errno (OpenCV's
+    own writer only returns False, after printing a line of its own)."""
+    ok, encoded = cv2.imencode(path.suffix, image)
+    if not ok:
+        raise OSError(errno.EINVAL, 'could not encode an image', str(path))
+    _write_bytes(path, encoded.tobytes())
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    path.write_bytes(data)
 
 
 def _write_mask(path: Path, mask: np.ndarray) -> None:
@@ -126,6 +135,9 @@ def write_dataset(out_dir, rig, *, frames: int, seed: int, scene='mixed',
         if out_dir.exists():
             out_dir.rmdir()  # empty, checked above
         staging.rename(out_dir)
+    except OSError as exc:  # name the folder asked for, not the hidden staging one
+        shutil.rmtree(staging, ignore_errors=True)
+        raise OSError(exc.errno, exc.strerror or str(exc), str(out_dir)) from None
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise

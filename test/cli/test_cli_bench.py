@@ -102,3 +102,16 @@ def test_the_command_line_loads_without_torch():
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == 'False'
+
+
+@pytest.mark.parametrize('where', ['no_folder', 'a_folder'])
+def test_a_json_path_that_cannot_be_written_is_refused_before_the_benchmark(tmp_path, capsys,
+                                                                            where):
+    path = tmp_path / 'missing' / 'bench.json' if where == 'no_folder' else tmp_path
+    assert main(TINY + ['--backend', 'dis', '--json', str(path)]) == 2
+    out, err = capsys.readouterr()
+    why = f'no folder {tmp_path / "missing"}' if where == 'no_folder' else \
+        'a folder is in its place'
+    assert err.splitlines() == [f'sphstereo bench: error: --json {path}: cannot write it '
+                                f'({why})'], err
+    assert out == ''  # no row was timed: the table and each row's progress line are absent

@@ -148,6 +148,20 @@ def fixed_partial_names(monkeypatch):
     monkeypatch.setattr(params, 'partial_name', fixed)
 
 
+def test_an_image_on_a_full_disk_is_one_line_of_ours(dataset, tmp_path, capfd, monkeypatch):
+    """/dev/full refuses every write with ENOSPC, as a full disk does; the image library
+    would print a line of its own ("libpng error: Write Error") before ours."""
+    fixed_partial_names(monkeypatch)
+    out = tmp_path / 'out'
+    out.mkdir()
+    (out / '.erp1.partial.png').symlink_to('/dev/full')
+    assert main(_args(dataset, out)) == 2
+    lines = [line for line in capfd.readouterr().err.splitlines() if line.strip()]
+    assert lines == [f'{ERROR_PREFIX}{out / "erp1.png"}: cannot write it (No space left on '
+                     'device)'], lines
+    assert list(out.iterdir()) == []  # the other partial files and the link removed
+
+
 def test_an_output_that_cannot_be_written_leaves_none_of_them(dataset, tmp_path, capsys,
                                                               monkeypatch):
     fixed_partial_names(monkeypatch)

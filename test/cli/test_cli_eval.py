@@ -197,3 +197,21 @@ def test_an_error_after_the_progress_line_starts_a_line_of_its_own(dataset, tmp_
     lines = capsys.readouterr().err.rstrip('\n').split('\n')  # '\r' is not a line end here
     assert len(lines) == 2 and lines[0].startswith('\r[') and '1/' in lines[0], lines
     assert lines[-1].startswith('sphstereo eval: error: --dataset ') and 'not a readable' in lines[-1]
+
+
+def test_a_library_warning_during_a_command_is_one_line_once(dataset, capsys, monkeypatch):
+    import torch
+
+    from sphstereo_ros.cli import evaluate
+
+    def run_with_warnings(args):
+        for _ in range(3):  # torch's own UserWarning, three times
+            torch.tensor(torch.zeros(2))
+        return 0
+    monkeypatch.setattr(evaluate, 'run', run_with_warnings)
+    assert main(['eval', '--dataset', str(dataset)]) == 0
+    lines = capsys.readouterr().err.splitlines()
+    assert lines == ['sphstereo eval: warning: To copy construct from a tensor, it is '
+                     'recommended to use sourceTensor.detach().clone() or '
+                     'sourceTensor.detach().clone().requires_grad_(True), rather than '
+                     'torch.tensor(sourceTensor).'], lines

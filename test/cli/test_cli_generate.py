@@ -123,6 +123,19 @@ def test_a_signal_while_generating_leaves_nothing_and_says_so(tmp_path, signum, 
     assert list(tmp_path.iterdir()) == []  # neither the dataset nor its hidden staging
 
 
+def test_a_full_disk_names_out_not_the_hidden_staging_folder(tmp_path, capsys,
+                                                              monkeypatch):
+    from sphstereo_ros.synthetic import dataset
+    def onto_a_full_disk(path, data):  # /dev/full: every write fails with ENOSPC
+        Path('/dev/full').write_bytes(data)
+    monkeypatch.setattr(dataset, '_write_bytes', onto_a_full_disk)
+    out = tmp_path / 'ds'
+    assert main(['generate', '--out', str(out), '--frames', '1', '--quiet', *SMALL]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f'sphstereo generate: error: {out}: No space left on device', err
+    assert list(tmp_path.iterdir()) == []  # neither the dataset nor its staging
+
+
 @pytest.mark.parametrize('target', ['empty_folder', 'nowhere'])
 def test_a_symbolic_link_as_out_is_refused_before_rendering(tmp_path, capsys, target):
     (tmp_path / 'empty_folder').mkdir()

@@ -156,6 +156,16 @@ def test_image_size_must_match_the_rig(tmp_path, rig_file, capsys):
     assert not (tmp_path / 'out').exists()
 
 
+def test_a_nul_byte_in_the_params_file_is_one_line(tmp_path, capsys):
+    nul = tmp_path / 'nul.yaml'
+    nul.write_bytes(b'disparity_node:\n  ros__parameters:\n    rig: {baseline: 0.2\x00}\n')
+    assert main(['rectify', '--params', str(nul)]) == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert lines == [f'{ERROR_PREFIX}params file {nul}: not valid YAML: unacceptable character '
+                     '#x0000: special characters are not allowed in "<unicode string>", '
+                     'position 58'], lines
+
+
 def test_bad_params_files(tmp_path, capsys):
     broken = tmp_path / 'broken.yaml'
     broken.write_text('disparity_node:\n  ros__parameters: {rig: [1, 2}\n')

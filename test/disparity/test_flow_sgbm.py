@@ -92,7 +92,8 @@ def test_a_pipeline_too_short_for_the_search_range_stops_at_construction():
     from sphstereo_ros.geometry.rig import make_rig
     from sphstereo_ros.disparity.pipeline import StereoPipeline
     rig = make_rig(fisheye_size=96, erp_size=(64, 64))
-    with pytest.raises(ValueError, match=r"^flow backend 'sgbm' on the ERP grid: sgbm along "
+    with pytest.raises(ValueError, match=r"^erp.width x erp.height: 64 x 64 is too small for "
+                                         r"flow backend 'sgbm' as set \(sgbm along "
                                          r'axis 0 needs images of at least 99 pixels'):
         StereoPipeline(rig=rig, backend=make_backend('sgbm', axis=0, num_disparities=96))
     StereoPipeline(rig=rig, backend=make_backend('sgbm', axis=0, num_disparities=48))

@@ -170,7 +170,8 @@ def test_defaults_come_from_the_schema_in_every_place(repo_root):
     ('flow.dis.axis', 1, 'flow.dis.axis: unknown parameter'),  # the rig's, not a setting
     ('flow', 3, r'flow: got 3, expected a mapping of flow.\* settings'),
     ('eacs', [1], r'eacs: got \[1\], expected a mapping of eacs.\* settings'),
-    ('flow.dis.finest_scale', 9, "flow backend 'dis' on the ERP grid: finest_scale 9 is "
+    ('flow.dis.finest_scale', 9, r"erp.width x erp.height: 128 x 128 is too small for flow "
+     r"backend 'dis' as set \(finest_scale 9 is "
      'above the coarsest pyramid level'),
     ('flow.dis.backward_finest_scale', 9, 'backward_finest_scale 9 is above the coarsest'),
 ])

@@ -226,3 +226,30 @@ def test_repeated_clock_jumps_are_counted_each_and_logged_once_per_period(rig, i
         assert len(logged) == 1, logged
     finally:
         harness.close()
+
+
+def test_every_repeated_warning_is_logged_once_per_period(rig, images, tmp_path, capfd):
+    """Four of each kind of bad input within a second: each kind counted four times on
+    /diagnostics, logged once (docs/node.md, "Promises")."""
+    harness = Harness(write_small_params(tmp_path / 'params.yaml', rig))
+    try:
+        good_pair_is_correct(harness, images)
+        capfd.readouterr()
+        for _ in range(4):
+            harness.send(0, harness.image_message(images[0][:120, :120].copy()))  # size
+            harness.send(0, _image('yuv422'))  # encoding
+            harness.send(0, _torn(harness.image_message(images[0])))  # data
+            harness.send(1, harness.image_message(images[1], stamp=Time()))  # zero stamp
+            harness.send(1, harness.image_message(images[1], stamp=harness.stamp(-0.3)))
+            time.sleep(0.02)
+        after = good_pair_is_correct(harness, images)
+        found = counter(harness, INPUT, 'Zero stamps cam1', 4, after)
+        for key in ('Rejected: size', 'Rejected: encoding', 'Rejected: data'):
+            assert int(found[INPUT][2][key]) == 4, (key, found[INPUT][2])
+        assert int(found[INPUT][2]['Stamps backwards cam1']) >= 3
+        lines = capfd.readouterr().err.splitlines()
+        for text in ('dropped (size)', 'dropped (encoding)', 'dropped (data)',
+                     'image without a stamp (0) ignored', 'not later than the previous'):
+            assert len([line for line in lines if text in line]) == 1, (text, lines)
+    finally:
+        harness.close()

@@ -329,7 +329,8 @@ def test_diagnostics_and_warn_on_a_rotated_camera(harness_of, misalignment, leve
 def test_a_search_range_longer_than_the_erp_rows_stops_start_up(tmp_path):
     path = write_small_params(tmp_path / 'params.yaml', small_rig(),
                               flow={'backend': 'sgbm', 'sgbm': {'num_disparities': 112}})
-    with pytest.raises(ValueError, match="flow backend 'sgbm' on the ERP grid: sgbm along "
+    with pytest.raises(ValueError, match=r"erp.width x erp.height: .* is too small for flow "
+                                         r"backend 'sgbm' as set \(sgbm along "
                                          'axis 0 needs images of at least 115 pixels'):
         Harness(path)
 

@@ -1,0 +1,43 @@
+"""The console scripts of the nodes, quiet from their first instant.
+
+A node's module imports rclpy, numpy and OpenCV, which takes most of a second. A Ctrl-C
+or SIGTERM in that time would end the process with a KeyboardInterrupt traceback; here
+it ends it at once with exit code 0, as a Ctrl-C does later (``spin.spin_node``). This
+module imports nothing heavy itself.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+
+
+def _quiet_exit(signum, frame):
+    raise SystemExit(0)
+
+
+def _run(load) -> None:
+    handled = (signal.SIGINT, signal.SIGTERM)
+    previous = {signum: signal.signal(signum, _quiet_exit) for signum in handled}
+    try:
+        main = load()
+    except KeyboardInterrupt:  # a signal that came before the handlers were set
+        sys.exit(0)
+    for signum, handler in previous.items():
+        signal.signal(signum, handler)
+    sys.exit(main())
+
+
+def disparity_node() -> None:
+    """``disparity_node``."""
+    def load():
+        from .disparity_node import main
+        return main
+    _run(load)
+
+
+def sim_node() -> None:
+    """``sim_node``."""
+    def load():
+        from .sim_node import main
+        return main
+    _run(load)
