@@ -39,3 +39,8 @@
       height: 640
       alpha_range_deg: [-90.0, 90.0]
       beta_range_deg: [-90.0, 90.0]
+    depth:
+      # Closer than this, a pixel is refused (no range, no point): about twice the
+      # baseline, where the ERP disparity reaches 30 degrees. It also sets
+      # DisparityImage.max_disparity (about 107 px on this 640-pixel grid); 0 = no limit.
+      min_range_m: 0.5

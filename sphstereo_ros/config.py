@@ -206,13 +206,21 @@ class EacsConfig:
 
 @dataclass(frozen=True)
 class DepthConfig:
-    """``depth.*``: ``min_range_m``, closer points are invalid (0: no limit, else more
-    than the baseline, checked by :class:`PipelineConfig`)."""
+    """``depth.*``: the range limits, metres from cam0, applied pixel by pixel.
+    ``min_range_m``: closer pixels are invalid, disparity and range (0: no limit, else
+    more than the baseline, checked by :class:`PipelineConfig`); ``max_range_m``: farther
+    pixels have no range (and no point), their disparity stays (0: no limit, else more
+    than ``min_range_m``)."""
 
     min_range_m: float = _d('depth.min_range_m')
+    max_range_m: float = _d('depth.max_range_m')
 
     def __post_init__(self):
         _non_negative('depth.min_range_m', self.min_range_m)
+        _non_negative('depth.max_range_m', self.max_range_m)
+        if 0 < self.max_range_m <= self.min_range_m:
+            raise ConfigError(f'depth.max_range_m: got {self.max_range_m!r}, expected 0 (no '
+                              f'limit) or more than depth.min_range_m {self.min_range_m!r}')
 
 
 def _non_negative(name: str, value) -> None:

@@ -198,9 +198,12 @@ PIPELINE_SPECS = (
        'largest disparity step between neighbours inside such a region', FRAME, 'px',
        low=0.0, high=1000.0),
     _s('depth.min_range_m', 'float', 0.0,
-       'closer points are invalid; sets max_disparity; 0: no limit (max_disparity is '
-       'then the ERP length along the disparity axis), else more than the baseline', FRAME,
-       'm', low=0.0, high=10000.0),
+       'range from cam0 below which a pixel is invalid (its disparity too), pixel by pixel; '
+       'sets max_disparity; 0: no limit (max_disparity is then the ERP length along the '
+       'disparity axis), else more than the baseline', FRAME, 'm', low=0.0, high=10000.0),
+    _s('depth.max_range_m', 'float', 0.0,
+       'range from cam0 above which range and points are invalid (the disparity stays); '
+       '0: no limit, else more than depth.min_range_m', FRAME, 'm', low=0.0, high=100000.0),
 )
 
 DEVICE_SPECS = (
@@ -317,12 +320,24 @@ FLOW_SPECS = (
        REBUILD, choices=('fp32', 'fp16', 'bf16')),
 )
 
+#: The suffix of the rect frame's default id (rect_frame_id): cam0's frame id + this.
+RECT_SUFFIX = '_rect'
+
 # -- disparity_node itself -----------------------------------------------------------------
 
 NODE_SPECS = (
-    _s('frame_id', 'str', '', 'frame_id of every output; empty: the cam0 image frame_id',
-       FRAME),
-    _s('hardware_id', 'str', 'fisheye_stereo_rig', 'hardware_id of the diagnostics', FRAME),
+    _s('frame_id', 'str', '', "cam0's frame: frame_id of points, parent of the rect frame; "
+       'empty: the cam0 image frame_id', FRAME),
+    _s('rect_frame_id', 'str', '', 'frame_id of the outputs on the ERP grid (disparity, '
+       'range, depth, disparity/image, disparity/colour, camN/image_erp): the rect frame, '
+       "cam0's frame turned by R_rect0; empty: frame_id + '" + RECT_SUFFIX + "'", FRAME),
+    _s('hardware_id', 'str', '', "hardware_id of the diagnostics; empty: the node's full "
+       'name (with its namespace), so that two rigs differ', FRAME),
+    _s('lazy', 'bool', True, 'take and compute nothing while no output has a subscriber '
+       '(diagnostics say idle); false: always compute', FIXED),
+    _s('image_transport', 'str', 'raw', 'input images: raw (sensor_msgs/Image on '
+       'topics.camN_image) or compressed (sensor_msgs/CompressedImage, JPEG or PNG, on '
+       'topics.camN_image + /compressed)', FIXED, choices=('raw', 'compressed')),
     _s('use_camera_info', 'bool', False, 'take equidistant intrinsics from camN/camera_info '
        '(replacing the YAML ones); pairs wait until both have arrived', FIXED),
     _s('approximate_sync', 'bool', False, 'pair stamps that differ by up to sync_tolerance_s '
@@ -344,8 +359,10 @@ NODE_SPECS = (
        'false: a worker thread', FIXED),
     _s('delta_d', 'float', 0.0625, 'DisparityImage.delta_d: the claimed sub-pixel '
        'resolution', FRAME, 'px', low=0.0, low_open=True, high=1.0),
-    _s('publish_depth', 'bool', False, 'publish the range image on depth (32FC1, metres)',
-       FRAME),
+    _s('publish_range', 'bool', False, 'publish the range image on range (32FC1, metres '
+       'from cam0 along each ERP ray, NaN invalid; rect frame)', FRAME),
+    _s('publish_depth', 'bool', False, 'deprecated: publish the range image on depth too '
+       '(not a REP-118 depth image: use publish_range)', FRAME),
     _s('publish_points', 'bool', False, 'publish points (PointCloud2, cam0 frame)', FRAME),
     _s('publish_erp', 'bool', False, 'publish the rectified pair on camN/image_erp', FRAME),
     _s('publish_disparity_image', 'bool', False, 'publish the disparity as a plain 32FC1 '
@@ -368,7 +385,10 @@ NODE_SPECS = (
           ('cam0_info', 'cam0/camera_info', 'the cam0 CameraInfo'),
           ('cam1_info', 'cam1/camera_info', 'the cam1 CameraInfo'),
           ('disparity', 'disparity', 'the DisparityImage'),
-          ('depth', 'depth', 'the range image'),
+          ('range', 'range', 'the range image'),
+          ('depth', 'depth', 'the range image under its deprecated name'),
+          ('rect_transform', 'rect_transform', 'the rect frame in the cam0 frame '
+           '(geometry_msgs/TransformStamped, transient local)'),
           ('points', 'points', 'the point cloud'),
           ('cam0_erp', 'cam0/image_erp', 'the rectified cam0 image'),
           ('cam1_erp', 'cam1/image_erp', 'the rectified cam1 image'),

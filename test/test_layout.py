@@ -22,7 +22,7 @@ LAYERS = (
 )
 LAYER = {unit: level for level, units in enumerate(LAYERS) for unit in units}
 ROS_PACKAGES = ('rclpy', 'rcl_interfaces', 'sensor_msgs', 'stereo_msgs', 'std_msgs',
-                'diagnostic_msgs', 'ament_index_python', 'builtin_interfaces')
+                'diagnostic_msgs', 'geometry_msgs', 'ament_index_python', 'builtin_interfaces')
 
 
 def _modules(root: Path) -> dict:

@@ -119,3 +119,19 @@ def test_the_promises_are_stated_once_in_the_same_words_and_name_real_tests(read
         assert tests, item
         for path in tests:
             assert 'def test_' in (repo_root / path).read_text(), path
+
+
+def test_every_snippet_that_starts_a_node_loads_the_large_images_profile(readme, repo_root):
+    """Without the Fast DDS profile large images are lost between processes (README,
+    "Large images over DDS"): a snippet that starts a node sets it, under both names."""
+    texts = {'README.md': readme, **{f'docs/{p.name}': p.read_text()
+                                     for p in (repo_root / 'docs').glob('*.md')}}
+    starting = 0
+    for name, text in texts.items():
+        for block in re.findall(r'```bash\n(.*?)```', text, re.S):
+            if re.search(r'ros2 run sphstereo_ros (sim_node|disparity_node)', block):
+                starting += 1
+                assert 'FASTRTPS_DEFAULT_PROFILES_FILE=' in block, (name, block)
+                assert 'FASTDDS_DEFAULT_PROFILES_FILE=' in block, (name, block)
+                assert 'fastdds_large_images.xml' in block, (name, block)
+    assert starting >= 5

@@ -14,7 +14,6 @@ disparity (``(H, W)`` float32, NaN invalid) and seconds per stage. Three kinds:
 """
 from __future__ import annotations
 
-import math
 import time
 
 import cv2
@@ -23,7 +22,7 @@ import numpy as np
 from ..config import DepthConfig, EacsConfig
 from ..disparity.eacs import select_disparity
 from ..geometry.erp import build_maps
-from ..geometry.triangulation import max_disparity_px, range_from_disparity
+from ..geometry.triangulation import max_disparity_map, range_from_disparity
 
 #: Iterations of the published recipe (RAFT's evaluation setting on Sintel/KITTI).
 BASELINE_ITERATIONS = 20
@@ -74,8 +73,8 @@ class BaselinePath:
         min_range_m = depth.min_range_m
         self.eacs = dict(consistency_px=eacs.consistency_px,
                          negative_tolerance_px=eacs.negative_tolerance_px,
-                         max_disparity_px=(max_disparity_px(rig.erp, rig.baseline, min_range_m)
-                                           if min_range_m > rig.baseline else math.inf))
+                         max_disparity_px=max_disparity_map(rig.erp, rig.baseline,
+                                                            min_range_m))
 
     def __call__(self, image0, image1):
         from ..disparity.flow.raft import plain_raft_flows

@@ -6,7 +6,9 @@ import numpy as np
 from ..config import rig_from_params, write_params
 from ..geometry.erp import ORIENTATIONS, build_maps, fixed_point_maps, remap
 from ..geometry.kalibr import params_from_camchain, read_camchain
+from ..geometry.rig import rect_quaternion, static_transform_command
 from ..params import ConfigError, flatten, load_params_file, nest
+from ..schema import RECT_SUFFIX
 from .common import CliError, check_size, out_dir, read_image, rig_from_args, write_outputs
 
 HELP = 'rectify a fisheye pair to the ERP grid, or import a Kalibr camchain'
@@ -25,6 +27,15 @@ def add_parser(subparsers) -> None:
                         '(default: the template\'s camN.fov_deg, else 180)')
     parser.add_argument('--orientation', choices=ORIENTATIONS,
                         help='with --kalibr: rig orientation (default: from the baseline)')
+    parser.add_argument('--print-transform', action='store_true',
+                        help="print the rect frame's rotation in cam0's frame (the ERP "
+                        "outputs' frame) and the static_transform_publisher line for it")
+    parser.add_argument('--frame-id', default=None,
+                        help="with --print-transform: cam0's frame id (default: the params "
+                        "file's frame_id, else cam0_optical_frame)")
+    parser.add_argument('--rect-frame-id', default=None,
+                        help="with --print-transform: the rect frame's id (default: the "
+                        "params file's rect_frame_id, else the cam0 frame id + '_rect')")
     parser.set_defaults(func=run)
 
 
@@ -35,11 +46,30 @@ def run(args) -> int:
         rig = rig_from_args(args.params)
     else:
         raise CliError('give --params YAML (or --kalibr camchain.yaml --write-params OUT.yaml)')
+    if args.print_transform:
+        _print_transform(rig, args)
+    elif args.frame_id or args.rect_frame_id:
+        raise CliError('--frame-id and --rect-frame-id go with --print-transform')
     if args.cam0 or args.cam1 or args.out:
         if not (args.cam0 and args.cam1 and args.out):
             raise CliError('rectifying needs all of --cam0, --cam1 and --out')
         _rectify(rig, args)
     return 0
+
+
+def _print_transform(rig, args) -> None:
+    """The rect frame in cam0's frame: a rotation, no translation (docs/node.md,
+    "Reading the outputs")."""
+    given = load_params_file(args.params) if args.params and not args.kalibr else {}
+    parent = args.frame_id or given.get('frame_id') or 'cam0_optical_frame'
+    child = args.rect_frame_id or given.get('rect_frame_id') or parent + RECT_SUFFIX
+    x, y, z, w = (round(v, 9) + 0.0 for v in rect_quaternion(rig))
+    print(f'parent {parent}, child {child}: translation 0 0 0, quaternion (x y z w) '
+          f'{x:.9f} {y:.9f} {z:.9f} {w:.9f}')
+    print('R_rect0 (rays_in_rect = R_rect0 @ rays_in_cam0):')
+    for row in rig.R_rect0:
+        print('  ' + ' '.join(f'{v: .9f}' for v in row))
+    print(static_transform_command(rig, parent, child))
 
 
 def _rectify(rig, args) -> None:

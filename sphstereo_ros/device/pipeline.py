@@ -12,7 +12,6 @@ suite exercises it. The options and their parameter names are in docs/gpu.md.
 from __future__ import annotations
 
 import contextlib
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -25,7 +24,7 @@ from ..disparity.flow.raft import PRECISIONS, RaftFlow, pad_to_multiple, unpad
 from ..disparity.pipeline import check_pair
 from ..geometry.erp import build_maps, check_overlap
 from ..geometry.rig import Rig
-from ..geometry.triangulation import max_disparity_px
+from ..geometry.triangulation import max_disparity_map
 from ..params import ConfigError
 from .buffers import FrameBuffers, StageClock
 from .eacs import select_disparity_torch
@@ -99,8 +98,10 @@ class DevicePipeline:
             raise ValueError(f'device.cuda_graphs needs a CUDA device, but the RAFT device is '
                              f'{raft.device!r}; set cuda_graphs false on the CPU')
         self.rig, self.backend, self.precision = rig, raft, raft.precision
-        self.max_disparity_px = (max_disparity_px(rig.erp, rig.baseline, self.min_range_m)
-                                 if self.min_range_m > rig.baseline else math.inf)
+        self.max_range_m = float(depth.max_range_m)
+        limit = max_disparity_map(rig.erp, rig.baseline, self.min_range_m)
+        self.max_disparity_px = (limit if np.isscalar(limit) else
+                                 torch.from_numpy(limit).to(self.device))
         self.maps = build_maps(rig)
         check_overlap(self.maps)
         sizes = [(c.width, c.height) for c in (rig.cam0, rig.cam1)]
@@ -253,7 +254,9 @@ class DevicePipeline:
         if self.compute_range:
             parts.append(range_from_disparity_torch(eacs.disparity, self._alpha0,
                                                     f_alpha=self.rig.erp.f_alpha,
-                                                    baseline=self.rig.baseline))
+                                                    baseline=self.rig.baseline,
+                                                    min_range=self.min_range_m,
+                                                    max_range=self.max_range_m))
         if self.download_extras:
             channels = buffers.device_in[0].dim() == 3
             parts += [erp[0, :3 if channels else 1] for erp in erps] + [eacs.occluded]

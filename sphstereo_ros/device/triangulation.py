@@ -20,7 +20,8 @@ def alpha0_tensor(grid: ErpGrid, *, device) -> torch.Tensor:
 
 
 def range_from_disparity_torch(disparity_px: torch.Tensor, alpha0: torch.Tensor, *,
-                               f_alpha: float, baseline: float) -> torch.Tensor:
+                               f_alpha: float, baseline: float, min_range: float = 0.0,
+                               max_range: float = 0.0) -> torch.Tensor:
     """``(H, W)`` float32 range from cam0 in metres, NaN where invalid.
 
     Args:
@@ -29,7 +30,8 @@ def range_from_disparity_torch(disparity_px: torch.Tensor, alpha0: torch.Tensor,
         f_alpha: pixels per radian along the disparity axis; baseline: metres.
 
     Invalid as in the numpy version: non-finite or non-positive disparity,
-    ``delta >= pi``, or a non-positive range.
+    ``delta >= pi``, or a non-positive range; and, as ``triangulation.limit_range``, a
+    range below ``min_range`` or above ``max_range`` (either 0: no limit).
     """
     if disparity_px.shape != alpha0.shape:
         raise ValueError(f'disparity_px: expected shape {tuple(alpha0.shape)}, '
@@ -40,4 +42,8 @@ def range_from_disparity_torch(disparity_px: torch.Tensor, alpha0: torch.Tensor,
     delta = torch.where(valid, delta, 1.0)
     rng = baseline * torch.cos(alpha0 - delta) / torch.sin(delta)
     valid &= rng > 0
+    if min_range > 0:
+        valid &= rng >= min_range
+    if max_range > 0:
+        valid &= rng <= max_range
     return torch.where(valid, rng, torch.full_like(rng, math.nan))

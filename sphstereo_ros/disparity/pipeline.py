@@ -7,7 +7,6 @@ both call this object, so they compute the same thing.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -17,7 +16,7 @@ import numpy as np
 from ..config import DepthConfig, EacsConfig, PipelineConfig, check_min_range
 from ..geometry.erp import build_maps, check_overlap, fixed_point_maps, remap
 from ..geometry.rig import Rig
-from ..geometry.triangulation import max_disparity_px, range_from_disparity
+from ..geometry.triangulation import limit_range, max_disparity_map, range_from_disparity
 from .eacs import select_disparity
 from .flow.base import FlowBackend, backend_from_config
 
@@ -55,8 +54,10 @@ class StereoPipeline:
         backend: a flow backend (:func:`sphstereo_ros.disparity.flow.make_backend`).
         eacs: channel selection and its checks (``eacs.*``,
             :class:`~sphstereo_ros.config.EacsConfig`).
-        depth: range limits (``depth.*``): closer points than ``min_range_m`` (larger
-            disparities) are invalid; 0 = no limit.
+        depth: range limits (``depth.*``, :class:`~sphstereo_ros.config.DepthConfig`),
+            pixel by pixel: a pixel closer than ``min_range_m`` is invalid (its disparity
+            is above the limit at its baseline angle), one farther than ``max_range_m``
+            has no range; 0 = no limit.
 
     Raises:
         ConfigError: ``depth.min_range_m`` within the baseline.
@@ -79,8 +80,9 @@ class StereoPipeline:
                              ) from None
         self.rig, self.backend, self.eacs, self.depth = rig, backend, eacs, depth
         self.min_range_m = float(depth.min_range_m)
-        self.max_disparity_px = (max_disparity_px(rig.erp, rig.baseline, self.min_range_m)
-                                 if self.min_range_m > rig.baseline else math.inf)
+        self.max_range_m = float(depth.max_range_m)
+        # Pixel by pixel: the range of a disparity depends on the baseline angle.
+        self.max_disparity_px = max_disparity_map(rig.erp, rig.baseline, self.min_range_m)
         self.maps = build_maps(rig)
         check_overlap(self.maps)
         self._fixed = [fixed_point_maps(self.maps, cam) for cam in (0, 1)]
@@ -132,6 +134,8 @@ class StereoPipeline:
                                 speckle_range_px=settings.speckle_range_px)
         t3 = time.perf_counter()
         rng = range_from_disparity(eacs.disparity, self.rig.erp, self.rig.baseline)
+        if self.min_range_m or self.max_range_m:
+            rng = limit_range(rng, self.min_range_m, self.max_range_m)
         t4 = time.perf_counter()
         timings = {'rectify': t1 - t0, 'flow': t2 - t1, 'eacs': t3 - t2, 'range': t4 - t3,
                    'total': t4 - t0}

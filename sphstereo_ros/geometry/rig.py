@@ -99,6 +99,38 @@ class Rig:
         return self._rect @ self.rotation.T
 
 
+def quaternion_from_matrix(rotation: np.ndarray) -> tuple:
+    """``(x, y, z, w)`` unit quaternion of a ``(3, 3)`` rotation matrix, ``w >= 0``."""
+    m = np.asarray(rotation, float)
+    trace = np.trace(m)
+    if trace > 0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4)
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        q = [0.0, 0.0, 0.0, (m[k, j] - m[j, k]) / s]
+        q[i], q[j], q[k] = s / 4, (m[j, i] + m[i, j]) / s, (m[k, i] + m[i, k]) / s
+    q = np.asarray(q, float) / np.linalg.norm(q)
+    return tuple(float(v) for v in (q if q[3] >= 0 else -q))
+
+
+def rect_quaternion(rig: 'Rig') -> tuple:
+    """``(x, y, z, w)``: the rotation of the rect frame in cam0's frame (``R_rect0.T``, the
+    rect axes in cam0 coordinates), the transform from cam0's frame to the rect frame as
+    ROS tools take it (parent cam0, child rect, no translation)."""
+    return quaternion_from_matrix(rig.R_rect0.T)
+
+
+def static_transform_command(rig: 'Rig', parent: str, child: str) -> str:
+    """The ``static_transform_publisher`` line that publishes the rect frame on /tf_static."""
+    x, y, z, w = (round(v, 9) + 0.0 for v in rect_quaternion(rig))  # no '-0.000000000'
+    return ('ros2 run tf2_ros static_transform_publisher --x 0 --y 0 --z 0 '
+            f'--qx {x:.9f} --qy {y:.9f} --qz {z:.9f} --qw {w:.9f} '
+            f'--frame-id {parent} --child-frame-id {child}')
+
+
 def rect_rotation(e_b: np.ndarray, orientation: str, reference=None) -> np.ndarray:
     """``R_rect0`` (rows: rect x, y, z in cam0 coordinates) for baseline ``e_b``.
 

@@ -85,6 +85,42 @@ def max_disparity_px(grid: ErpGrid, baseline: float, min_range: float) -> float:
     return math.asin(baseline / min_range) * grid.f_alpha
 
 
+def max_disparity_map(grid: ErpGrid, baseline: float, min_range: float):
+    """The largest disparity (pixels) of a point at least ``min_range`` metres from cam0,
+    pixel by pixel: float32 shaped to broadcast over the grid (a row for ``left_right``,
+    a column for ``top_bottom``), or ``math.inf`` for no limit (``min_range`` 0).
+
+    The range ``r0 = B (cos(alpha0) / tan(delta) + sin(alpha0))`` falls as ``delta``
+    grows (``cos(alpha0) >= 0`` on every grid), so ``r0 >= r_min`` exactly where
+    ``tan(delta) <= B cos(alpha0) / (r_min - B sin(alpha0))``. Near the baseline's poles
+    the bound goes to 0: there every point is about ``B`` from cam0, whatever its
+    disparity. Its largest value, where ``alpha1 = 0``, is :func:`max_disparity_px`.
+    """
+    if min_range == 0:
+        return math.inf
+    if not (min_range > baseline > 0):
+        raise ValueError(f'min_range: expected more than the baseline {baseline} m, '
+                         f'got {min_range!r}')
+    alpha = grid.alpha_centres()
+    delta = np.arctan2(baseline * np.cos(alpha), min_range - baseline * np.sin(alpha))
+    limit = np.maximum(delta, 0.0) * grid.f_alpha
+    shape = (1, grid.width) if grid.disparity_axis == 0 else (grid.height, 1)
+    # float32 rounded down: a disparity that passes never gives a range below min_range
+    return np.nextafter(limit.astype(np.float32), np.float32(0)).reshape(shape)
+
+
+def limit_range(range_m: np.ndarray, min_range: float = 0.0,
+                max_range: float = 0.0) -> np.ndarray:
+    """``range_m`` with NaN outside ``[min_range, max_range]`` (either 0: no limit)."""
+    out = np.array(range_m, dtype=np.float32, copy=True)
+    with np.errstate(invalid='ignore'):
+        if min_range > 0:
+            out[out < min_range] = np.nan
+        if max_range > 0:
+            out[out > max_range] = np.nan
+    return out
+
+
 def points_in_rect(range_m: np.ndarray, grid: ErpGrid) -> np.ndarray:
     """``(H, W, 3)`` float32 points in the rect frame (NaN where the range is NaN)."""
     rays = grid.rays_in_rect()

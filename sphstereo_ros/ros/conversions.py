@@ -1,5 +1,6 @@
-"""sensor_msgs/Image, stereo_msgs/DisparityImage and sensor_msgs/PointCloud2 <-> numpy;
-sensor_msgs/CameraInfo <-> the package's camera parameters.
+"""sensor_msgs/Image, sensor_msgs/CompressedImage, stereo_msgs/DisparityImage and
+sensor_msgs/PointCloud2 <-> numpy; sensor_msgs/CameraInfo <-> the package's camera
+parameters; geometry_msgs/TransformStamped of a rotation.
 
 rclpy stores every ``uint8[]`` message field as an ``array.array('B')``, both in messages
 built in Python and in messages it deserialises. Reading goes through ``np.frombuffer``
@@ -18,7 +19,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField, RegionOfInterest
+from geometry_msgs.msg import TransformStamped
+from sensor_msgs.msg import (CameraInfo, CompressedImage, Image, PointCloud2, PointField,
+                             RegionOfInterest)
 from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
@@ -125,6 +128,97 @@ def image_to_numpy(msg: Image, *, want: str = 'native') -> np.ndarray:
     pixels = _native_view(msg, enc)
     code = {'native': None, 'rgb': enc.to_rgb, 'gray': enc.to_gray}[want]
     return pixels if code is None else cv2.cvtColor(pixels, code)
+
+
+#: The codecs of image_transport's ``compressed`` plugin, with what a whole file of each
+#: begins and ends with: a cut-off message is refused before the decoder sees it (which
+#: would decode the rows it has and print a warning of its own).
+CODECS = {'jpeg': (b'\xff\xd8', b'\xff\xd9'),
+          'png': (b'\x89PNG\r\n\x1a\n', b'IEND\xaeB`\x82')}
+
+
+class CompressedError(ImageConversionError):
+    """A CompressedImage that is not decoded; ``reason`` is ``'format'`` (a format
+    string of no known codec) or ``'data'`` (cut off, or refused by the decoder)."""
+
+    def __init__(self, reason: str, text: str):
+        super().__init__(text)
+        self.reason = reason
+
+
+def compressed_codec(format_string: str) -> str:
+    """``'jpeg'`` or ``'png'`` of a CompressedImage ``format``: image_transport writes
+    ``'<encoding>; jpeg compressed <encoding>'`` (or ``png``); a bare ``'jpeg'``, ``'jpg'``
+    or ``'png'`` is read too.
+
+    Raises:
+        CompressedError: ``'format'``, naming the format string.
+    """
+    words = str(format_string).lower().replace(';', ' ').split()
+    found = {'jpg': 'jpeg'}.get(words[0], words[0]) if len(words) == 1 else None
+    for codec in CODECS:
+        if f'{codec} compressed' in ' '.join(words):
+            found = codec
+    if found not in CODECS:
+        raise CompressedError('format', f'format {format_string!r}: expected a JPEG or PNG '
+                              "image ('jpeg', 'png' or image_transport's '<encoding>; jpeg "
+                              "compressed <encoding>')")
+    return found
+
+
+def compressed_to_numpy(msg: CompressedImage, *, want: str = 'rgb') -> np.ndarray:
+    """The pixels of a JPEG or PNG CompressedImage: ``want='rgb'`` gives (H, W, 3) RGB,
+    or (H, W) grey for a grey image (uint8, or uint16 from a 16-bit PNG).
+
+    Raises:
+        CompressedError: ``'format'`` (not JPEG or PNG), ``'data'`` (empty, cut off, or
+            not decodable).
+    """
+    codec = compressed_codec(msg.format)
+    data = _bytes_of(msg.data, 'CompressedImage')
+    head, tail = CODECS[codec]
+    if data.size < len(head) + len(tail) or bytes(data[:len(head)]) != head:
+        raise CompressedError('data', f'{data.size} bytes that do not begin as {codec} data')
+    if bytes(data[-len(tail):]) != tail:
+        raise CompressedError('data', f'{codec} data cut off ({data.size} bytes, no end '
+                              'marker)')
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise CompressedError('data', f'{codec} data the decoder refuses ({data.size} bytes)')
+    if image.ndim == 3 and image.shape[2] == 4:
+        image = cv2.cvtColor(image, cv2.COLOR_BGRA2RGB)
+    elif image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return image
+
+
+def numpy_to_compressed(image: np.ndarray, codec: str = 'jpeg', *, quality: int = 95,
+                        header: Header | None = None) -> CompressedImage:
+    """A CompressedImage of uint8 (H, W) grey or (H, W, 3) RGB pixels, with the format
+    string image_transport's ``compressed`` plugin writes."""
+    if codec not in CODECS:
+        raise ImageConversionError(f'codec {codec!r}: expected jpeg or png')
+    grey = image.ndim == 2
+    encoding = 'mono8' if grey else 'rgb8'
+    pixels = image if grey else cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    options = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if codec == 'jpeg' else []
+    ok, encoded = cv2.imencode('.jpg' if codec == 'jpeg' else '.png', pixels, options)
+    if not ok:
+        raise ImageConversionError(f'could not encode a {image.shape} image as {codec}')
+    msg = CompressedImage(header=_header(header, None),
+                          format=f"{encoding}; {codec} compressed {'mono8' if grey else 'bgr8'}")
+    _fill(msg.data, encoded.reshape(-1))
+    return msg
+
+
+def rotation_to_transform(quaternion, *, parent: str, child: str,
+                          header: Header | None = None) -> TransformStamped:
+    """A TransformStamped of a pure rotation, ``quaternion`` ``(x, y, z, w)``: the pose of
+    ``child`` in ``parent``."""
+    msg = TransformStamped(header=_header(header, parent), child_frame_id=child)
+    (msg.transform.rotation.x, msg.transform.rotation.y, msg.transform.rotation.z,
+     msg.transform.rotation.w) = (float(q) for q in quaternion)
+    return msg
 
 
 def _header(header: Header | None, frame_id: str | None) -> Header:

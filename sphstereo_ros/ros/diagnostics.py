@@ -182,7 +182,31 @@ class PipelineMonitor:
         self._rejected, self._replaced = Counter(), 0
         self._last_pair_s: float | None = None
         self._last_frame_s: float | None = None
+        self._idle: str | None = None
         self._lock = threading.Lock()
+
+    def set_idle(self, reason: str | None, now_s: float) -> None:
+        """Idle for ``reason`` (e.g. no subscriber on any output), or at work again
+        (None): while idle every status is OK and says why; on waking, the rate windows
+        and silence clocks start again at ``now_s``."""
+        with self._lock:
+            self._idle = reason
+        if reason is None:
+            self.restart(now_s)
+
+    @property
+    def idle(self) -> str | None:
+        """Why the node is idle, or None while it works."""
+        with self._lock:
+            return self._idle
+
+    def output_rate_hz(self, now_s: float) -> float | None:
+        """The output rate over the last window; None within a window of the start (or
+        of a restart), when too little has been seen to call it low."""
+        with self._lock:
+            if now_s - self._start_s < self._window_s:
+                return None
+        return self._frames_out.snapshot(now_s).rate_hz
 
     def restart(self, now_s: float) -> None:
         """Start the rate windows and the silence clocks again at ``now_s``: the ROS clock
@@ -231,6 +255,10 @@ class PipelineMonitor:
                        ) -> DiagnosticArray:
         """The DiagnosticArray at ``now_s``; ``stamp`` (builtin_interfaces/Time) heads it."""
         statuses = [self._input_status(now_s, sync), self._output_status(now_s)]
+        idle = self.idle
+        if idle is not None:  # nothing asked for, nothing wrong
+            for status, what in zip(statuses, ('no input taken', 'nothing computed')):
+                status.level, status.message = DiagnosticStatus.OK, f'Idle: {idle}; {what}'
         for status in statuses:
             status.hardware_id = self._hardware_id
         return DiagnosticArray(header=Header(stamp=stamp), status=statuses)

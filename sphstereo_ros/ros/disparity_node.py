@@ -20,19 +20,23 @@ import cv2
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import TransformStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 from rclpy.qos_overriding_options import QoSOverridingOptions
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
 from ..config import node_config, pipeline_config
 from ..geometry import triangulation
+from ..geometry.rig import rect_quaternion, static_transform_command
 from ..params import ConfigError, NODE_NAME
 from ..pipeline_process import PipelineProcess
 from ..pipelines import make_pipeline, rebuilt_pipeline
+from ..schema import RECT_SUFFIX
 from . import conversions, node_params
 from .diagnostics import Limits, PipelineMonitor
 from .spin import spin_node
@@ -41,6 +45,11 @@ from .worker import LatestSlot, Worker
 
 #: Seconds between two log lines of one rejection reason.
 LOG_EVERY_S = 5.0
+#: Seconds between two looks at the outputs' subscriber counts (``lazy``).
+DEMAND_EVERY_S = 0.1
+#: The outputs on the ERP grid, whose frame is the rect frame (``points`` is in cam0's).
+ERP_OUTPUTS = ('disparity', 'range', 'depth', 'disparity_image', 'disparity_colour',
+               'cam0_erp', 'cam1_erp')
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
@@ -75,6 +84,7 @@ class State:
     colour_scale: float  # the disparity/colour view's hottest colour, pixels
     valid_window: object  # sensor_msgs/RegionOfInterest
     rays_cam0: np.ndarray | None = None  # for points, built once per rig
+    rect_quaternion: tuple = (0.0, 0.0, 0.0, 1.0)  # the rect frame in cam0's (x, y, z, w)
 
 
 def image_for_pipeline(msg: Image, size: tuple[int, int], bit_depth: int = 16) -> np.ndarray:
@@ -105,6 +115,30 @@ def image_for_pipeline(msg: Image, size: tuple[int, int], bit_depth: int = 16) -
         return conversions.image_to_numpy(msg, want='rgb')
     except conversions.ImageConversionError as exc:
         raise Rejected('data', str(exc)) from None
+
+
+def compressed_for_pipeline(msg: CompressedImage, size: tuple[int, int],
+                            bit_depth: int = 16) -> np.ndarray:
+    """uint8 (H, W) grey or (H, W, 3) RGB pixels of a JPEG or PNG ``msg``; a 16-bit PNG
+    keeps the top 8 of its ``bit_depth`` significant bits, as mono16 does.
+
+    Raises:
+        Rejected: ``format`` (no JPEG or PNG format string), ``data`` (empty, cut off,
+            not decodable), ``size`` (not ``size = (width, height)``).
+    """
+    try:
+        image = conversions.compressed_to_numpy(msg)
+    except conversions.CompressedError as exc:
+        raise Rejected(exc.reason, str(exc)) from None
+    if (image.shape[1], image.shape[0]) != size:
+        raise Rejected('size', f'image is {image.shape[1]} x {image.shape[0]}, the rig '
+                       f'expects {size[0]} x {size[1]}')
+    if image.dtype == np.uint16:
+        shifted = image >> (bit_depth - 8)
+        if bit_depth < 16:
+            np.minimum(shifted, 255, out=shifted)
+        image = shifted.astype(np.uint8)
+    return image
 
 
 def max_disparity(rig, min_range_m: float) -> float:
@@ -214,8 +248,12 @@ class DisparityNode(node_params.StartupQosErrors, Node):
                                 queue_size=settings.queue_size)
         self._start_s = self._now_s()  # 0 under simulated time before /clock arrives
         self._last_diagnostics_s = self._start_s
+        # The full name tells two rigs apart (-r __ns:=/rig): 'rig/disparity_node: ...'.
+        self._full_name = self.get_fully_qualified_name()
+        self._hardware_id = settings.hardware_id or self._full_name
+        self._seen_from_s = self._start_s
         self._monitor = PipelineMonitor(
-            node_name=self.get_name(), hardware_id=settings.hardware_id,
+            node_name=self._full_name.lstrip('/'), hardware_id=self._hardware_id,
             device=pipeline.backend.device, backend=pipeline.backend.name,
             limits=Limits(expected_rate_hz=settings.expected_rate_hz,
                           max_latency_s=settings.max_latency_s,
@@ -224,18 +262,35 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         self._slot = LatestSlot()
         self._worker = Worker(slot=self._slot, process=self._process,
                               on_error=self._on_worker_error, name='disparity_worker')
+        self._image_subscriptions, self._taking, self._transform_sent = [], None, None
         self._make_publishers()
-        self._make_subscriptions()
+        self._make_info_subscriptions()
+        # Subscribed once at start-up, so that a QoS override the image subscriptions
+        # cannot take stops start-up; then dropped again while lazy with nobody listening.
+        self._subscribe_images()
+        self._taking = True
+        self._check_demand()
+        if settings.lazy:  # on the steady clock: simulated time may not run yet
+            self.create_timer(DEMAND_EVERY_S, self._check_demand,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(1.0, self._publish_diagnostics)
         rig = pipeline.rig
         self.get_logger().info(
             f'{rig.orientation} rig, baseline {rig.baseline:.4f} m, ERP {rig.erp.width} x '
             f'{rig.erp.height}, backend {pipeline.backend.name} on {pipeline.backend.device}')
+        if settings.publish_depth:
+            self.get_logger().warning(
+                'publish_depth is deprecated: depth holds the range along each ERP ray, not '
+                'a REP-118 depth image; use publish_range (topic range), the same image')
+        if settings.frame_id:
+            self._log_transform(settings.frame_id)
 
     def _needs(self) -> dict:
         """What the optional outputs need in every result (for the device path)."""
-        return {'with_erp': self._settings.publish_erp,
-                'with_range': self._settings.publish_depth or self._settings.publish_points}
+        settings = self._settings
+        return {'with_erp': settings.publish_erp,
+                'with_range': (settings.publish_range or settings.publish_depth
+                               or settings.publish_points)}
 
     def _state_of(self, pipeline) -> State:
         rig = pipeline.rig
@@ -245,14 +300,15 @@ class DisparityNode(node_params.StartupQosErrors, Node):
                      max_disparity=max_disparity(rig, pipeline.min_range_m),
                      colour_scale=colour_scale(rig, pipeline.min_range_m),
                      valid_window=conversions.roi_from_mask(pipeline.maps.valid),
-                     rays_cam0=rays)
+                     rays_cam0=rays, rect_quaternion=rect_quaternion(rig))
 
     def _make_publishers(self) -> None:
         topics, settings, overrides = self._topics, self._settings, QoSOverridingOptions
         self._outputs = {'disparity': self.create_publisher(
             DisparityImage, topics('disparity'), OUTPUT_QOS,
             qos_overriding_options=overrides.with_default_policies())}
-        optional = (('depth', Image, 'publish_depth'), ('points', PointCloud2, 'publish_points'),
+        optional = (('range', Image, 'publish_range'), ('depth', Image, 'publish_depth'),
+                    ('points', PointCloud2, 'publish_points'),
                     ('cam0_erp', Image, 'publish_erp'), ('cam1_erp', Image, 'publish_erp'),
                     ('disparity_image', Image, 'publish_disparity_image'),
                     ('disparity_colour', Image, 'publish_disparity_colour'))
@@ -262,13 +318,49 @@ class DisparityNode(node_params.StartupQosErrors, Node):
                     kind, topics(key), OUTPUT_QOS,
                     qos_overriding_options=overrides.with_default_policies())
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        # Latched, as /tf_static is: a late subscriber gets the rect frame too.
+        self._transform = self.create_publisher(
+            TransformStamped, topics('rect_transform'),
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
-    def _make_subscriptions(self) -> None:
+    def _check_demand(self) -> None:
+        """Take images while an output has a subscriber (always, unless ``lazy``); none
+        while nobody listens, as stereo_image_proc does."""
+        wanted = not self._settings.lazy or any(
+            publisher.get_subscription_count() > 0 for publisher in self._outputs.values())
+        if wanted == self._taking:
+            return
+        self._taking = wanted
+        if wanted:
+            self._subscribe_images()
+        else:
+            for subscription in self._image_subscriptions:
+                self.destroy_subscription(subscription)
+            self._image_subscriptions = []
+            self._sync.reset()  # a half pair kept from before would pair with nothing
+        now_s = self._now_s()
+        self._last_seen_s, self._seen_from_s = [None, None], now_s
+        self._monitor.set_idle(None if wanted else 'no subscriber on any output', now_s)
+
+    def _subscribe_images(self) -> None:
+        qos = image_qos(self._settings.image_reliability)
+        compressed = self._settings.image_transport == 'compressed'
+        for cam in (0, 1):
+            topic = self._topics(f'cam{cam}_image')
+            if compressed:
+                kind, topic = CompressedImage, f'{topic}/compressed'
+                callback = (lambda m, c=cam: self._on_image(m, c, compressed_for_pipeline))
+            else:
+                kind, callback = Image, (lambda m, c=cam: self._on_image(m, c))
+            self._image_subscriptions.append(self.create_subscription(
+                kind, topic, callback, qos,
+                qos_overriding_options=QoSOverridingOptions.with_default_policies()))
+
+    def _make_info_subscriptions(self) -> None:
         qos = image_qos(self._settings.image_reliability)
         for cam in (0, 1):
-            self.create_subscription(
-                Image, self._topics(f'cam{cam}_image'), lambda m, c=cam: self._on_image(m, c),
-                qos, qos_overriding_options=QoSOverridingOptions.with_default_policies())
             if self._settings.use_camera_info:
                 self.create_subscription(
                     CameraInfo, self._topics(f'cam{cam}_info'),
@@ -289,12 +381,12 @@ class DisparityNode(node_params.StartupQosErrors, Node):
 
     # -- callbacks (executor thread): convert and pair only -----------------------------
 
-    def _on_image(self, msg: Image, cam: int) -> None:
+    def _on_image(self, msg, cam: int, convert=image_for_pipeline) -> None:
         self._received[cam] += 1
         self._last_seen_s[cam] = self._now_s()
         start = time.perf_counter()
         try:
-            image = image_for_pipeline(msg, self._sizes[cam], self._settings.image_bit_depth)
+            image = convert(msg, self._sizes[cam], self._settings.image_bit_depth)
         except Rejected as exc:
             self._reject(exc.reason, f'cam{cam}: {exc}')
             return
@@ -343,8 +435,11 @@ class DisparityNode(node_params.StartupQosErrors, Node):
             self._reject('no camera_info', 'waiting for CameraInfo of both cameras')
         elif self._slot.put((frame0, frame1)):
             self._monitor.pair_replaced()
-            self._log_throttled('replaced', 'pairs arrive faster than they are processed; the '
-                                f'newest wins ({self._slot.replaced} replaced so far)')
+            if self._throttle.allow('replaced'):  # the design, not a fault: INFO
+                self.get_logger().info(
+                    'pairs arrive faster than they are processed; the newest wins '
+                    f'({self._slot.replaced} replaced so far; expected_rate_hz sets when '
+                    'the output rate is too low)')
 
     def _on_info(self, msg: CameraInfo, cam: int) -> None:
         self._info_received[cam] += 1
@@ -419,7 +514,9 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         else:
             self._reject('pipeline error', f'{type(exc).__name__}: {exc}', error=True)
 
-    def _messages(self, state: State, header: Header, result) -> list:
+    def _messages(self, state: State, header: Header, cam0_header: Header, result) -> list:
+        """``(publisher, message)`` of every output; ``header`` is the rect frame's (the
+        ERP grid), ``cam0_header`` cam0's (points)."""
         rig, settings, pubs = state.pipeline.rig, self._settings, self._outputs
         disparity = conversions.disparity_to_message(
             result.disparity, header=header, f=rig.erp.f_alpha, t=rig.baseline,
@@ -428,13 +525,15 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         out = [(pubs['disparity'], disparity)]
         if 'disparity_image' in pubs:  # the same pixels as a plain Image (-1 invalid)
             out.append((pubs['disparity_image'], disparity.image))
-        if 'depth' in pubs:
-            out.append((pubs['depth'], conversions.numpy_to_image(
-                result.range_m, '32FC1', header=header)))
+        for key in ('range', 'depth'):  # depth: the deprecated name of the same image
+            if key in pubs:
+                out.append((pubs[key], conversions.numpy_to_image(
+                    result.range_m, '32FC1', header=header)))
         if 'points' in pubs:
             points = triangulation.points_in_cam0(result.range_m, rig.erp, rig.R_rect0,
                                                   rays=state.rays_cam0)
-            out.append((pubs['points'], conversions.points_to_cloud(points, header=header)))
+            out.append((pubs['points'], conversions.points_to_cloud(points,
+                                                                    header=cam0_header)))
         if 'cam0_erp' in pubs:
             encoding = 'rgb8' if result.erp0.ndim == 3 else 'mono8'
             out += [(pubs[f'cam{cam}_erp'], conversions.numpy_to_image(
@@ -445,9 +544,25 @@ class DisparityNode(node_params.StartupQosErrors, Node):
                 colour_view(result.disparity, state.colour_scale), 'bgr8', header=header)))
         return out
 
+    def frames(self, cam0_frame: str) -> tuple[str, str]:
+        """``(cam0 frame, rect frame)`` ids for images whose cam0 frame id is
+        ``cam0_frame``: ``frame_id`` and ``rect_frame_id`` where set."""
+        parent = self._settings.frame_id or cam0_frame
+        return parent, self._settings.rect_frame_id or parent + RECT_SUFFIX
+
     def _publish(self, state: State, header0: Header, result) -> bool:
-        header = Header(stamp=header0.stamp, frame_id=self._settings.frame_id or header0.frame_id)
-        messages = self._messages(state, header, result)
+        parent, child = self.frames(header0.frame_id)
+        cam0_header = Header(stamp=header0.stamp, frame_id=parent)
+        header = Header(stamp=header0.stamp, frame_id=child)
+        messages = self._messages(state, header, cam0_header, result)
+        sent = (parent, child, state.rect_quaternion)
+        if sent != self._transform_sent:
+            messages.append((self._transform, conversions.rotation_to_transform(
+                state.rect_quaternion, parent=parent, child=child, header=cam0_header)))
+            if self._transform_sent is None or self._transform_sent[0] != parent:
+                if not self._settings.frame_id:
+                    self._log_transform(header0.frame_id)
+            self._transform_sent = sent
         # destroy_node takes the same lock: no publish on a destroyed publisher.
         with self._publish_lock:
             if self._closed:
@@ -461,12 +576,19 @@ class DisparityNode(node_params.StartupQosErrors, Node):
                 return False  # Ctrl-C shut the context down under this publish
         return True
 
+    def _log_transform(self, cam0_frame: str) -> None:
+        parent, child = self.frames(cam0_frame)
+        command = static_transform_command(self._state.pipeline.rig, parent, child)
+        self.get_logger().info(f'the ERP outputs are in {child}, {parent} turned by R_rect0 '
+                               f'(on {self._topics("rect_transform")}); for /tf_static: '
+                               f'{command}')
+
     # -- diagnostics (timer, 1 Hz) ---------------------------------------------------------
 
     def _cameras_status(self, now_s: float) -> DiagnosticStatus:
         values, silent = [], []
         for cam in (0, 1):
-            since = now_s - (self._last_seen_s[cam] or self._start_s)
+            since = now_s - (self._last_seen_s[cam] or self._seen_from_s)
             values += [KeyValue(key=f'Received cam{cam}', value=str(self._received[cam])),
                        KeyValue(key=f'Time since last image cam{cam} (s)', value='%f' % since)]
             if self._settings.use_camera_info:
@@ -476,10 +598,13 @@ class DisparityNode(node_params.StartupQosErrors, Node):
                 silent.append(f'cam{cam} silent for {since:.1f} s')
         values += [KeyValue(key='Map rebuilds', value=str(self._rebuilds)),
                    KeyValue(key='Clock jumps', value=str(self._jumps))]
+        idle = self._monitor.idle
+        message = f'Idle: {idle}; not subscribed' if idle else \
+            '; '.join(silent) or 'Both cameras sending'
         return DiagnosticStatus(
-            name=f'{self.get_name()}: cameras', hardware_id=self._settings.hardware_id,
-            level=DiagnosticStatus.WARN if silent else DiagnosticStatus.OK,
-            message='; '.join(silent) or 'Both cameras sending', values=values)
+            name=f"{self._full_name.lstrip('/')}: cameras", hardware_id=self._hardware_id,
+            level=DiagnosticStatus.WARN if silent and not idle else DiagnosticStatus.OK,
+            message=message, values=values)
 
     def _publish_diagnostics(self) -> None:
         now = self.get_clock().now()
@@ -487,9 +612,13 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         if now_s < self._last_diagnostics_s or self._start_s <= 0.0 < now_s:
             # Simulated time: /clock began after start-up, or went back (a bag played
             # again). Silence and rates count from now, not from another epoch.
-            self._start_s, self._last_seen_s = now_s, [None, None]
+            self._start_s, self._last_seen_s, self._seen_from_s = now_s, [None, None], now_s
             self._monitor.restart(now_s)
         self._last_diagnostics_s = now_s
+        expected, rate = self._settings.expected_rate_hz, self._monitor.output_rate_hz(now_s)
+        if expected > 0 and rate is not None and rate < expected and not self._monitor.idle:
+            self._log_throttled('rate', f'output rate {rate:.2f} Hz below expected_rate_hz '
+                                f'{expected:.2f} Hz')
         array = self._monitor.to_diagnostics(now_s=now_s, stamp=now.to_msg(),
                                              sync=self._sync.stats)
         array.status.append(self._cameras_status(now_s))

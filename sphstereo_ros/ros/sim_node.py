@@ -13,7 +13,10 @@ Topics (relative names, so namespaces and remapping work): ``cam0/image_raw`` an
 rig's intrinsics, same stamp, as a camera driver publishes them; only for ``equidistant``
 cameras, the one model CameraInfo can describe); with ``publish_gt``, ``gt/disparity``
 (sensor_msgs/Image 32FC1 on the ERP grid, same stamp; -1.0 where the ground truth is not
-valid, as in DisparityImage). Parameters: :data:`SPECS`, docs/node.md.
+valid, as in DisparityImage). With ``image_transport: compressed`` the images go out on
+``camN/image_raw/compressed`` instead (sensor_msgs/CompressedImage, JPEG or PNG, as
+image_transport's ``compressed`` plugin names and formats them). Parameters:
+:data:`SPECS`, docs/node.md.
 """
 from __future__ import annotations
 
@@ -28,7 +31,7 @@ from ament_index_python.packages import PackageNotFoundError, get_package_share_
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Header
 
 from ..config import rig_from_params
@@ -61,6 +64,12 @@ SPECS = [
     _s('rate_hz', 'float', 10.0, 'pairs published per second', low=0.0, low_open=True,
        high=1000.0),
     _s('encoding', 'str', 'rgb8', 'encoding of the published images', choices=ENCODINGS),
+    _s('image_transport', 'str', 'raw', 'raw (sensor_msgs/Image on camN/image_raw) or '
+       'compressed (sensor_msgs/CompressedImage on camN/image_raw/compressed)',
+       choices=('raw', 'compressed')),
+    _s('compressed_format', 'str', 'jpeg', 'codec of the compressed images',
+       choices=tuple(conversions.CODECS)),
+    _s('jpeg_quality', 'int', 95, 'JPEG quality of the compressed images', low=1, high=100),
     _s('image_reliability', 'str', 'reliable', 'reliability of the image publishers '
        '(reliable also serves best-effort subscribers)', choices=('best_effort', 'reliable')),
     _s('publish_camera_info', 'bool', True, 'also publish camN/camera_info with the '
@@ -152,12 +161,23 @@ class SimNode(node_params.StartupQosErrors, Node):
                                supersampling=values['supersampling'],
                                with_gt=values['publish_gt'])
         encoding = values['encoding']
-        self._prebuilt = [conversions.numpy_to_image(
-            encode(image, encoding), encoding, frame_id=values[f'cam{cam}_frame_id'])
-            for cam, image in enumerate((self.rendered.image0, self.rendered.image1))]
+        compressed = values['image_transport'] == 'compressed'
+        images = (self.rendered.image0, self.rendered.image1)
+        if compressed:
+            codec = values['compressed_format']
+            self._prebuilt = [conversions.numpy_to_compressed(
+                cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if encoding == 'mono8' else image,
+                codec, quality=values['jpeg_quality'],
+                header=Header(frame_id=values[f'cam{cam}_frame_id']))
+                for cam, image in enumerate(images)]
+        else:
+            self._prebuilt = [conversions.numpy_to_image(
+                encode(image, encoding), encoding, frame_id=values[f'cam{cam}_frame_id'])
+                for cam, image in enumerate(images)]
         qos, overrides = image_qos(values['image_reliability']), QoSOverridingOptions
+        kind, suffix = (CompressedImage, '/compressed') if compressed else (Image, '')
         self._outputs = [self.create_publisher(
-            Image, f'cam{cam}/image_raw', qos,
+            kind, f'cam{cam}/image_raw{suffix}', qos,
             qos_overriding_options=overrides.with_default_policies()) for cam in (0, 1)]
         if values['publish_camera_info']:
             self._add_camera_info(rig, values, qos)
@@ -173,7 +193,9 @@ class SimNode(node_params.StartupQosErrors, Node):
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
             f"{values['scene']} scene (seed {values['seed']}), {rig.cam0.width} x "
-            f"{rig.cam0.height} {encoding} at {values['rate_hz']:g} Hz"
+            f"{rig.cam0.height} {encoding}"
+            f"{' as ' + values['compressed_format'] if compressed else ''} at "
+            f"{values['rate_hz']:g} Hz"
             f"{', ground truth on gt/disparity' if values['publish_gt'] else ''}")
 
     def _add_camera_info(self, rig, values, qos) -> None:

@@ -327,3 +327,25 @@ def test_kalibr_import_that_cannot_write_blames_the_output_not_the_camchain(tmp_
     line = capsys.readouterr().err.strip()
     assert line.startswith(f'{ERROR_PREFIX}{folder}: cannot write the params file'), line
     assert 'kalibr file' not in line
+
+
+def test_print_transform_gives_the_rect_frame_in_cam0_s_frame(tmp_path, capsys):
+    from sphstereo_ros.config import write_params
+    from sphstereo_ros.geometry.rig import make_rig, rect_quaternion
+    rig = make_rig(fisheye_size=64, erp_size=(32, 32), baseline_tilt_deg=5.0)
+    params = write_params(rig, tmp_path / 'rig.yaml', extra={'frame_id': 'front_optical'})
+    assert main(['rectify', '--params', str(params), '--print-transform']) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith('parent front_optical, child front_optical_rect: '
+                               'translation 0 0 0, quaternion (x y z w) ')
+    np.testing.assert_allclose([float(v) for v in lines[0].split()[-4:]],
+                               rect_quaternion(rig), atol=1e-9)
+    np.testing.assert_allclose([[float(v) for v in line.split()] for line in lines[2:5]],
+                               rig.R_rect0, atol=1e-9)
+    assert lines[5].startswith('ros2 run tf2_ros static_transform_publisher --x 0 ')
+    assert lines[5].endswith('--frame-id front_optical --child-frame-id front_optical_rect')
+    assert main(['rectify', '--params', str(params), '--print-transform', '--frame-id', 'a',
+                 '--rect-frame-id', 'b']) == 0
+    assert capsys.readouterr().out.splitlines()[-1].endswith('--frame-id a --child-frame-id b')
+    assert main(['rectify', '--params', str(params), '--frame-id', 'a']) == 2
+    assert 'go with --print-transform' in capsys.readouterr().err

@@ -116,10 +116,12 @@ def test_defaults_come_from_the_schema_in_every_place(repo_root):
     params = {**load_params_file(repo_root / 'config' / 'left_right.yaml')}
     pipeline = StereoPipeline.from_config(pipeline_config(params))
     assert pipeline.backend.name == schema.spec('flow.backend').default == 'dis'
-    assert pipeline.eacs == EacsConfig() and pipeline.depth == DepthConfig()
+    # the shipped rig files set one pipeline value on purpose: a minimum range, so that
+    # max_disparity and the points mean something (docs/node.md, "Reading the outputs")
+    assert pipeline.eacs == EacsConfig() and pipeline.depth == DepthConfig(min_range_m=0.5)
     for key in schema.keys('eacs'):
         assert getattr(pipeline.eacs, key) == schema.spec(f'eacs.{key}').default, key
-    assert pipeline.min_range_m == schema.spec('depth.min_range_m').default
+    assert schema.spec('depth.min_range_m').default == 0.0 and pipeline.min_range_m == 0.5
     # the backend is built with DisFlow's own defaults, so the node and the command line
     # run the same DIS
     assert pipeline.backend.params == DisFlow().params
@@ -135,8 +137,9 @@ def test_defaults_come_from_the_schema_in_every_place(repo_root):
     # the node declares the schema itself
     from sphstereo_ros.ros.node_params import SPECS
     assert SPECS is schema.SPECS
-    # the shipped rig files leave the pipeline settings at their defaults
+    # the shipped rig files leave the other pipeline settings at their defaults
     pipeline_keys = {s.name: s.default for s in schema.PIPELINE_SPECS}
+    pipeline_keys['depth.min_range_m'] = 0.5
     for name in ('left_right.yaml', 'top_bottom.yaml'):
         flat = flatten(yaml.safe_load(Path(repo_root / 'config' / name).read_text()))
         for key, value in flat.items():

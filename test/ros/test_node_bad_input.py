@@ -13,6 +13,7 @@ from sphstereo_ros.ros.disparity_node import Rejected, image_for_pipeline
 from test_node_support import (Harness, disparity_pixels, expected_image, pipeline_of, render,
                                small_rig, write_small_params)
 
+ANY_NAMESPACE = '/**/disparity_node'
 INPUT, OUTPUT, CAMERAS = (f'disparity_node: {n}' for n in ('input pairs', 'disparity output',
                                                           'cameras'))
 
@@ -211,7 +212,7 @@ def test_repeated_clock_jumps_are_counted_each_and_logged_once_per_period(rig, i
                                                                           tmp_path, capfd):
     """A second publisher 100 s behind on cam1: every one of its images restarts the
     pairing and is counted, but the warning comes once per 5 s, as for every reason."""
-    harness = Harness(write_small_params(tmp_path / 'params.yaml', rig))
+    harness = Harness(write_small_params(tmp_path / 'params.yaml', rig, ANY_NAMESPACE), namespace='/jumps')
     try:
         good_pair_is_correct(harness, images)
         capfd.readouterr()
@@ -220,7 +221,7 @@ def test_repeated_clock_jumps_are_counted_each_and_logged_once_per_period(rig, i
             harness.send(1, harness.image_message(images[1]))
             time.sleep(0.05)
         after = good_pair_is_correct(harness, images)
-        counter(harness, CAMERAS, 'Clock jumps', 6, after)
+        counter(harness, 'jumps/disparity_node: cameras', 'Clock jumps', 6, after)
         logged = [line for line in capfd.readouterr().err.splitlines()
                   if 'stamp jumped back' in line]
         assert len(logged) == 1, logged
@@ -231,7 +232,7 @@ def test_repeated_clock_jumps_are_counted_each_and_logged_once_per_period(rig, i
 def test_every_repeated_warning_is_logged_once_per_period(rig, images, tmp_path, capfd):
     """Four of each kind of bad input within a second: each kind counted four times on
     /diagnostics, logged once (docs/node.md, "Promises")."""
-    harness = Harness(write_small_params(tmp_path / 'params.yaml', rig))
+    harness = Harness(write_small_params(tmp_path / 'params.yaml', rig, ANY_NAMESPACE), namespace='/once')
     try:
         good_pair_is_correct(harness, images)
         capfd.readouterr()
@@ -243,10 +244,11 @@ def test_every_repeated_warning_is_logged_once_per_period(rig, images, tmp_path,
             harness.send(1, harness.image_message(images[1], stamp=harness.stamp(-0.3)))
             time.sleep(0.02)
         after = good_pair_is_correct(harness, images)
-        found = counter(harness, INPUT, 'Zero stamps cam1', 4, after)
+        status = 'once/disparity_node: input pairs'  # the node's full name, without the /
+        found = counter(harness, status, 'Zero stamps cam1', 4, after)
         for key in ('Rejected: size', 'Rejected: encoding', 'Rejected: data'):
-            assert int(found[INPUT][2][key]) == 4, (key, found[INPUT][2])
-        assert int(found[INPUT][2]['Stamps backwards cam1']) >= 3
+            assert int(found[status][2][key]) == 4, (key, found[status][2])
+        assert int(found[status][2]['Stamps backwards cam1']) >= 3
         lines = capfd.readouterr().err.splitlines()
         for text in ('dropped (size)', 'dropped (encoding)', 'dropped (data)',
                      'image without a stamp (0) ignored', 'not later than the previous'):

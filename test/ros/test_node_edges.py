@@ -17,7 +17,25 @@ def _lines(text: str) -> list:
     return [line for line in text.splitlines() if line.strip()]
 
 
-@pytest.mark.parametrize('delay_s', [0.05, 0.25])
+def wait_for_own_code(process, timeout_s=30.0):
+    """Until the package's first lines run in ``process``: they catch SIGTERM, which
+    Python itself leaves alone (SigCgt in /proc/PID/status). Before that the interpreter
+    starts and imports ``site`` (with the environment's .pth files: 10-80 ms here),
+    where no program can yet choose what a signal does."""
+    deadline = time.monotonic() + timeout_s
+    bit = 1 << (signal.SIGTERM - 1)
+    while time.monotonic() < deadline and process.poll() is None:
+        try:
+            for line in Path(f'/proc/{process.pid}/status').read_text().splitlines():
+                if line.startswith('SigCgt:') and int(line.split()[1], 16) & bit:
+                    return
+        except OSError:
+            pass
+        time.sleep(0.001)
+    raise AssertionError('the process never reached its own code')
+
+
+@pytest.mark.parametrize('delay_s', [0.0, 0.2])
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_while_the_node_imports_ends_it_quietly(tmp_path, delay_s, signum):
     path = write_small_params(tmp_path / 'params.yaml', small_rig())
@@ -25,14 +43,15 @@ def test_a_signal_while_the_node_imports_ends_it_quietly(tmp_path, delay_s, sign
                                 '--params-file', str(path)], env=dds_env(), text=True,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                stdin=subprocess.DEVNULL)
-    time.sleep(delay_s)
+    wait_for_own_code(process)
+    time.sleep(delay_s)  # the modules (numpy, OpenCV, rclpy ...) take most of a second
     process.send_signal(signum)
     out, err = process.communicate(timeout=30)
     assert process.returncode == 0, (process.returncode, err)
     assert 'Traceback' not in out + err and 'KeyboardInterrupt' not in out + err, err
 
 
-@pytest.mark.parametrize('delay_s', [0.05, 0.25])
+@pytest.mark.parametrize('delay_s', [0.0, 0.2])
 @pytest.mark.parametrize('signum, code, word', [(signal.SIGINT, 130, 'interrupted'),
                                                 (signal.SIGTERM, 143, 'terminated')])
 def test_a_signal_while_the_cli_imports_gives_its_one_line(tmp_path, delay_s, signum, code,
@@ -41,7 +60,8 @@ def test_a_signal_while_the_cli_imports_gives_its_one_line(tmp_path, delay_s, si
                                 str(tmp_path / 'data'), '--frames', '2', '--erp', '64', '64',
                                 '--fisheye', '80'], text=True, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
-    time.sleep(delay_s)
+    wait_for_own_code(process)
+    time.sleep(delay_s)  # the modules (numpy, OpenCV, rclpy ...) take most of a second
     process.send_signal(signum)
     out, err = process.communicate(timeout=30)
     lines = _lines(err)
@@ -127,3 +147,15 @@ def test_a_signal_as_the_cli_finishes_is_its_line_or_nothing(tmp_path, signum, c
     assert 'Traceback' not in err
     assert sorted(p.name for p in out.iterdir()) == [
         'disparity.npy', 'disparity.png', 'erp0.png', 'erp1.png', 'range.npy']
+
+
+@pytest.mark.parametrize('entry', ['sphstereo_ros.cli', 'sphstereo_ros.ros.entry'])
+def test_the_console_entries_import_nothing_heavy_before_their_handlers(entry):
+    """What the console scripts import before their signal handlers are set: nothing that
+    takes long (numpy, OpenCV, torch, rclpy), so that a signal in the import phase finds
+    the handlers in place."""
+    code = (f'import sys, {entry}; heavy = [m for m in ("numpy", "cv2", "torch", "rclpy") '
+            'if m in sys.modules]; print(heavy)')
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=60, cwd=Path(__file__).resolve().parents[2])
+    assert done.returncode == 0 and done.stdout.strip() == '[]', (done.stdout, done.stderr)

@@ -91,10 +91,11 @@ class Client:
     """A test node in its own rclpy context: image publishers and subscriptions whose
     messages are kept by stamp (ns) in ``received[topic]``."""
 
-    def __init__(self, topics):
+    def __init__(self, topics, namespace=''):
         self.context = Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('process_tester', context=self.context)
+        self.node = rclpy.create_node('process_tester', namespace=namespace,
+                                      context=self.context)
         self.received, self._lock = {topic: {} for topic in topics}, threading.Lock()
         self.subscriptions = [self.node.create_subscription(
             kind, topic, lambda m, t=topic: self._store(t, m), RELIABLE)
@@ -124,8 +125,8 @@ class Client:
 def client_of():
     made = []
 
-    def make(topics):
-        made.append(Client(topics))
+    def make(topics, namespace=''):
+        made.append(Client(topics, namespace))
         return made[-1]
     yield make
     for client in made:
@@ -167,7 +168,7 @@ def test_disparity_node_process_gives_the_pipeline_output_and_exits_cleanly(tmp_
     with running('disparity_node', ['--ros-args', '--params-file', str(params_file)],
                  tmp_path) as node:
         msg = round_trip(client, rig, params_file, lambda: node.stderr)
-        assert msg.header.frame_id == 'cam0_optical'
+        assert msg.header.frame_id == 'cam0_optical_rect'
         assert_clean_exit(node)
 
 

@@ -10,7 +10,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from sphstereo_ros.geometry.camera_models import CameraParams
 from sphstereo_ros.geometry.rig import ConfigError, Rig
@@ -22,6 +22,7 @@ from sphstereo_ros.synthetic.scenes import make_scene
 from test_node_support import RELIABLE, render, small_rig, wait_until, write_small_params
 
 TOPICS = ('cam0/image_raw', 'cam1/image_raw', 'gt/disparity')
+COMPRESSED_TOPICS = ('cam0/image_raw/compressed', 'cam1/image_raw/compressed')
 INFO_TOPICS = ('cam0/camera_info', 'cam1/camera_info')
 
 
@@ -37,10 +38,11 @@ class SimHarness:
         try:
             self.node = SimNode(context=self.context)
             self.tester = rclpy.create_node('sim_tester', context=self.context)
-            self.received = {t: [] for t in TOPICS + INFO_TOPICS}
+            self.received = {t: [] for t in TOPICS + INFO_TOPICS + COMPRESSED_TOPICS}
             self._lock = threading.Lock()
-            for topic in TOPICS + INFO_TOPICS:
-                kind = CameraInfo if topic in INFO_TOPICS else Image
+            for topic in TOPICS + INFO_TOPICS + COMPRESSED_TOPICS:
+                kind = CameraInfo if topic in INFO_TOPICS else \
+                    CompressedImage if topic in COMPRESSED_TOPICS else Image
                 self.tester.create_subscription(kind, topic,
                                                 lambda m, t=topic: self._store(t, m), RELIABLE)
             self.diagnostics = []
@@ -178,3 +180,23 @@ def test_diagnostics_count_the_pairs_published(sim_of):
     with sim._lock:
         received = len(sim.received['cam0/image_raw'])
     assert 0 < received <= sim.node.published
+
+
+@pytest.mark.parametrize('codec', ['png', 'jpeg'])
+def test_compressed_images_as_image_transport_publishes_them(sim_of, codec):
+    rig = small_rig()
+    sim = sim_of(rig, 'image_transport:=compressed', f'compressed_format:={codec}')
+    cam0 = sim.first('cam0/image_raw/compressed', 2)
+    cam1 = sim.first('cam1/image_raw/compressed', 2)
+    expected = render(rig, seed=0)  # sim_node's default seed
+    for cam, msgs in enumerate((cam0, cam1)):
+        assert msgs[0].format == f'rgb8; {codec} compressed bgr8'
+        assert msgs[0].header.frame_id == f'cam{cam}_optical_frame'
+        decoded = conversions.compressed_to_numpy(msgs[0])
+        if codec == 'png':
+            np.testing.assert_array_equal(decoded, expected[cam])
+        else:
+            assert np.abs(decoded.astype(int) - expected[cam]).mean() < 3.0
+    assert [stamp_to_ns(m.header.stamp) for m in cam0] == \
+        [stamp_to_ns(m.header.stamp) for m in cam1]
+    assert sim.received['cam0/image_raw'] == []  # raw or compressed, not both

@@ -13,9 +13,10 @@ from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from geometry_msgs.msg import TransformStamped
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
 from sphstereo_ros import config, params
@@ -30,7 +31,9 @@ from sphstereo_ros.synthetic.scenes import make_scene
 
 TIMEOUT_S = 10.0
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-OUTPUTS = {'disparity': DisparityImage, 'depth': Image, 'points': PointCloud2,
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+OUTPUTS = {'disparity': DisparityImage, 'depth': Image, 'range': Image, 'points': PointCloud2,
            'cam0/image_erp': Image, 'cam1/image_erp': Image, 'disparity/image': Image,
            'disparity/colour': Image}
 
@@ -41,9 +44,10 @@ def small_rig(orientation='left_right', **kwargs):
                            **kwargs)
 
 
-def write_small_params(path, rig, **extra):
-    """A params YAML of ``rig`` with the DIS backend, reliable images and ``extra`` keys."""
-    return config.write_params(rig, path, extra={
+def write_small_params(path, rig, node_name=params.NODE_NAME, **extra):
+    """A params YAML of ``rig`` with the DIS backend, reliable images and ``extra`` keys
+    (``node_name='/**/disparity_node'`` for a node in a namespace)."""
+    return config.write_params(rig, path, node_name=node_name, extra={
         'flow': {'backend': 'dis'}, 'image_reliability': 'reliable', **extra})
 
 
@@ -79,12 +83,14 @@ class Harness:
     ``diagnostics`` lists the DiagnosticArrays in arrival order.
     """
 
-    def __init__(self, params_file, *overrides, outputs=('disparity',)):
+    def __init__(self, params_file, *overrides, outputs=('disparity',), namespace=None):
         self.params_file = params_file
         self.context = Context()
         args = ['--ros-args', '--params-file', str(params_file)]
         for item in overrides:
             args += ['-p', item]
+        if namespace:  # both nodes, so that other harnesses' nodes see none of their topics
+            args += ['-r', f'__ns:={namespace}']
         rclpy.init(context=self.context, args=args,
                    signal_handler_options=SignalHandlerOptions.NO)
         try:
@@ -107,6 +113,11 @@ class Harness:
                                         self.diagnostics.append, RELIABLE)
         self.images = [self.tester.create_publisher(Image, f'cam{c}/image_raw', RELIABLE)
                        for c in (0, 1)]
+        self.compressed = [self.tester.create_publisher(
+            CompressedImage, f'cam{c}/image_raw/compressed', RELIABLE) for c in (0, 1)]
+        self.transforms = []
+        self.tester.create_subscription(TransformStamped, 'rect_transform',
+                                        self.transforms.append, LATCHED)
         self.infos = [self.tester.create_publisher(CameraInfo, f'cam{c}/camera_info', RELIABLE)
                       for c in (0, 1)]
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -114,7 +125,8 @@ class Harness:
         self.executor.add_node(self.tester)
         self._thread = threading.Thread(target=self.executor.spin, daemon=True)
         self._thread.start()
-        wait_until(lambda: all(p.get_subscription_count() > 0 for p in self.images)
+        wait_until(lambda: all(raw.get_subscription_count() + packed.get_subscription_count()
+                               > 0 for raw, packed in zip(self.images, self.compressed))
                    and all(s.get_publisher_count() > 0 for s in subscriptions),
                    what='discovery between the node and the test node')
 
@@ -152,9 +164,14 @@ class Harness:
 
     def diagnostic_values(self, after_ns, timeout_s=TIMEOUT_S, until=None):
         """``{status name: (level, message, {key: value})}`` of the first array stamped after
-        ``after_ns`` (for which ``until(statuses)`` holds, when given)."""
+        ``after_ns`` (for which ``until(statuses)`` holds, when given). Arrays of other
+        nodes (other harnesses in this process, with another ``hardware_id``) are skipped."""
+        mine = self.node._hardware_id
+
         def latest():
             for array in reversed(list(self.diagnostics)):
+                if any(s.hardware_id != mine for s in array.status):
+                    continue
                 if stamp_to_ns(array.header.stamp) > after_ns:
                     found = {s.name: (ord(s.level),
                                       s.message, {kv.key: kv.value for kv in s.values})

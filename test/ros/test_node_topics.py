@@ -53,7 +53,8 @@ def test_disparity_is_the_pipeline_output_bit_for_bit(harness_of, orientation):
     msg = harness.output(harness.send_pair(image0, image1))
     result = pipeline_of(harness.params_file)(image0, image1)
     np.testing.assert_array_equal(disparity_pixels(msg), expected_image(result))
-    assert msg.header.frame_id == msg.image.header.frame_id == 'cam0_optical'
+    # on the ERP grid, so in the rect frame: cam0's frame id + '_rect' by default
+    assert msg.header.frame_id == msg.image.header.frame_id == 'cam0_optical_rect'
     assert msg.image.header.stamp == msg.header.stamp
     f_alpha = 96 / math.pi  # 96 pixels over 180 degrees
     # The message's numbers are float32.
@@ -85,7 +86,7 @@ def test_grey_pairs_and_configured_frame_and_min_range(harness_of):
     msg = harness.output(harness.send_pair(image0, image1, encoding='mono8'))
     result = pipeline_of(harness.params_file)(image0, image1)
     np.testing.assert_array_equal(disparity_pixels(msg), expected_image(result))
-    assert msg.header.frame_id == 'rig_frame'
+    assert msg.header.frame_id == 'rig_frame_rect'
     bound = math.asin(0.25 / 1.0) * 96 / math.pi
     assert msg.max_disparity == float32(bound)
     assert disparity_pixels(msg).max() <= bound
@@ -97,12 +98,14 @@ def test_optional_outputs(harness_of):
               'disparity/image', 'disparity/colour')
     harness = harness_of(rig, 'publish_depth:=true', 'publish_points:=true',
                          'publish_erp:=true', 'publish_disparity_image:=true',
-                         'publish_disparity_colour:=true', outputs=topics)
+                         'publish_disparity_colour:=true', 'rect_frame_id:=rig_rect',
+                         outputs=topics)
     image0, image1 = render(rig)
     stamp = harness.send_pair(image0, image1)
     got = {topic: harness.output(stamp, topic) for topic in topics}
     result = pipeline_of(harness.params_file)(image0, image1)
-    assert {m.header.frame_id for m in got.values()} == {'cam0_optical'}
+    assert {t: m.header.frame_id for t, m in got.items()} == {
+        **{t: 'rig_rect' for t in topics}, 'points': 'cam0_optical'}  # points: cam0's frame
     depth = conversions.image_to_numpy(got['depth'])
     assert got['depth'].encoding == '32FC1'
     np.testing.assert_array_equal(depth, result.range_m)  # NaN where invalid, both

@@ -227,3 +227,25 @@ def test_restart_counts_silence_and_rates_from_the_new_start():
     pairs, _ = diagnose(monitor, now_s=later + 3.0)
     assert pairs.level == DiagnosticStatus.ERROR
     assert pairs.message == 'No stereo pair for 3.0 s since start-up'
+
+
+def test_idle_is_ok_on_every_status_and_says_why_then_clocks_start_again():
+    monitor = running_monitor(expected_rate_hz=6.0, stale_s=2.0)
+    monitor.set_idle('no subscriber on any output', START + 5.0)
+    pairs, output = diagnose(monitor, now_s=START + 60.0)  # long silent, but nobody asked
+    assert pairs.level == output.level == DiagnosticStatus.OK
+    assert pairs.message == 'Idle: no subscriber on any output; no input taken'
+    assert output.message == 'Idle: no subscriber on any output; nothing computed'
+    assert monitor.idle == 'no subscriber on any output'
+    monitor.set_idle(None, START + 60.0)
+    assert monitor.idle is None
+    pairs, output = diagnose(monitor, now_s=START + 61.0)  # silence counts from waking
+    assert pairs.level == DiagnosticStatus.OK and output.message != 'Publishing disparity'
+    pairs, _ = diagnose(monitor, now_s=START + 63.0)
+    assert pairs.level == DiagnosticStatus.ERROR  # stale_s after waking: an error again
+
+
+def test_the_output_rate_is_none_until_a_window_has_passed():
+    monitor = running_monitor(frame_every=2)
+    assert monitor.output_rate_hz(START + 4.0) is None  # within the first window
+    assert monitor.output_rate_hz(START + 5.0) == pytest.approx(4.0)
