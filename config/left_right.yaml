@@ -2,15 +2,12 @@
 # equidistant (Kannala-Brandt) fisheyes, 1024 x 1024 pixels, cam1 0.25 m to the right of cam0 (+x of cam0's optical frame).
 # Replace the calibration with your own (see README, "Bring your own rig");
 # conventions in docs/conventions.md: T_cam1_cam0 maps cam0 points to cam1, X1 = R X0 + t.
-# Speed: the flow settings are the package's defaults, which favour accuracy (about 6
-# disparity images per second at this ERP size on two CPU cores). For about 14-17 Hz
-# there, add under ros__parameters
-#     flow:
-#       dis:
-#         finest_scale: 1
-#         backward_finest_scale: 2
-# (or run with -p flow.dis.finest_scale:=1 -p flow.dis.backward_finest_scale:=2): less
-# accurate, see docs/benchmarks.md.
+# Speed: the flow settings below are the real-time profile: DIS stops at half resolution
+# and the consistency check's backward flow one level coarser still (13-17 disparity
+# images per second at this ERP size on two CPU cores, docs/benchmarks.md). For the
+# accuracy-first profile (about 6 per second there, MAE 0.61 instead of 0.67 px on the
+# standard benchmark, docs/accuracy.md) delete the flow section, or run with
+#     -p flow.dis.finest_scale:=0 -p flow.dis.backward_finest_scale:=0
 # "/**/disparity_node" applies to the node in any namespace (-r __ns:=/rig).
 /**/disparity_node:
   ros__parameters:
@@ -44,3 +41,10 @@
       # baseline, where the ERP disparity reaches 30 degrees. It also sets
       # DisparityImage.max_disparity (about 107 px on this 640-pixel grid); 0 = no limit.
       min_range_m: 0.5
+      # Farther than this, no range and no point (the disparity stays): at 20 m the
+      # disparity is 2.5 px here, and a tenth of a pixel is 4 % of the range.
+      max_range_m: 20.0
+    flow:
+      dis:
+        finest_scale: 1
+        backward_finest_scale: 2

@@ -305,10 +305,16 @@ def check_min_range(rig: Rig, min_range_m: float) -> None:
 
 # -- the node's own keys ---------------------------------------------------------------------
 
+#: The sections of disparity_node's own keys: each a mapping attribute of NodeConfig.
+NODE_SECTIONS = ('topics', 'calibration')
+
+
 def _node_fields():
     fields = [(s.key, object, field(default=s.default)) for s in schema.specs_in('')]
-    topics = schema.defaults('topics')
-    fields.append(('topics', Mapping, field(default_factory=lambda: MappingProxyType(topics))))
+    for section in NODE_SECTIONS:
+        defaults = schema.defaults(section)
+        fields.append((section, Mapping, field(
+            default_factory=lambda d=defaults: MappingProxyType(d))))
     return fields
 
 
@@ -316,15 +322,18 @@ def _node_fields():
 #: ``topics`` the mapping ``topics.<key>`` -> name. Built from the schema's table.
 NodeConfig = dataclasses.make_dataclass('NodeConfig', _node_fields(), frozen=True)
 NodeConfig.__doc__ = ("disparity_node's own parameters (schema.NODE_SPECS): one attribute "
-                      'per key, and ``topics``, ``topics.<key>`` -> topic name.')
+                      'per key, and ``topics`` (``topics.<key>`` -> topic name) and '
+                      '``calibration`` (``calibration.<key>`` -> value).')
 
 
 def node_config(values: Mapping) -> 'NodeConfig':
     """The :class:`NodeConfig` of checked flat values (the schema's defaults for the
     others)."""
     own = {s.key: values[s.name] for s in schema.specs_in('') if s.name in values}
-    topics = {s.key: values.get(s.name, s.default) for s in schema.specs_in('topics')}
-    return NodeConfig(**own, topics=MappingProxyType(topics))
+    sections = {section: MappingProxyType({s.key: values.get(s.name, s.default)
+                                           for s in schema.specs_in(section)})
+                for section in NODE_SECTIONS}
+    return NodeConfig(**own, **sections)
 
 
 # -- parsing: flat parameters -> configuration -----------------------------------------------

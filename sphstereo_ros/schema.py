@@ -378,6 +378,17 @@ NODE_SPECS = (
        '(calibration drift); 0: off', FRAME, 'px', low=0.0, high=1000.0),
     _s('stale_s', 'float', 5.0, 'ERROR after this long without a pair, or with pairs but '
        'no disparity; WARN for a silent camera; 0: off', FRAME, 's', low=0.0, high=3600.0),
+    _s('calibration.online', 'bool', False, "refine cam1's rotation from the orthogonal "
+       'flow while running (host path; docs/calibration.md): the estimate accumulates over '
+       'frames, and a confident correction is applied between two frames', FRAME),
+    _s('calibration.frames', 'int', 6, 'frames the online estimate holds', FRAME,
+       low=2, high=100),
+    _s('calibration.min_deg', 'float', 0.005, 'after each window of calibration.frames '
+       'frames a correction is applied if it is larger than this and than three times the '
+       "fit's uncertainty (smaller ones are noise)", FRAME, 'deg', low=0.0001, high=1.0),
+    _s('calibration.warn_deg', 'float', 0.2, "WARN while the applied correction of cam1's "
+       'rotation exceeds this (the rig moved, or its calibration file is off); 0: never',
+       FRAME, 'deg', low=0.0, high=10.0),
     *(_s(f'topics.{key}', 'str', topic, f'topic name of {what}', FIXED)
       for key, topic, what in (
           ('cam0_image', 'cam0/image_raw', 'the cam0 images'),

@@ -16,7 +16,7 @@ LAYERS = (
     ('disparity', 'synthetic'),       # the host disparity path; synthetic data
     ('device',),                      # the torch path
     ('pipelines',),                   # host or device
-    ('pipeline_process', 'benchmarking'),
+    ('pipeline_process', 'benchmarking', 'calibration'),
     ('ros',),
     ('cli',),
 )
@@ -82,8 +82,8 @@ def test_the_top_level_holds_folders_and_at_most_five_modules(repo_root):
     assert len(loose) <= 5, loose
     assert not list(top.rglob('*_torch.py'))
     folders = sorted(p.name for p in top.iterdir() if (p / '__init__.py').is_file())
-    assert folders == ['benchmarking', 'cli', 'device', 'disparity', 'geometry', 'ros',
-                       'synthetic']
+    assert folders == ['benchmarking', 'calibration', 'cli', 'device', 'disparity',
+                       'geometry', 'ros', 'synthetic']
     # every unit of the package has its place in the layers, and every layer exists
     units = {p.stem for p in top.glob('*.py') if p.name != '__init__.py'} | set(folders)
     assert units == set(LAYER), units ^ set(LAYER)

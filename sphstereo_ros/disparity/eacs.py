@@ -27,6 +27,8 @@ class EacsResult:
         occluded: ``(H, W)`` bool, pixels rejected by the consistency check.
         speckles: ``(H, W)`` bool, pixels removed by the speckle filter (all False when
             it is off).
+        orthogonal: ``(H, W)`` float32 flow across the disparity axis, pixels, NaN where
+            invalid: the signal of the rig's rotation error (sphstereo_ros.calibration).
     """
 
     disparity: np.ndarray
@@ -35,6 +37,7 @@ class EacsResult:
     orthogonal_p95: float
     occluded: np.ndarray
     speckles: np.ndarray
+    orthogonal: np.ndarray = None
 
 
 def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
@@ -85,9 +88,10 @@ def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
         valid &= ~speckles
     orthogonal = np.abs(flow[..., 1 - axis][valid])
     median, p95 = percentiles(orthogonal, (50.0, 95.0)) if orthogonal.size else (np.nan, np.nan)
+    across = np.where(valid, flow[..., 1 - axis], np.nan).astype(np.float32)
     return EacsResult(disparity=np.where(valid, disparity, np.nan).astype(np.float32),
                       valid=valid, orthogonal_median=float(median), orthogonal_p95=float(p95),
-                      occluded=occluded, speckles=speckles)
+                      occluded=occluded, speckles=speckles, orthogonal=across)
 
 
 def inside_image(flow: np.ndarray) -> np.ndarray:

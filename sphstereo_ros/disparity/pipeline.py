@@ -33,6 +33,8 @@ class PipelineResult:
         orthogonal_median, orthogonal_p95: ``|flow across the axis|`` figures, pixels.
         erp0, erp1: the rectified pair that was matched (uint8).
         timings: seconds per stage (``rectify``, ``flow``, ``eacs``, ``range``, ``total``).
+        orthogonal: ``(H, W)`` float32 flow across the disparity axis, NaN where
+            invalid (None from a path that does not keep it).
     """
 
     disparity: np.ndarray
@@ -44,6 +46,7 @@ class PipelineResult:
     erp1: np.ndarray
     occluded: np.ndarray
     timings: dict = field(default_factory=dict)
+    orthogonal: np.ndarray = None
 
 
 class StereoPipeline:
@@ -142,7 +145,8 @@ class StereoPipeline:
         return PipelineResult(disparity=eacs.disparity, valid=eacs.valid, range_m=rng,
                               orthogonal_median=eacs.orthogonal_median,
                               orthogonal_p95=eacs.orthogonal_p95, erp0=erp0, erp1=erp1,
-                              occluded=eacs.occluded, timings=timings)
+                              occluded=eacs.occluded, timings=timings,
+                              orthogonal=eacs.orthogonal)
 
 
 def bgr_to_rgb(image: np.ndarray) -> np.ndarray:

@@ -337,7 +337,9 @@ def parse_args(argv):
     parser.add_argument('--orientation', choices=ORIENTATIONS, default='left_right')
     parser.add_argument('--duration', type=float, default=20.0,
                         help='seconds of streaming after both nodes are up (default 20)')
-    parser.add_argument('--rate', type=float, default=10.0, help='sim_node rate, Hz (10)')
+    parser.add_argument('--rate', type=float, default=20.0,
+                        help='sim_node rate, Hz (20: faster than the node, so that the '
+                        'camera does not cap its rate)')
     parser.add_argument('--scene', choices=('room', 'outdoor', 'lowtex'), default='room')
     parser.add_argument('--backend', choices=('auto', 'dis', 'raft_small'), default='auto')
     parser.add_argument('--weights', help='RAFT-small weights file (original or torchvision '

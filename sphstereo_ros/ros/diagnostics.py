@@ -185,6 +185,11 @@ class PipelineMonitor:
         self._idle: str | None = None
         self._lock = threading.Lock()
 
+    def set_limits(self, limits: Limits, *, backend: str, device: str) -> None:
+        """New level thresholds and pipeline names (a parameter set while running)."""
+        with self._lock:
+            self._limits, self._backend, self._device = limits, backend, device
+
     def set_idle(self, reason: str | None, now_s: float) -> None:
         """Idle for ``reason`` (e.g. no subscriber on any output), or at work again
         (None): while idle every status is OK and says why; on waking, the rate windows

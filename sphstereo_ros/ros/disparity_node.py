@@ -31,6 +31,7 @@ from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
 from ..config import node_config, pipeline_config
+from ..disparity.pipeline import StereoPipeline
 from ..geometry import triangulation
 from ..geometry.rig import rect_quaternion, static_transform_command
 from ..params import ConfigError, NODE_NAME
@@ -39,6 +40,8 @@ from ..pipelines import make_pipeline, rebuilt_pipeline
 from ..schema import RECT_SUFFIX
 from . import conversions, node_params
 from .diagnostics import Limits, PipelineMonitor
+from .live_parameters import LiveParameters
+from .online_calibration import CalibrationTracker
 from .spin import spin_node
 from .sync import StereoSync, stamp_to_ns
 from .worker import LatestSlot, Worker
@@ -194,7 +197,7 @@ def image_qos(reliability: str) -> QoSProfile:
                       else ReliabilityPolicy.BEST_EFFORT)
 
 
-class DisparityNode(node_params.StartupQosErrors, Node):
+class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
     """The node; keyword arguments go to ``rclpy.node.Node`` (``context``, overrides ...).
 
     Raises:
@@ -229,6 +232,7 @@ class DisparityNode(node_params.StartupQosErrors, Node):
                               "own rig's file)") from None
         try:
             self._configure_with(pipeline)
+            self._start_live_parameters(values)
         except BaseException:
             if isinstance(pipeline, PipelineProcess):
                 pipeline.close()
@@ -263,6 +267,12 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         self._worker = Worker(slot=self._slot, process=self._process,
                               on_error=self._on_worker_error, name='disparity_worker')
         self._image_subscriptions, self._taking, self._transform_sent = [], None, None
+        self._tracker = None
+        if settings.calibration['online']:
+            self._check_calibration_path(pipeline)
+            self._tracker = CalibrationTracker(settings.calibration, pipeline.rig,
+                                               needs=self._needs(),
+                                               log=self.get_logger().info)
         self._make_publishers()
         self._make_info_subscriptions()
         # Subscribed once at start-up, so that a QoS override the image subscriptions
@@ -285,38 +295,50 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         if settings.frame_id:
             self._log_transform(settings.frame_id)
 
-    def _needs(self) -> dict:
+    @staticmethod
+    def _check_calibration_path(pipeline) -> None:
+        if not isinstance(pipeline, StereoPipeline):
+            raise ConfigError('parameter calibration.online: needs the host pipeline in the '
+                              "node's process (pipeline.path host, or auto without CUDA; "
+                              'worker_process false)')
+
+    def _needs(self, settings=None) -> dict:
         """What the optional outputs need in every result (for the device path)."""
-        settings = self._settings
+        settings = settings or self._settings
         return {'with_erp': settings.publish_erp,
                 'with_range': (settings.publish_range or settings.publish_depth
                                or settings.publish_points)}
 
-    def _state_of(self, pipeline) -> State:
+    def _state_of(self, pipeline, settings=None) -> State:
         rig = pipeline.rig
         rays = (triangulation.cam0_rays(rig.erp, rig.R_rect0)
-                if self._settings.publish_points else None)
+                if (settings or self._settings).publish_points else None)
         return State(pipeline=pipeline,
                      max_disparity=max_disparity(rig, pipeline.min_range_m),
                      colour_scale=colour_scale(rig, pipeline.min_range_m),
                      valid_window=conversions.roi_from_mask(pipeline.maps.valid),
                      rays_cam0=rays, rect_quaternion=rect_quaternion(rig))
 
-    def _make_publishers(self) -> None:
-        topics, settings, overrides = self._topics, self._settings, QoSOverridingOptions
-        self._outputs = {'disparity': self.create_publisher(
-            DisparityImage, topics('disparity'), OUTPUT_QOS,
-            qos_overriding_options=overrides.with_default_policies())}
-        optional = (('range', Image, 'publish_range'), ('depth', Image, 'publish_depth'),
-                    ('points', PointCloud2, 'publish_points'),
+    def _outputs_for(self, settings, existing=None) -> dict:
+        """The output publishers ``settings`` switch on: those of ``existing`` kept, the
+        others created."""
+        existing, topics = existing or {}, self._topics
+        optional = (('disparity', DisparityImage, None), ('range', Image, 'publish_range'),
+                    ('depth', Image, 'publish_depth'), ('points', PointCloud2, 'publish_points'),
                     ('cam0_erp', Image, 'publish_erp'), ('cam1_erp', Image, 'publish_erp'),
                     ('disparity_image', Image, 'publish_disparity_image'),
                     ('disparity_colour', Image, 'publish_disparity_colour'))
+        outputs = {}
         for key, kind, switch in optional:
-            if getattr(settings, switch):
-                self._outputs[key] = self.create_publisher(
+            if switch is None or getattr(settings, switch):
+                outputs[key] = existing.get(key) or self.create_publisher(
                     kind, topics(key), OUTPUT_QOS,
-                    qos_overriding_options=overrides.with_default_policies())
+                    qos_overriding_options=QoSOverridingOptions.with_default_policies())
+        return outputs
+
+    def _make_publishers(self) -> None:
+        topics = self._topics
+        self._outputs = self._outputs_for(self._settings)
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         # Latched, as /tf_static is: a late subscriber gets the rect frame too.
         self._transform = self.create_publisher(
@@ -459,6 +481,11 @@ class DisparityNode(node_params.StartupQosErrors, Node):
     # -- worker thread: rebuild, compute, publish ----------------------------------------
 
     def _current_state(self) -> State:
+        self._commit_pending()  # a parameter change, whole, between two frames
+        ready = self._tracker.take_ready() if self._tracker is not None else None
+        if ready is not None:  # the corrected rig's pipeline, built meanwhile: swap now
+            pipeline, self._config = ready
+            self._state = self._state_of(pipeline)
         with self._lock:
             cameras = list(self._info) if self._info_pending else None
             self._info_pending = False
@@ -491,6 +518,7 @@ class DisparityNode(node_params.StartupQosErrors, Node):
     def _process(self, job) -> None:
         frame0, frame1 = job
         state = self._current_state()
+        generation = self._generation
         try:
             state.pipeline.check_images(frame0.image, frame1.image)
         except ValueError as exc:
@@ -499,6 +527,7 @@ class DisparityNode(node_params.StartupQosErrors, Node):
         start = time.perf_counter()
         if not self._publish(state, frame0.header, result):
             return
+        self._published_generation = generation
         stages = {'convert': frame0.convert_s + frame1.convert_s,
                   **{k: v for k, v in result.timings.items() if k != 'total'},
                   'publish': time.perf_counter() - start}
@@ -507,6 +536,8 @@ class DisparityNode(node_params.StartupQosErrors, Node):
             now_s=self._now_s(), stamp_s=stamp_to_ns(frame0.header.stamp) * 1e-9,
             stage_times_s=stages,
             orthogonal_median_px=residual if math.isfinite(residual) else None)
+        if self._tracker is not None:
+            self._tracker.observe(state.pipeline, self._config, result)
 
     def _on_worker_error(self, job, exc: BaseException) -> None:
         if isinstance(exc, Rejected):
@@ -621,8 +652,15 @@ class DisparityNode(node_params.StartupQosErrors, Node):
                                 f'{expected:.2f} Hz')
         array = self._monitor.to_diagnostics(now_s=now_s, stamp=now.to_msg(),
                                              sync=self._sync.stats)
+        array.status[1].values.append(KeyValue(key='Configuration generation',
+                                               value=str(self._published_generation)))
         array.status.append(self._cameras_status(now_s))
-        self._diagnostics.publish(array)
+        if self._tracker is not None:
+            array.status.append(self._tracker.status(
+                f"{self._full_name.lstrip('/')}: calibration", self._hardware_id))
+        with self._publish_lock:  # destroy_node takes it too: no publish after it
+            if not self._closed:
+                self._diagnostics.publish(array)
 
     @property
     def worker_busy(self) -> bool:

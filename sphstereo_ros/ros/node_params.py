@@ -28,11 +28,14 @@ PIPELINE_PREFIXES = tuple(f'{section}.' for section in PIPELINE_SECTIONS)
 
 
 def descriptor(spec: Spec) -> ParameterDescriptor:
-    """The read-only, dynamically typed descriptor of ``spec`` (checked by
-    :meth:`Spec.check`); the description ends with the unit and the change class. A number
-    bounded on both sides carries its range (``IntegerRange`` / ``FloatingPointRange``:
-    rqt shows a slider)."""
+    """The dynamically typed descriptor of ``spec`` (checked by :meth:`Spec.check`); the
+    description ends with the unit and the change class. Read-only for change class
+    ``fixed`` (the node's interface: set at start-up), settable otherwise (docs/node.md,
+    "Live tuning"). A number bounded on both sides carries its range (``IntegerRange`` /
+    ``FloatingPointRange``: rqt shows a slider)."""
     unit = f'; {spec.unit}' if spec.unit else ''
+    if spec.change == 'fixed':
+        unit += '; read-only: part of the node\'s interface, set at start-up'
     ranges = {}
     if spec.low is not None and spec.high is not None:
         if spec.kind == 'int':
@@ -43,7 +46,8 @@ def descriptor(spec: Spec) -> ParameterDescriptor:
                 from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
     return ParameterDescriptor(name=spec.name,
                                description=f'{spec.description} ({spec.change}{unit})',
-                               additional_constraints=spec.allowed, read_only=True,
+                               additional_constraints=spec.allowed,
+                               read_only=spec.change == 'fixed',
                                dynamic_typing=True, **ranges)
 
 

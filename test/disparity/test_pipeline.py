@@ -116,15 +116,19 @@ def test_defaults_come_from_the_schema_in_every_place(repo_root):
     params = {**load_params_file(repo_root / 'config' / 'left_right.yaml')}
     pipeline = StereoPipeline.from_config(pipeline_config(params))
     assert pipeline.backend.name == schema.spec('flow.backend').default == 'dis'
-    # the shipped rig files set one pipeline value on purpose: a minimum range, so that
-    # max_disparity and the points mean something (docs/node.md, "Reading the outputs")
-    assert pipeline.eacs == EacsConfig() and pipeline.depth == DepthConfig(min_range_m=0.5)
+    # the shipped rig files set the range limits on purpose, so that max_disparity and the
+    # points mean something (docs/node.md, "Reading the outputs")
+    assert pipeline.eacs == EacsConfig()
+    assert pipeline.depth == DepthConfig(min_range_m=0.5, max_range_m=20.0)
     for key in schema.keys('eacs'):
         assert getattr(pipeline.eacs, key) == schema.spec(f'eacs.{key}').default, key
     assert schema.spec('depth.min_range_m').default == 0.0 and pipeline.min_range_m == 0.5
     # the backend is built with DisFlow's own defaults, so the node and the command line
     # run the same DIS
-    assert pipeline.backend.params == DisFlow().params
+    # and the real-time profile (README, "Profiles"): DIS stops at half resolution, the
+    # backward flow one level coarser
+    realtime = DisFlow(finest_scale=1, backward_finest_scale=2)
+    assert pipeline.backend.params == realtime.params
     assert (pipeline.backend.match_brightness, pipeline.backend.blur_sigma) == \
         (DisFlow().match_brightness, DisFlow().blur_sigma)
     # every backend's keyword defaults are the schema's, and so are the config objects'
@@ -139,7 +143,8 @@ def test_defaults_come_from_the_schema_in_every_place(repo_root):
     assert SPECS is schema.SPECS
     # the shipped rig files leave the other pipeline settings at their defaults
     pipeline_keys = {s.name: s.default for s in schema.PIPELINE_SPECS}
-    pipeline_keys['depth.min_range_m'] = 0.5
+    pipeline_keys.update({'depth.min_range_m': 0.5, 'depth.max_range_m': 20.0,
+                          'flow.dis.finest_scale': 1, 'flow.dis.backward_finest_scale': 2})
     for name in ('left_right.yaml', 'top_bottom.yaml'):
         flat = flatten(yaml.safe_load(Path(repo_root / 'config' / name).read_text()))
         for key, value in flat.items():

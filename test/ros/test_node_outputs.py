@@ -239,3 +239,43 @@ def test_publish_depth_is_the_range_image_under_its_old_name_with_a_warning(harn
     stamp = harness.send_pair(*render(rig))
     depth, range_ = harness.output(stamp, 'depth'), harness.output(stamp, 'range')
     assert depth.header == range_.header and bytes(depth.data) == bytes(range_.data)
+
+
+def test_online_calibration_corrects_a_turned_rig_without_losing_a_frame(harness_of):
+    """cam1's rotation in the parameter file is 0.9 degrees off: with calibration.online the
+    node fits the turn from its own results, swaps in the corrected maps between two
+    frames, and the disparity comes close to the ground truth."""
+    from sphstereo_ros.calibration.rotation import turn_cam1
+    truth = make_rig(fisheye_size=200, erp_size=(128, 128))
+    believed = turn_cam1(truth, [0.5, -0.6, 0.4])
+    harness = harness_of(believed, 'calibration.online:=true', namespace='/calib')
+    images = render(truth)
+    gt = truth_of(truth).disparity
+    status = 'calib/disparity_node: calibration'
+
+    def error(msg):
+        pixels = disparity_pixels(msg)
+        both = (pixels >= 0) & np.isfinite(gt)
+        return float(np.abs(pixels[both] - gt[both]).mean())
+    errors, stamps = [], []
+    for _ in range(14):  # one pair at a time: each must come out
+        stamps.append(harness.send_pair(*images))
+        errors.append(error(harness.output(stamps[-1])))
+    found = harness.diagnostic_values(stamps[-1], until=lambda d: int(
+        d[status][2]['Corrections applied']) >= 1)
+    level, message, values = found[status]
+    # WARN: the correction is beyond calibration.warn_deg (0.2 degrees by default)
+    assert level == 1 and message.startswith("cam1's rotation corrected by 0.") and \
+        'more than calibration.warn_deg 0.2' in message, message
+    applied = np.array([float(values[f'Correction {a} (deg)']) for a in 'xyz'])
+    np.testing.assert_allclose(applied, [-0.5, 0.6, -0.4], atol=0.1)
+    assert all(stamp in harness.received['disparity'] for stamp in stamps)  # none lost
+    # against the ground truth: from well off to what the true rig gives
+    from sphstereo_ros.disparity.flow.base import make_backend
+    from sphstereo_ros.disparity.pipeline import StereoPipeline
+    reference = StereoPipeline(rig=truth, backend=make_backend('dis'))(*images)
+    pixels = expected_image(reference)
+    both = (pixels >= 0) & np.isfinite(gt)
+    reference_error = float(np.abs(pixels[both] - gt[both]).mean())
+    assert errors[0] > 1.5 * reference_error, (errors, reference_error)
+    assert errors[-1] < 1.15 * reference_error, (errors, reference_error)

@@ -1,0 +1,196 @@
+"""Refine a rig's relative rotation from image pairs: rectify with the current rig, match,
+fit the turn of cam1's rays that removes the orthogonal flow, rebuild the maps with the
+corrected rotation, and again until the update is negligible (docs/calibration.md).
+
+Also the online form (:class:`OnlineCalibration`): the same fit accumulated frame by
+frame from the pipeline's own results, for ``calibration.online`` of disparity_node.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import EacsConfig
+from ..disparity.pipeline import StereoPipeline
+from ..geometry.rig import Rig
+from .rotation import (Correspondences, RotationEstimate, TooFewMatches, correction_in_cam1,
+                       corrected_rig, estimate_rotation, matches_of, rotation_log)
+
+#: Stop iterating when an update turns cam1 by less than this (degrees).
+TOLERANCE_DEG = 5e-4
+#: Every STEP-th pixel in both directions feeds the fit (neighbours are correlated).
+STEP = 2
+#: The forward-backward check the offline fit's matches pass, pixels: stricter than the
+#: pipeline's default 3 px. Matches the check barely passes carry the matcher's bias
+#: (measured on std512_top_bottom from the true rig: 0.014 degrees left at 3 px,
+#: 0.006 at 1 px; docs/calibration.md).
+CONSISTENCY_PX = 1.0
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What :func:`calibrate` found.
+
+    Attributes:
+        rig: the refined rig (cam1's centre as given).
+        correction_deg: ``R_new = Exp(psi) R_old``: ``psi`` in degrees about cam1's x, y
+            and z axes.
+        sigma_deg: its standard uncertainty per axis, degrees: the fit's, or with several
+            frames the spread of the per-frame estimates when that is larger.
+        residual_before_px, residual_after_px: median ``|orthogonal flow|`` over the
+            matched pixels, with the given rig and with the refined one.
+        iterations: fits made (each on maps rebuilt with the previous correction).
+        matches: matched pixels in the last fit.
+    """
+
+    rig: Rig
+    correction_deg: np.ndarray
+    sigma_deg: np.ndarray
+    residual_before_px: float
+    residual_after_px: float
+    iterations: int
+    matches: int
+
+
+def _frame_matches(pipeline: StereoPipeline, pairs, step: int) -> list:
+    out = []
+    for image0, image1 in pairs:
+        result = pipeline(image0, image1)
+        out.append(matches_of(result.disparity, result.orthogonal, pipeline.rig.erp,
+                              step=step))
+    return out
+
+
+def _fit(frames: list, grid, min_matches: int) -> tuple[RotationEstimate, np.ndarray]:
+    """The fit of all frames together and the per-axis spread of per-frame fits."""
+    estimate = estimate_rotation(Correspondences.concatenate(frames), grid,
+                                 min_matches=min_matches)
+    spread = np.zeros(3)
+    if len(frames) >= 2:
+        singles = []
+        for matches in frames:
+            try:
+                singles.append(estimate_rotation(matches, grid, min_matches=min_matches).phi)
+            except TooFewMatches:
+                pass
+        if len(singles) >= 2:
+            spread = np.std(np.array(singles), axis=0, ddof=1) / math.sqrt(len(singles))
+    return estimate, spread
+
+
+def calibrate(rig: Rig, pairs, *, backend, eacs: EacsConfig = EacsConfig(),
+              max_iterations: int = 4, tolerance_deg: float = TOLERANCE_DEG,
+              step: int = STEP, min_matches: int = 2000) -> Calibration:
+    """Refine cam1's rotation of ``rig`` from ``pairs`` (uint8 fisheye images as the
+    pipeline takes them), matched with ``backend`` and checked by ``eacs`` (its
+    consistency check on, at :data:`CONSISTENCY_PX` at most).
+
+    Raises:
+        ValueError: the rig's cameras share no ERP pixel, or an image does not fit it.
+        TooFewMatches: too few valid matches to fit (weak texture, wrong rig).
+    """
+    pairs = list(pairs)
+    if not pairs:
+        raise ValueError('no image pair to calibrate from')
+    eacs = dataclasses.replace(eacs, consistency_check=True,
+                               consistency_px=min(eacs.consistency_px, CONSISTENCY_PX))
+    current, before, iterations = rig, None, 0
+    sigma = np.zeros(3)
+    for iterations in range(1, max_iterations + 1):
+        pipeline = StereoPipeline(rig=current, backend=backend, eacs=eacs)
+        frames = _frame_matches(pipeline, pairs, step)
+        estimate, spread = _fit(frames, current.erp, min_matches)
+        if before is None:
+            before = estimate.residual_before_px
+        _, covariance = correction_in_cam1(current, estimate.phi, estimate.covariance)
+        sigma = np.sqrt(np.diag(covariance) + spread ** 2)
+        current = corrected_rig(current, estimate.phi)
+        if math.degrees(float(np.linalg.norm(estimate.phi))) < tolerance_deg:
+            break
+    after = _frame_matches(StereoPipeline(rig=current, backend=backend, eacs=eacs), pairs,
+                           step)
+    final = estimate_rotation(Correspondences.concatenate(after), current.erp,
+                              min_matches=min_matches)
+    total = rotation_log(current.rotation @ rig.rotation.T)
+    return Calibration(rig=current, correction_deg=np.degrees(total),
+                       sigma_deg=np.degrees(sigma), residual_before_px=before,
+                       residual_after_px=final.residual_before_px, iterations=iterations,
+                       matches=final.matches)
+
+
+@dataclass
+class OnlineCalibration:
+    """The fit accumulated over frames (disparity_node's ``calibration.online``).
+
+    ``add`` keeps a thinned sample of a frame's matches (at most ``per_frame``) for the
+    last ``frames`` frames, all measured with the same rig. ``estimate()`` fits them
+    (warm-started from the previous fit, few iterations: it runs every few frames in the
+    node's worker); the caller applies the correction once :meth:`confident` and starts
+    again from the corrected rig (:meth:`reset`).
+    """
+
+    frames: int = 6
+    per_frame: int = 2500
+    min_matches: int = 1500
+    #: The smallest correction applied (degrees); it must also exceed SIGMA_RATIO times
+    #: its uncertainty.
+    min_deg: float = 0.005
+    sigma_ratio: float = 3.0
+    iterations: int = 4
+    _matches: list = field(default_factory=list)
+    _phi: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    _rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
+
+    def reset(self) -> None:
+        self._matches, self._phi = [], np.zeros(3)
+
+    def add(self, disparity, orthogonal, grid, step: int = 4) -> int:
+        """Take one frame's matches; returns how many were kept."""
+        matches = matches_of(disparity, orthogonal, grid, step=step)
+        if len(matches) > self.per_frame:
+            keep = self._rng.choice(len(matches), self.per_frame, replace=False)
+            matches = Correspondences(beta0=matches.beta0[keep], rays1=matches.rays1[keep])
+        self._matches = (self._matches + [matches])[-self.frames:]
+        return len(matches)
+
+    @property
+    def frames_held(self) -> int:
+        return len(self._matches)
+
+    @property
+    def full(self) -> bool:
+        """True once ``frames`` frames are held: the window a decision is made on."""
+        return self.frames_held >= self.frames
+
+    def estimate(self, grid, *, with_spread: bool = False
+                 ) -> tuple[RotationEstimate, np.ndarray] | None:
+        """The fit over the frames held and (``with_spread``) the spread of per-frame
+        fits, radians (else zeros); None when there are too few matches or frames."""
+        if self.frames_held < 2 or sum(len(m) for m in self._matches) < self.min_matches:
+            return None
+        try:
+            estimate = estimate_rotation(Correspondences.concatenate(self._matches), grid,
+                                         start=self._phi, iterations=self.iterations,
+                                         min_matches=self.min_matches)
+            singles = [estimate_rotation(m, grid, start=estimate.phi, iterations=2,
+                                         min_matches=min(200, len(m))).phi
+                       for m in self._matches if len(m) >= 200] if with_spread else []
+        except TooFewMatches:
+            return None
+        self._phi = estimate.phi
+        spread = (np.std(np.array(singles), axis=0, ddof=1) / math.sqrt(len(singles))
+                  if len(singles) >= 2 else np.zeros(3))
+        return estimate, spread
+
+    def confident(self, estimate: RotationEstimate) -> bool:
+        """True when a full window's correction is worth applying: larger than
+        ``min_deg`` and than ``sigma_ratio`` times the fit's own uncertainty. (The spread
+        between frames, mostly what each scene does to the matcher, is reported but does
+        not hold a correction back: the offline fit of three frames lands within 0.01
+        degrees, docs/calibration.md.)"""
+        sigma = math.degrees(float(np.sqrt(np.diag(estimate.covariance)).max()))
+        size = math.degrees(float(np.linalg.norm(estimate.phi)))
+        return self.full and size > max(self.min_deg, self.sigma_ratio * sigma)

@@ -1,0 +1,158 @@
+"""Setting disparity_node's parameters while it runs (``ros2 param set``, the
+SetParameters service, rqt_reconfigure): docs/node.md, "Live tuning".
+
+A parameter of change class ``frame`` or ``rebuild`` may be set; ``fixed`` ones are
+read-only (rclpy refuses them, and their descriptions say why). A new set of values is
+checked as at start-up (the schema's one-line reasons), the pipeline it needs is built
+in the calling (executor) thread while the worker goes on publishing with the old one,
+and everything (settings, pipeline, publishers, calibration tracker) is swapped at once
+by the worker between two frames: no output is computed with half of a change. Each
+swap is a new configuration generation, shown on /diagnostics for the outputs.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.parameter import Parameter
+
+from ..config import node_config, pipeline_config
+from ..params import ConfigError
+from ..pipeline_process import PipelineProcess
+from ..pipelines import make_pipeline
+from ..schema import BY_NAME, FIXED
+from . import node_params
+from .diagnostics import Limits
+from .online_calibration import CalibrationTracker
+
+
+@dataclass(frozen=True)
+class Pending:
+    """A checked change, ready to be swapped in by the worker."""
+
+    values: dict
+    settings: object
+    config: object
+    state: object
+    outputs: dict
+    tracker: object
+    generation: int
+
+
+class LiveParameters:
+    """The parameter callbacks of disparity_node (a mixin of ``DisparityNode``)."""
+
+    def _start_live_parameters(self, values: dict) -> None:
+        self._values, self._generation, self._pending, self._refusal = dict(values), 0, None, None
+        self._published_generation = 0
+        self.add_pre_set_parameters_callback(self._check_new_values)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    # -- executor thread: check and prepare -----------------------------------------------
+
+    def _check_new_values(self, parameters: list) -> list:
+        """Before rclpy applies the descriptors: check each value with the schema, so that
+        a refusal carries the start-up text (rclpy's range check would give its own). A
+        refused value is replaced by one the descriptor takes, and the whole set is then
+        refused by :meth:`_on_set_parameters`."""
+        self._refusal = None
+        checked = []
+        for parameter in parameters:
+            spec = BY_NAME.get(parameter.name)
+            if spec is not None and spec.change != FIXED:
+                try:
+                    spec.check(parameter.value)
+                except ConfigError as exc:
+                    self._refusal = self._refusal or str(exc)
+                    stand_in = spec.default if spec.default is not None else spec.low
+                    if stand_in is not None:
+                        parameter = Parameter(parameter.name, value=stand_in)
+            checked.append(parameter)
+        return checked
+
+    def _on_set_parameters(self, parameters: list) -> SetParametersResult:
+        if self._refusal is not None:
+            reason, self._refusal = self._refusal, None
+            return SetParametersResult(successful=False, reason=reason)
+        changes = {p.name: BY_NAME[p.name].check(p.value) for p in parameters
+                   if p.name in BY_NAME}
+        if not changes:
+            return SetParametersResult(successful=True)  # ROS's own (use_sim_time ...)
+        values = {**self._values, **changes}
+        try:
+            pending = self._prepare(values, changes)
+        except (ConfigError, ValueError, OSError, RuntimeError) as exc:
+            return SetParametersResult(successful=False, reason=' '.join(str(exc).split()))
+        with self._lock:
+            replaced, self._pending = self._pending, pending
+        if replaced is not None:  # a change not yet swapped in: its publishers unused
+            self._drop_unused(replaced.outputs, pending.outputs)
+        self._values = values
+        return SetParametersResult(successful=True)
+
+    def _latest(self):
+        """(settings, pipeline, tracker, outputs, generation) of the newest configuration:
+        a change not yet swapped in, else the one in use."""
+        with self._lock:
+            pending = self._pending
+            if pending is not None:
+                return (pending.settings, pending.state.pipeline, pending.tracker,
+                        pending.outputs, pending.generation)
+            return (self._settings, self._state.pipeline, self._tracker, self._outputs,
+                    self._generation)
+
+    def _prepare(self, values: dict, changes: dict) -> Pending:
+        old_settings, pipeline, tracker, outputs, generation = self._latest()
+        settings = node_config(values)
+        config = pipeline_config(node_params.pipeline_params(values))
+        if any(name.startswith(node_params.PIPELINE_PREFIXES) for name in changes) or \
+                self._needs(settings) != self._needs(old_settings):
+            if isinstance(pipeline, PipelineProcess):
+                raise ConfigError('with worker_process the pipeline is set at start-up; '
+                                  'restart the node to change it')
+            pipeline = make_pipeline(config, **self._needs(settings))
+            tracker = None
+        if tracker is None or any(name.startswith('calibration.') for name in changes):
+            tracker = None
+            if settings.calibration['online']:
+                self._check_calibration_path(pipeline)
+                tracker = CalibrationTracker(settings.calibration, pipeline.rig,
+                                             needs=self._needs(settings),
+                                             log=self.get_logger().info)
+        return Pending(values=values, settings=settings, config=config,
+                       state=self._state_of(pipeline, settings),
+                       outputs=self._outputs_for(settings, outputs), tracker=tracker,
+                       generation=generation + 1)
+
+    # -- worker thread: swap --------------------------------------------------------------
+
+    def _commit_pending(self) -> bool:
+        """Swap in a prepared change, between two frames; True if one was."""
+        with self._lock:
+            pending, self._pending = self._pending, None
+            if pending is None:
+                return False
+            if self._settings.use_camera_info and None not in self._info:
+                self._info_pending = True  # the intrinsics from CameraInfo apply again
+        with self._publish_lock:
+            old = self._outputs
+            self._outputs = pending.outputs
+        self._drop_unused(old, pending.outputs)
+        self._settings, self._config, self._state = pending.settings, pending.config, \
+            pending.state
+        self._tracker, self._generation = pending.tracker, pending.generation
+        self._monitor.set_limits(Limits(expected_rate_hz=pending.settings.expected_rate_hz,
+                                        max_latency_s=pending.settings.max_latency_s,
+                                        max_orthogonal_px=pending.settings.max_orthogonal_px,
+                                        stale_s=pending.settings.stale_s),
+                                 backend=pending.state.pipeline.backend.name,
+                                 device=pending.state.pipeline.backend.device)
+        self._hardware_id = pending.settings.hardware_id or self._full_name
+        self.get_logger().info(f'configuration {pending.generation} in use')
+        return True
+
+    def _drop_unused(self, old: dict, new: dict) -> None:
+        kept = {id(p) for p in new.values()}
+        for publisher in old.values():
+            if id(publisher) not in kept:
+                self.destroy_publisher(publisher)
