@@ -5,7 +5,7 @@
 # live line per second and a summary, and writes a picture to out/demo/.
 #
 # Usage: scripts/demo.sh [left_right|top_bottom] [DEMO OPTIONS...]
-#   DEMO OPTIONS: --duration S (20), --rate HZ (20), --scene room|outdoor|lowtex,
+#   DEMO OPTIONS: --duration S (20), --rate HZ (15), --scene room|outdoor|lowtex,
 #                 --backend auto|dis|raft_small, --weights FILE, --out DIR
 #   or SPHSTEREO_DEMO_ORIENTATION=top_bottom scripts/demo.sh
 set -euo pipefail

@@ -71,7 +71,9 @@ def make_pipeline(config: PipelineConfig, *, with_erp: bool = False,
         device = dataclasses.replace(device, download_extras=device.download_extras or with_erp,
                                      compute_range=device.compute_range or with_range)
         return DevicePipeline.from_config(config.replace(device=device))
-    return StereoPipeline.from_config(config)
+    pipeline = StereoPipeline.from_config(config)
+    pipeline.compute_range = with_range
+    return pipeline
 
 
 def rebuilt_pipeline(pipeline, config: PipelineConfig, *, with_erp: bool = False,

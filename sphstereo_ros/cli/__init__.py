@@ -53,22 +53,40 @@ def _terminate(signum, frame):
     raise Terminated()
 
 
+#: The console script's state: once its work is over, a signal ends the process at once
+#: with its line (nothing is left to clean up), instead of raising where nothing catches.
+_CONSOLE = {'active': False, 'working': False}
+
+
+def _console_signal(signum, frame):
+    if _CONSOLE['working']:
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+    word, code = ('terminated', 143) if signum == signal.SIGTERM else ('interrupted', 130)
+    _end(code, f'sphstereo: {word}')
+
+
 def main(argv=None) -> int:
-    previous = None
+    """The command line; returns the exit code (module docstring)."""
+    previous = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _terminate)
+        if _CONSOLE['active']:  # kept after main returns: see console_main
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(signum, _console_signal)
+        else:
+            previous = {signal.SIGTERM: signal.signal(signal.SIGTERM, _terminate)}
     state = {'command': 'sphstereo'}
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warnings(state)
             return _run(argv, state)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def _run(argv, state: dict) -> int:
     try:
+        _CONSOLE['working'] = True  # a signal from here on raises where the work is
         args = build_parser().parse_args(argv)
         state['command'] = f'sphstereo {args.command}'
         return int(args.func(args) or 0)
@@ -83,6 +101,8 @@ def _run(argv, state: dict) -> int:
         word = 'terminated' if isinstance(exc, Terminated) else 'interrupted'
         print(f"\n{state['command']}: {word}", file=sys.stderr)
         return 143 if word == 'terminated' else 130
+    finally:
+        _CONSOLE['working'] = False
 
 
 def _one_line_warnings(state: dict):
@@ -101,15 +121,23 @@ def _one_line_warnings(state: dict):
 def console_main() -> None:
     """The ``sphstereo`` console script: :func:`main`, then the process ends at once.
 
-    Its outputs are complete and closed when :func:`main` returns; ending with
-    ``os._exit`` skips the interpreter's tear-down of torch and OpenCV (up to a second),
-    during which a Ctrl-C or SIGTERM would otherwise kill the process with no word. A
-    signal in the few instructions before that still gets its line and 130 or 143.
+    Its SIGINT and SIGTERM handlers are set first and stay: while the work runs they raise
+    where it is (its clean-up runs, then one line and 130 or 143); before and after it
+    they end the process with that line. Its outputs are complete and closed when
+    :func:`main` returns; ending with ``os._exit`` skips the interpreter's tear-down of
+    torch and OpenCV (up to a second), during which a signal would otherwise kill the
+    process with no word.
     """
-    code = main()
-    for signum, status, word in ((signal.SIGINT, 130, 'interrupted'),
-                                 (signal.SIGTERM, 143, 'terminated')):
-        signal.signal(signum, lambda *_, s=status, w=word: _end(s, f'sphstereo: {w}'))
+    _CONSOLE['active'] = True
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _console_signal)
+    try:
+        code = main()
+    except KeyboardInterrupt as exc:  # landed as the work ended, outside its handlers
+        _CONSOLE['working'] = False
+        terminated = isinstance(exc, Terminated)
+        _end(143 if terminated else 130,
+             f"sphstereo: {'terminated' if terminated else 'interrupted'}")
     _end(code)
 
 

@@ -29,7 +29,8 @@ class PipelineResult:
         disparity: ``(H, W)`` float32 ERP pixels along the disparity axis, NaN invalid.
         valid: ``(H, W)`` bool.
         range_m: ``(H, W)`` float32 range from cam0 in metres, NaN invalid (and
-            for zero disparity: a point at infinity has no finite range).
+            for zero disparity: a point at infinity has no finite range); None when the
+            pipeline was told nobody needs it (``compute_range`` False).
         orthogonal_median, orthogonal_p95: ``|flow across the axis|`` figures, pixels.
         erp0, erp1: the rectified pair that was matched (uint8).
         timings: seconds per stage (``rectify``, ``flow``, ``eacs``, ``range``, ``total``).
@@ -89,6 +90,9 @@ class StereoPipeline:
         self.maps = build_maps(rig)
         check_overlap(self.maps)
         self._fixed = [fixed_point_maps(self.maps, cam) for cam in (0, 1)]
+        #: False when no caller reads ``range_m`` (the node without range outputs):
+        #: the range stage is then skipped (about a tenth of a real-time frame).
+        self.compute_range = True
 
     @classmethod
     def from_config(cls, config: PipelineConfig, **backend_overrides) -> 'StereoPipeline':
@@ -105,7 +109,10 @@ class StereoPipeline:
     def with_rig(self, rig: Rig) -> 'StereoPipeline':
         """The same pipeline for another rig: same backend (no model reload), same
         settings, new maps."""
-        return StereoPipeline(rig=rig, backend=self.backend, eacs=self.eacs, depth=self.depth)
+        pipeline = StereoPipeline(rig=rig, backend=self.backend, eacs=self.eacs,
+                                  depth=self.depth)
+        pipeline.compute_range = self.compute_range
+        return pipeline
 
     def check_images(self, image0: np.ndarray, image1: np.ndarray) -> None:
         """``ValueError`` unless both images are uint8 and of their camera's size."""
@@ -136,9 +143,11 @@ class StereoPipeline:
                                 speckle_size=settings.speckle_size,
                                 speckle_range_px=settings.speckle_range_px)
         t3 = time.perf_counter()
-        rng = range_from_disparity(eacs.disparity, self.rig.erp, self.rig.baseline)
-        if self.min_range_m or self.max_range_m:
-            rng = limit_range(rng, self.min_range_m, self.max_range_m)
+        rng = None
+        if self.compute_range:
+            rng = range_from_disparity(eacs.disparity, self.rig.erp, self.rig.baseline)
+            if self.min_range_m or self.max_range_m:
+                rng = limit_range(rng, self.min_range_m, self.max_range_m)
         t4 = time.perf_counter()
         timings = {'rectify': t1 - t0, 'flow': t2 - t1, 'eacs': t3 - t2, 'range': t4 - t3,
                    'total': t4 - t0}

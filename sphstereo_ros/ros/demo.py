@@ -302,7 +302,9 @@ def crosstalk_warning(published: str, received: dict, domain: str | None) -> str
 
 
 def summary(scores: Scores, choice: BackendChoice, duration_s: float, codes: dict,
-            published: str = '?') -> str:
+            published: str = '?', streamed: int | None = None) -> str:
+    """The demo's closing table; the mean output rate is ``streamed`` disparities (those
+    received while streaming; default: all) over ``duration_s``."""
     with scores.lock:
         latencies = [lat for _, lat in scores.received]
         metrics = list(scores.metrics)
@@ -316,7 +318,8 @@ def summary(scores: Scores, choice: BackendChoice, duration_s: float, codes: dic
             ('images received by disparity_node, cam0 / cam1', received),
             ('pairs matched by disparity_node', inputs.get('Pairs matched', '?')),
             ('disparities received', str(len(latencies))),
-            ('mean output rate (Hz)', f'{len(latencies) / duration_s:.2f}'),
+            ('mean output rate (Hz)',
+             f'{(len(latencies) if streamed is None else streamed) / duration_s:.2f}'),
             ('latency stamp to receipt p50 / p95 (s)', f'{p50:.3f} / {p95:.3f}'),
             ('pairs replaced unprocessed (latest wins)',
              output.get('Pairs replaced unprocessed', '?')),
@@ -337,8 +340,8 @@ def parse_args(argv):
     parser.add_argument('--orientation', choices=ORIENTATIONS, default='left_right')
     parser.add_argument('--duration', type=float, default=20.0,
                         help='seconds of streaming after both nodes are up (default 20)')
-    parser.add_argument('--rate', type=float, default=20.0,
-                        help='sim_node rate, Hz (20: faster than the node, so that the '
+    parser.add_argument('--rate', type=float, default=15.0,
+                        help='sim_node rate, Hz (15: faster than the node, so that the '
                         'camera does not cap its rate)')
     parser.add_argument('--scene', choices=('room', 'outdoor', 'lowtex'), default='room')
     parser.add_argument('--backend', choices=('auto', 'dis', 'raft_small'), default='auto')
@@ -378,7 +381,7 @@ def main(argv=None) -> int:
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     processes, codes = {}, {}
-    interrupted, begin = False, time.monotonic()
+    interrupted, begin, streamed_s, streamed = False, time.monotonic(), None, None
     try:
         processes['disparity_node'] = start('disparity_node', node_args,
                                             out / 'disparity_node.log')
@@ -408,6 +411,9 @@ def main(argv=None) -> int:
                     watcher.destroy_subscription(subscription)
                 watcher.raw_subscriptions = []
             print(live_line(scores, time.monotonic() - begin), flush=True)
+        streamed_s = time.monotonic() - begin  # the rate is over this, not the stopping
+        with scores.lock:
+            streamed = len(scores.received)
     except KeyboardInterrupt:
         interrupted = True
         print('[demo] interrupted; stopping the nodes')
@@ -421,10 +427,10 @@ def main(argv=None) -> int:
         executor.shutdown(timeout_sec=2.0)
         watcher.destroy_node()
         context.try_shutdown()
-    duration = max(time.monotonic() - begin, 1e-3)
+    duration = max(streamed_s if streamed_s is not None else time.monotonic() - begin, 1e-3)
     print()
     published = published_pairs(out / 'sim_node.log')
-    print(summary(scores, choice, duration, codes, published))
+    print(summary(scores, choice, duration, codes, published, streamed=streamed))
     with scores.lock:
         cameras = scores.diagnostics.get('disparity_node: cameras', {})
     warning = crosstalk_warning(published, {f'cam{c}': cameras.get(f'Received cam{c}', '?')

@@ -212,10 +212,12 @@ class SimNode(node_params.StartupQosErrors, Node):
 
     def _tick(self) -> None:
         stamp = self.get_clock().now().to_msg()
+        # Counted first: a Ctrl-C landing between the publishes and the count would leave
+        # a pair out of it, and a subscriber would seem to get more than was sent.
+        self.published += 1
         for publisher, message in zip(self._outputs, self._prebuilt):
             message.header.stamp = stamp
             publisher.publish(message)
-        self.published += 1
 
     def destroy_node(self) -> None:
         """Destroy the node; the count of pairs published goes to stderr (after a SIGINT
