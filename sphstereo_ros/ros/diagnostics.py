@@ -185,10 +185,14 @@ class PipelineMonitor:
         self._idle: str | None = None
         self._lock = threading.Lock()
 
-    def set_limits(self, limits: Limits, *, backend: str, device: str) -> None:
-        """New level thresholds and pipeline names (a parameter set while running)."""
+    def set_limits(self, limits: Limits, *, backend: str, device: str,
+                   hardware_id: str | None = None) -> None:
+        """New level thresholds, pipeline names and hardware id (parameters set while
+        the node runs)."""
         with self._lock:
             self._limits, self._backend, self._device = limits, backend, device
+            if hardware_id is not None:
+                self._hardware_id = hardware_id
 
     def set_idle(self, reason: str | None, now_s: float) -> None:
         """Idle for ``reason`` (e.g. no subscriber on any output), or at work again

@@ -141,13 +141,14 @@ class LiveParameters:
         self._settings, self._config, self._state = pending.settings, pending.config, \
             pending.state
         self._tracker, self._generation = pending.tracker, pending.generation
+        self._hardware_id = pending.settings.hardware_id or self._full_name
         self._monitor.set_limits(Limits(expected_rate_hz=pending.settings.expected_rate_hz,
                                         max_latency_s=pending.settings.max_latency_s,
                                         max_orthogonal_px=pending.settings.max_orthogonal_px,
                                         stale_s=pending.settings.stale_s),
                                  backend=pending.state.pipeline.backend.name,
-                                 device=pending.state.pipeline.backend.device)
-        self._hardware_id = pending.settings.hardware_id or self._full_name
+                                 device=pending.state.pipeline.backend.device,
+                                 hardware_id=self._hardware_id)
         self.get_logger().info(f'configuration {pending.generation} in use')
         return True
 

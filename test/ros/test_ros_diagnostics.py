@@ -249,3 +249,14 @@ def test_the_output_rate_is_none_until_a_window_has_passed():
     monitor = running_monitor(frame_every=2)
     assert monitor.output_rate_hz(START + 4.0) is None  # within the first window
     assert monitor.output_rate_hz(START + 5.0) == pytest.approx(4.0)
+
+
+def test_limits_and_names_set_while_running_apply_to_the_next_array():
+    monitor = running_monitor(frame_every=2, expected_rate_hz=4.0)
+    _, output = diagnose(monitor)
+    assert output.level == DiagnosticStatus.OK
+    monitor.set_limits(Limits(expected_rate_hz=6.0, stale_s=2.0), backend='sgbm',
+                       device='cpu', hardware_id='rig_rear')
+    _, output = diagnose(monitor)
+    assert output.level == DiagnosticStatus.WARN and output.hardware_id == 'rig_rear'
+    assert values_of(output)['Backend'] == 'sgbm'
