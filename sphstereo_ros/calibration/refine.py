@@ -64,21 +64,25 @@ def _frame_matches(pipeline: StereoPipeline, pairs, step: int) -> list:
     return out
 
 
+def _spread(singles: list) -> np.ndarray:
+    """The standard uncertainty of the mean of per-frame fits, per axis (radians); zeros
+    with fewer than two."""
+    if len(singles) < 2:
+        return np.zeros(3)
+    return np.std(np.array(singles), axis=0, ddof=1) / math.sqrt(len(singles))
+
+
 def _fit(frames: list, grid, min_matches: int) -> tuple[RotationEstimate, np.ndarray]:
     """The fit of all frames together and the per-axis spread of per-frame fits."""
     estimate = estimate_rotation(Correspondences.concatenate(frames), grid,
                                  min_matches=min_matches)
-    spread = np.zeros(3)
-    if len(frames) >= 2:
-        singles = []
-        for matches in frames:
-            try:
-                singles.append(estimate_rotation(matches, grid, min_matches=min_matches).phi)
-            except TooFewMatches:
-                pass
-        if len(singles) >= 2:
-            spread = np.std(np.array(singles), axis=0, ddof=1) / math.sqrt(len(singles))
-    return estimate, spread
+    singles = []
+    for matches in frames if len(frames) >= 2 else ():
+        try:
+            singles.append(estimate_rotation(matches, grid, min_matches=min_matches).phi)
+        except TooFewMatches:
+            pass
+    return estimate, _spread(singles)
 
 
 def calibrate(rig: Rig, pairs, *, backend, eacs: EacsConfig = EacsConfig(),
@@ -181,9 +185,7 @@ class OnlineCalibration:
         except TooFewMatches:
             return None
         self._phi = estimate.phi
-        spread = (np.std(np.array(singles), axis=0, ddof=1) / math.sqrt(len(singles))
-                  if len(singles) >= 2 else np.zeros(3))
-        return estimate, spread
+        return estimate, _spread(singles)
 
     def confident(self, estimate: RotationEstimate) -> bool:
         """True when a full window's correction is worth applying: larger than

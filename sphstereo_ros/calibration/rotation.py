@@ -204,7 +204,11 @@ def corrected_rig(rig: Rig, phi) -> Rig:
     and the rect frame) is unchanged."""
     r_rect0 = rig.R_rect0
     r_rect1 = r_rect0 @ rig.rotation.T
-    rotation = (rotation_exp(phi) @ r_rect1).T @ r_rect0
+    return _with_rotation(rig, (rotation_exp(phi) @ r_rect1).T @ r_rect0)
+
+
+def _with_rotation(rig: Rig, rotation: np.ndarray) -> Rig:
+    """``rig`` with cam1's rotation ``rotation`` and its centre where it was."""
     centre = -rig.rotation.T @ rig.translation
     return dataclasses.replace(rig, rotation=rotation, translation=-rotation @ centre)
 
@@ -222,9 +226,8 @@ def correction_in_cam1(rig: Rig, phi, covariance=None):
 def turn_cam1(rig: Rig, degrees) -> Rig:
     """``rig`` with cam1's rotation turned by ``degrees`` about cam1's x, y and z axes
     (``R' = Exp(psi) R``), cam1's centre kept: a rig whose calibration is that far off."""
-    rotation = rotation_exp(np.radians(np.asarray(degrees, float))) @ rig.rotation
-    centre = -rig.rotation.T @ rig.translation
-    return dataclasses.replace(rig, rotation=rotation, translation=-rotation @ centre)
+    return _with_rotation(rig, rotation_exp(np.radians(np.asarray(degrees, float)))
+                          @ rig.rotation)
 
 
 def rotation_error_deg(rig: Rig, truth: Rig) -> float:

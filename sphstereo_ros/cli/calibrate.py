@@ -12,7 +12,7 @@ from ..config import pipeline_config, write_params
 from ..disparity.flow.base import available_backends, backend_from_config
 from ..disparity.pipeline import bgr_to_rgb
 from ..params import ConfigError, flatten, load_params_file, nest
-from .common import CliError, check_output_file, check_size, read_image
+from .common import CliError, check_output_file, check_pair, read_image
 
 HELP = "refine cam1's rotation from image pairs (no ground truth needed)"
 ANY_NAMESPACE = '/**/disparity_node'
@@ -93,11 +93,7 @@ def _dataset(folder: Path, frames: int):
 
 def _pair(rig, path0, path1):
     images = [read_image(path0, '--cam0'), read_image(path1, '--cam1')]
-    for image, cam, what, path in zip(images, (rig.cam0, rig.cam1), ('--cam0', '--cam1'),
-                                      (path0, path1)):
-        check_size(image, cam, what, path)
-    if images[0].ndim != images[1].ndim:
-        raise CliError(f'--cam1 {path1}: not as many channels as --cam0 {path0}')
+    check_pair(images, rig, (path0, path1))
     return tuple(bgr_to_rgb(image) for image in images)
 
 

@@ -34,6 +34,21 @@ def check_size(image: np.ndarray, camera, what: str, path) -> None:
                        f'{camera.width} x {camera.height}')
 
 
+def check_pair(images, rig, paths) -> None:
+    """``CliError`` unless the ``(cam0, cam1)`` images read from ``paths`` have their
+    camera's size and as many channels as each other."""
+    for image, cam, what, path in zip(images, (rig.cam0, rig.cam1), ('--cam0', '--cam1'),
+                                      paths):
+        check_size(image, cam, what, path)
+    if images[0].ndim != images[1].ndim:
+        raise CliError(f'--cam1 {paths[1]}: has {_channels(images[1])} channels, --cam0 has '
+                       f'{_channels(images[0])}')
+
+
+def _channels(image) -> int:
+    return 1 if image.ndim == 2 else image.shape[2]
+
+
 def _reason(exc: OSError) -> str:
     return exc.strerror or str(exc) or type(exc).__name__
 

@@ -11,7 +11,7 @@ from ..geometry.erp import fixed_point_maps, remap
 from ..params import ConfigError, load_params_file
 from ..pipelines import make_pipeline
 from ..schema import spec
-from .common import CliError, check_size, out_dir, read_image, write_outputs
+from .common import CliError, check_pair, out_dir, read_image, write_outputs
 
 HELP = 'disparity and range of one fisheye pair (writes .npy maps and pictures)'
 
@@ -61,12 +61,7 @@ def run(args) -> int:
     params = load_params_file(args.params)
     images = [read_image(args.cam0, '--cam0'), read_image(args.cam1, '--cam1')]
     pipeline = pipeline_from_args(params, args)
-    for image, cam, what, path in zip(images, (pipeline.rig.cam0, pipeline.rig.cam1),
-                                      ('--cam0', '--cam1'), (args.cam0, args.cam1)):
-        check_size(image, cam, what, path)
-    if images[0].ndim != images[1].ndim:
-        raise CliError(f'--cam1 {args.cam1}: has {_channels(images[1])} channels, --cam0 has '
-                       f'{_channels(images[0])}')
+    check_pair(images, pipeline.rig, (args.cam0, args.cam1))
     result = pipeline(*(bgr_to_rgb(image) for image in images))
     # Everything is computed before the first file is written: an error leaves no
     # half-written output folder behind.
@@ -83,10 +78,6 @@ def run(args) -> int:
           f'{result.orthogonal_median:.3f} px, {1e3 * result.timings["total"]:.0f} ms; '
           f'wrote {folder}')
     return 0
-
-
-def _channels(image) -> int:
-    return 1 if image.ndim == 2 else image.shape[2]
 
 
 def _median(disparity: np.ndarray) -> float:

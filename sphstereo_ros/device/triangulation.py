@@ -30,8 +30,8 @@ def range_from_disparity_torch(disparity_px: torch.Tensor, alpha0: torch.Tensor,
         f_alpha: pixels per radian along the disparity axis; baseline: metres.
 
     Invalid as in the numpy version: non-finite or non-positive disparity,
-    ``delta >= pi``, or a non-positive range; and, as ``triangulation.limit_range``, a
-    range below ``min_range`` or above ``max_range`` (either 0: no limit).
+    ``delta >= pi``, a non-positive range, or a range below ``min_range`` or above
+    ``max_range`` (either 0: no limit).
     """
     if disparity_px.shape != alpha0.shape:
         raise ValueError(f'disparity_px: expected shape {tuple(alpha0.shape)}, '

@@ -16,7 +16,7 @@ import numpy as np
 from ..config import DepthConfig, EacsConfig, PipelineConfig, check_min_range
 from ..geometry.erp import build_maps, check_overlap, fixed_point_maps, remap
 from ..geometry.rig import Rig
-from ..geometry.triangulation import limit_range, max_disparity_map, range_from_disparity
+from ..geometry.triangulation import max_disparity_map, range_from_disparity
 from .eacs import select_disparity
 from .flow.base import FlowBackend, backend_from_config
 
@@ -145,9 +145,8 @@ class StereoPipeline:
         t3 = time.perf_counter()
         rng = None
         if self.compute_range:
-            rng = range_from_disparity(eacs.disparity, self.rig.erp, self.rig.baseline)
-            if self.min_range_m or self.max_range_m:
-                rng = limit_range(rng, self.min_range_m, self.max_range_m)
+            rng = range_from_disparity(eacs.disparity, self.rig.erp, self.rig.baseline,
+                                       min_range=self.min_range_m, max_range=self.max_range_m)
         t4 = time.perf_counter()
         timings = {'rectify': t1 - t0, 'flow': t2 - t1, 'eacs': t3 - t2, 'range': t4 - t3,
                    'total': t4 - t0}

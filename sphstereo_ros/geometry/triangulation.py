@@ -16,7 +16,8 @@ from .erp import ErpGrid
 
 
 def range_from_disparity(disparity_px: np.ndarray, grid: ErpGrid, baseline: float, *,
-                         min_disparity_px: float = 0.0) -> np.ndarray:
+                         min_disparity_px: float = 0.0, min_range: float = 0.0,
+                         max_range: float = 0.0) -> np.ndarray:
     """Range from cam0 in metres for every ERP pixel.
 
     Args:
@@ -24,10 +25,11 @@ def range_from_disparity(disparity_px: np.ndarray, grid: ErpGrid, baseline: floa
         grid: the ERP grid the disparity lives on.
         baseline: ``B`` in metres.
         min_disparity_px: disparities at or below this are invalid.
+        min_range, max_range: ranges below / above these are invalid (0: no limit).
 
     Returns:
         ``(H, W)`` float32 range in metres, NaN where the disparity is invalid
-        (non-finite or ``<= min_disparity_px``).
+        (non-finite or ``<= min_disparity_px``) or the range outside the limits.
     """
     disparity = np.asarray(disparity_px, dtype=np.float32)
     if disparity.shape != (grid.height, grid.width):
@@ -48,6 +50,10 @@ def range_from_disparity(disparity_px: np.ndarray, grid: ErpGrid, baseline: floa
     # per row or column and built once per grid.
     rng = np.float32(baseline) * (cos_alpha0 / np.tan(delta) + sin_alpha0)
     valid &= rng > 0
+    if min_range > 0:
+        valid &= rng >= min_range
+    if max_range > 0:
+        valid &= rng <= max_range
     return np.where(valid, rng, np.float32(np.nan))
 
 
@@ -107,18 +113,6 @@ def max_disparity_map(grid: ErpGrid, baseline: float, min_range: float):
     shape = (1, grid.width) if grid.disparity_axis == 0 else (grid.height, 1)
     # float32 rounded down: a disparity that passes never gives a range below min_range
     return np.nextafter(limit.astype(np.float32), np.float32(0)).reshape(shape)
-
-
-def limit_range(range_m: np.ndarray, min_range: float = 0.0,
-                max_range: float = 0.0) -> np.ndarray:
-    """``range_m`` with NaN outside ``[min_range, max_range]`` (either 0: no limit)."""
-    out = np.array(range_m, dtype=np.float32, copy=True)
-    with np.errstate(invalid='ignore'):
-        if min_range > 0:
-            out[out < min_range] = np.nan
-        if max_range > 0:
-            out[out > max_range] = np.nan
-    return out
 
 
 def points_in_rect(range_m: np.ndarray, grid: ErpGrid) -> np.ndarray:

@@ -111,10 +111,7 @@ def image_for_pipeline(msg: Image, size: tuple[int, int], bit_depth: int = 16) -
         if msg.encoding in _GREY:
             return conversions.image_to_numpy(msg)
         if msg.encoding in _GREY16:
-            shifted = conversions.image_to_numpy(msg) >> (bit_depth - 8)
-            if bit_depth < 16:
-                np.minimum(shifted, 255, out=shifted)
-            return shifted.astype(np.uint8)
+            return top_bits(conversions.image_to_numpy(msg), bit_depth)
         return conversions.image_to_numpy(msg, want='rgb')
     except conversions.ImageConversionError as exc:
         raise Rejected('data', str(exc)) from None
@@ -136,12 +133,16 @@ def compressed_for_pipeline(msg: CompressedImage, size: tuple[int, int],
     if (image.shape[1], image.shape[0]) != size:
         raise Rejected('size', f'image is {image.shape[1]} x {image.shape[0]}, the rig '
                        f'expects {size[0]} x {size[1]}')
-    if image.dtype == np.uint16:
-        shifted = image >> (bit_depth - 8)
-        if bit_depth < 16:
-            np.minimum(shifted, 255, out=shifted)
-        image = shifted.astype(np.uint8)
-    return image
+    return top_bits(image, bit_depth) if image.dtype == np.uint16 else image
+
+
+def top_bits(image: np.ndarray, bit_depth: int) -> np.ndarray:
+    """uint8 of a uint16 image: the top 8 of its ``bit_depth`` significant bits (larger
+    values saturate at 255)."""
+    shifted = image >> (bit_depth - 8)
+    if bit_depth < 16:
+        np.minimum(shifted, 255, out=shifted)
+    return shifted.astype(np.uint8)
 
 
 def max_disparity(rig, min_range_m: float) -> float:
