@@ -10,9 +10,8 @@ object                 what it holds                                       param
 :class:`Rig`           cameras, extrinsics, ERP grid (``geometry.rig``)    ``rig.*``,
                                                                            ``camN.*``,
                                                                            ``erp.*``
-:class:`DisConfig`,    one flow backend family's options                   ``flow.dis.*``,
-:class:`SgbmConfig`,                                                       ``flow.sgbm.*``,
-:class:`RaftConfig`                                                        ``flow.raft.*``
+``FAMILY_CONFIGS``     one class per flow backend family, generated from   ``flow.<family>.*``
+(``DisConfig`` ...)    the schema's rows
 :class:`FlowConfig`    the backend and every family's options              ``flow.*``
 :class:`EacsConfig`    channel selection and the consistency check         ``eacs.*``
 :class:`DepthConfig`   range limits                                        ``depth.*``
@@ -73,97 +72,66 @@ def check_option(name: str, value, kind: type, minimum):
 # -- flow backends ---------------------------------------------------------------------------
 
 class _Options:
-    """Mixin of the backend configs: the keyword options of the backend constructor."""
+    """Base of the family configs: the keyword options of the backend constructor."""
 
     def options(self) -> dict:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
-@dataclass(frozen=True)
-class DisConfig(_Options):
-    """``flow.dis.*``: OpenCV DIS (:class:`~sphstereo_ros.disparity.flow.dis.DisFlow`);
-    None keeps the preset's value."""
-
-    preset: str = _d('flow.dis.preset')
-    finest_scale: int | None = _d('flow.dis.finest_scale')
-    coarsest_scale: int | None = _d('flow.dis.coarsest_scale')
-    patch_size: int | None = _d('flow.dis.patch_size')
-    patch_stride: int | None = _d('flow.dis.patch_stride')
-    gradient_descent_iterations: int | None = _d('flow.dis.gradient_descent_iterations')
-    variational_refinement_iterations: int | None = \
-        _d('flow.dis.variational_refinement_iterations')
-    backward_finest_scale: int | None = _d('flow.dis.backward_finest_scale')
-    variational_refinement_alpha: float | None = _d('flow.dis.variational_refinement_alpha')
-    variational_refinement_gamma: float | None = _d('flow.dis.variational_refinement_gamma')
-    variational_refinement_delta: float | None = _d('flow.dis.variational_refinement_delta')
-    variational_refinement_epsilon: float | None = \
-        _d('flow.dis.variational_refinement_epsilon')
-    use_mean_normalization: bool | None = _d('flow.dis.use_mean_normalization')
-    use_spatial_propagation: bool | None = _d('flow.dis.use_spatial_propagation')
-    match_brightness: bool = _d('flow.dis.match_brightness')
-    blur_sigma: float = _d('flow.dis.blur_sigma')
-    seed: str = _d('flow.dis.seed')
-    seed_search_px: int = _d('flow.dis.seed_search_px')
-    seed_texture: float = _d('flow.dis.seed_texture')
+def _family_config(family: str) -> type:
+    """The frozen configuration class of ``flow.<family>.*``: one field per row of the
+    schema, with its default (None: the backend's own choice, as the row says)."""
+    section = f'flow.{family}'
+    cls = dataclasses.make_dataclass(
+        f'{family.title()}Config',
+        [(s.key, object, field(default=s.default)) for s in schema.specs_in(section)],
+        bases=(_Options,), frozen=True)
+    cls.__doc__ = (f'``{section}.*``: the options of the backends of family {family!r} '
+                   f"({', '.join(b.name for b in schema.BACKENDS.values() if b.family == family)})"
+                   ', generated from the schema.')
+    cls.__module__ = __name__
+    return cls
 
 
-@dataclass(frozen=True)
-class SgbmConfig(_Options):
-    """``flow.sgbm.*``: OpenCV semi-global matching along the epipolar lines."""
-
-    num_disparities: int = _d('flow.sgbm.num_disparities')
-    min_disparity: int = _d('flow.sgbm.min_disparity')
-    block_size: int = _d('flow.sgbm.block_size')
-    p1: int | None = _d('flow.sgbm.p1')
-    p2: int | None = _d('flow.sgbm.p2')
-    uniqueness_ratio: int = _d('flow.sgbm.uniqueness_ratio')
-    speckle_window_size: int = _d('flow.sgbm.speckle_window_size')
-    speckle_range: int = _d('flow.sgbm.speckle_range')
-    disp12_max_diff: int = _d('flow.sgbm.disp12_max_diff')
-    pre_filter_cap: int = _d('flow.sgbm.pre_filter_cap')
-    mode: str = _d('flow.sgbm.mode')
+#: family -> its configuration class, one per family of :data:`schema.BACKENDS`, made from
+#: the schema's ``flow.<family>.*`` rows: an option without a field cannot exist.
+FAMILY_CONFIGS = MappingProxyType({f: _family_config(f) for f in schema.FLOW_FAMILIES})
+DisConfig, SgbmConfig, RaftConfig = (FAMILY_CONFIGS[f] for f in ('dis', 'sgbm', 'raft'))
 
 
-@dataclass(frozen=True)
-class RaftConfig(_Options):
-    """``flow.raft.*``: torchvision RAFT, both sizes."""
-
-    checkpoint: str | None = _d('flow.raft.checkpoint')
-    weights: str | None = _d('flow.raft.weights')
-    download: bool = _d('flow.raft.download')
-    iterations: int = _d('flow.raft.iterations')
-    device: str = _d('flow.raft.device')
-    precision: str = _d('flow.raft.precision')
+class _Flow:
+    """Base of :class:`FlowConfig`: what follows from the chosen backend's record."""
 
     @property
-    def has_weights(self) -> bool:
-        return bool(self.checkpoint or self.weights)
-
-
-_FAMILY_CONFIGS = {'dis': DisConfig, 'sgbm': SgbmConfig, 'raft': RaftConfig}
-
-
-@dataclass(frozen=True)
-class FlowConfig:
-    """``flow.*``: which backend, and the options of each family."""
-
-    backend: str = _d('flow.backend')
-    dis: DisConfig = field(default_factory=DisConfig)
-    sgbm: SgbmConfig = field(default_factory=SgbmConfig)
-    raft: RaftConfig = field(default_factory=RaftConfig)
+    def record(self) -> 'schema.Backend | None':
+        """The chosen backend's :class:`~sphstereo_ros.schema.Backend`; None for a name
+        the package has not (refused when the backend is built)."""
+        return schema.backend(self.backend)
 
     @property
-    def family(self) -> str:
-        """``raft`` for ``raft_small`` / ``raft_large``, else the backend's name."""
-        return 'raft' if self.backend.startswith('raft') else self.backend
+    def family(self) -> str | None:
+        """The family of the chosen backend (``raft`` for both RAFT sizes)."""
+        return None if self.record is None else self.record.family
 
     @property
     def is_raft(self) -> bool:
-        return self.family == 'raft'
+        return self.record is not None and self.record.is_raft
 
     def options(self) -> dict:
-        """The keyword options of the chosen backend's constructor."""
-        return getattr(self, self.family).options()
+        """The keyword options of the chosen backend's constructor ({} for an unknown
+        backend)."""
+        return {} if self.family is None else getattr(self, self.family).options()
+
+
+#: ``flow.*``: ``backend`` and one attribute per family (``flow.dis`` a
+#: :class:`DisConfig` ...), generated from :data:`FAMILY_CONFIGS`.
+FlowConfig = dataclasses.make_dataclass(
+    'FlowConfig', [('backend', str, field(default=_d('flow.backend'))),
+                   *((f, cls, field(default_factory=cls)) for f, cls in FAMILY_CONFIGS.items())],
+    bases=(_Flow,), frozen=True)
+FlowConfig.__doc__ = ("``flow.*``: which backend (``backend``), and one attribute per "
+                      'family with its options (``dis``, ``raft``, ``sgbm`` ...).')
+FlowConfig.__module__ = __name__
 
 
 # -- EACS, depth, device ---------------------------------------------------------------------
@@ -357,7 +325,7 @@ def pipeline_config(params: Mapping, *, rig: Rig | None = None) -> PipelineConfi
         rig = _rig_of(flat)
     flow = FlowConfig(backend=str(flat.get('flow.backend', _d('flow.backend'))),
                       **{family: cls(**_section(flat, f'flow.{family}', cls))
-                         for family, cls in _FAMILY_CONFIGS.items()})
+                         for family, cls in FAMILY_CONFIGS.items()})
     device = {'path': flat.get('pipeline.path', _d('pipeline.path')),
               **_section(flat, 'device', DeviceConfig)}
     return PipelineConfig(rig=rig, flow=flow, eacs=EacsConfig(**_section(flat, 'eacs',

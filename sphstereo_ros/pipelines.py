@@ -59,7 +59,7 @@ def make_pipeline(config: PipelineConfig, *, with_erp: bool = False,
     ``device.download_extras`` / ``device.compute_range`` say).
     """
     flow = config.flow
-    if flow.is_raft and not random_weights and not flow.raft.has_weights:
+    if flow.is_raft and not random_weights and not (flow.raft.checkpoint or flow.raft.weights):
         raise ConfigError(
             f'flow.backend {flow.backend!r} needs weights: set flow.raft.checkpoint to a '
             f'weights file (--weights on the command line) or flow.raft.weights to '

@@ -25,9 +25,10 @@ from __future__ import annotations
 import array
 import math
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
-from .geometry.camera_models import MODELS
+from .geometry.camera_models import MODELS, terms_text
 from .geometry.erp import ORIENTATIONS
 from .params import ConfigError
 
@@ -39,10 +40,64 @@ CHANGE_MEANING = {FRAME: 'takes effect from the next frame',
                   REBUILD: 'the maps or the flow model are built anew',
                   FIXED: "part of the node's interface, set at start-up"}
 
-#: Flow backends (``flow.backend``); sphstereo_ros.disparity.flow registers one class each.
-BACKENDS = ('dis', 'raft_large', 'raft_small', 'sgbm')
-#: Families of the ``flow.<family>.<option>`` keys (``raft``: both RAFT sizes).
-FLOW_FAMILIES = ('dis', 'raft', 'sgbm')
+
+
+@dataclass(frozen=True)
+class Backend:
+    """One optical-flow backend (a ``flow.backend`` value): the one record every list of
+    backends, families and "is this RAFT" decision is derived from (docs/code.md, "Adding
+    a flow backend"). Importing it imports no backend library.
+
+    Attributes:
+        name: the ``flow.backend`` value.
+        family: the section of its options, ``flow.<family>.*`` (both RAFT sizes share
+            ``raft``); its rows below are the keyword options of the backend's constructor,
+            and :mod:`sphstereo_ros.config` makes one frozen configuration class of them.
+        target: ``'module:Class'`` relative to ``sphstereo_ros.disparity.flow``, imported
+            only when the backend is built (a DIS pipeline never imports torch).
+        devices: where it can compute (``cpu``, ``cuda``).
+        raft: the RAFT architecture (``small``, ``large``) of a backend that runs through
+            the RAFT machinery (a torch model that needs weights, ``flow.raft.*``, the
+            device path); ``None`` for the others.
+        summary: one line for the docs.
+    """
+
+    name: str
+    family: str
+    target: str
+    summary: str
+    devices: tuple = ('cpu',)
+    raft: str | None = None
+
+    @property
+    def is_raft(self) -> bool:
+        return self.raft is not None
+
+
+def _backends(*records: Backend) -> MappingProxyType:
+    return MappingProxyType({b.name: b for b in sorted(records, key=lambda b: b.name)})
+
+
+#: Every flow backend, by name (``flow.backend``'s choices, in this order).
+BACKENDS = _backends(
+    Backend('dis', 'dis', '.dis:DisFlow', 'OpenCV dense inverse search (CPU)'),
+    Backend('sgbm', 'sgbm', '.sgbm:SgbmFlow',
+            'OpenCV semi-global matching along the epipolar lines (CPU)'),
+    Backend('raft_large', 'raft', '.raft:RaftLargeFlow', 'torchvision RAFT, large',
+            devices=('cpu', 'cuda'), raft='large'),
+    Backend('raft_small', 'raft', '.raft:RaftSmallFlow', 'torchvision RAFT, small',
+            devices=('cpu', 'cuda'), raft='small'),
+)
+#: Families of the ``flow.<family>.<option>`` keys (``raft``: both RAFT sizes), from
+#: :data:`BACKENDS`.
+FLOW_FAMILIES = tuple(sorted({b.family for b in BACKENDS.values()}))
+
+
+def backend(name: str) -> Backend | None:
+    """The record of the backend ``name``; None for a name the package has not."""
+    return BACKENDS.get(name)
+
+
 #: Per-frame paths (``pipeline.path``).
 PATHS = ('auto', 'host', 'device')
 
@@ -140,18 +195,27 @@ def _required(name, kind, description, change, unit='', **limits) -> Spec:
 
 # -- the rig: cameras, extrinsics, ERP grid --------------------------------------------
 
+def _terms(kind: str) -> str:
+    """The ``intrinsics`` or ``distortion`` terms of every camera model, from its record
+    (``[xi] (unified), [] (equirectangular)``)."""
+    groups: dict = {}
+    for m in MODELS.values():  # models with the same terms share one entry
+        groups.setdefault(getattr(m, kind), []).append(m.name)
+    return ', '.join(f"{terms_text(t)} ({', '.join(names)})" for t, names in groups.items())
+
+
 def _camera(cam: str) -> list[Spec]:
     return [
-        _required(f'{cam}.model', 'str', f'{cam} camera model', REBUILD, choices=MODELS),
+        _required(f'{cam}.model', 'str', f'{cam} camera model', REBUILD,
+                  choices=tuple(MODELS)),
         _required(f'{cam}.width', 'int', f'{cam} image width', REBUILD, 'px', low=1,
                   high=16384),
         _required(f'{cam}.height', 'int', f'{cam} image height', REBUILD, 'px', low=1,
                   high=16384),
-        _s(f'{cam}.intrinsics', 'floats', None,
-           f'{cam} [fx, fy, cx, cy]; empty for equirectangular', REBUILD, 'px'),
-        _s(f'{cam}.distortion', 'floats', None,
-           f'{cam} distortion: k1..k4 (equidistant), [xi, alpha] (double_sphere), '
-           '[xi] (unified), [] (equirectangular)', REBUILD),
+        _s(f'{cam}.intrinsics', 'floats', None, f"{cam} intrinsics: {_terms('intrinsics')}",
+           REBUILD, 'px'),
+        _s(f'{cam}.distortion', 'floats', None, f"{cam} distortion: {_terms('distortion')}",
+           REBUILD),
         _s(f'{cam}.fov_deg', 'float', 180.0, f'{cam} full field of view of the lens',
            REBUILD, 'deg', low=0.0, low_open=True, high=360.0),
     ]
@@ -177,7 +241,7 @@ RIG_SPECS = (
 # -- the disparity path: backend, EACS, depth --------------------------------------------
 
 PIPELINE_SPECS = (
-    _s('flow.backend', 'str', 'dis', 'optical-flow backend', REBUILD, choices=BACKENDS),
+    _s('flow.backend', 'str', 'dis', 'optical-flow backend', REBUILD, choices=tuple(BACKENDS)),
     # The EACS values come with the DIS defaults from benchmarks/experiments/tune_dis.py
     # (docs/accuracy.md): a 3 px round trip keeps most pixels at the poles and on weak
     # texture and still rejects occlusions and gross mismatches. The speckle filter is
@@ -320,6 +384,20 @@ FLOW_SPECS = (
        REBUILD, choices=('fp32', 'fp16', 'bf16')),
 )
 
+
+
+def _check_families(specs) -> None:
+    """Every ``flow.<family>.<option>`` row belongs to a family of :data:`BACKENDS`: an
+    option of no backend is a mistake in this table, found at import."""
+    for s in specs:
+        parts = s.name.split('.')
+        if len(parts) != 3 or parts[1] not in FLOW_FAMILIES:
+            raise ValueError(f'{s.name}: not flow.<family>.<option> with a family of '
+                             f"BACKENDS ({', '.join(FLOW_FAMILIES)})")
+
+
+_check_families(FLOW_SPECS)
+
 #: The suffix of the rect frame's default id (rect_frame_id): cam0's frame id + this.
 RECT_SUFFIX = '_rect'
 
@@ -328,9 +406,9 @@ RECT_SUFFIX = '_rect'
 NODE_SPECS = (
     _s('frame_id', 'str', '', "cam0's frame: frame_id of points, parent of the rect frame; "
        'empty: the cam0 image frame_id', FRAME),
-    _s('rect_frame_id', 'str', '', 'frame_id of the outputs on the ERP grid (disparity, '
-       'range, depth, disparity/image, disparity/colour, camN/image_erp): the rect frame, '
-       "cam0's frame turned by R_rect0; empty: frame_id + '" + RECT_SUFFIX + "'", FRAME),
+    _s('rect_frame_id', 'str', '', 'frame_id of the outputs on the ERP grid (frame rect in '
+       "docs/node.md's outputs table): the rect frame, cam0's frame turned by R_rect0; "
+       "empty: frame_id + '" + RECT_SUFFIX + "'", FRAME),
     _s('hardware_id', 'str', '', "hardware_id of the diagnostics; empty: the node's full "
        'name (with its namespace), so that two rigs differ', FRAME),
     _s('lazy', 'bool', True, 'take and compute nothing while no output has a subscriber '

@@ -35,8 +35,9 @@ def test_choose_path(monkeypatch, path, backend, cuda, expected):
 
 
 def test_choose_path_errors():
-    with pytest.raises(ConfigError, match=r"pipeline.path: got 'gpu', expected auto \| host"):
-        path_of(**{'pipeline.path': 'gpu'})
+    with pytest.raises(ConfigError, match=r"pipeline.path: got 'no_such_path', expected "
+                                          r"auto \| host"):
+        path_of(**{'pipeline.path': 'no_such_path'})
     with pytest.raises(ConfigError, match="'device' runs RAFT, but flow.backend is 'dis'"):
         path_of(**{'pipeline.path': 'device', 'flow.backend': 'dis'})
 

@@ -5,13 +5,13 @@ import pytest
 
 from sphstereo_ros import config, schema
 from sphstereo_ros.config import (DepthConfig, DeviceConfig, DisConfig, EacsConfig,
-                                  FlowConfig, NodeConfig, PipelineConfig, RaftConfig,
-                                  SgbmConfig, node_config, pipeline_config)
+                                  FlowConfig, NodeConfig, PipelineConfig, SgbmConfig,
+                                  node_config, pipeline_config)
 from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.params import ConfigError
 
 #: Each configuration object and the schema section its fields are.
-SECTIONS = {DisConfig: 'flow.dis', SgbmConfig: 'flow.sgbm', RaftConfig: 'flow.raft',
+SECTIONS = {**{cls: f'flow.{family}' for family, cls in config.FAMILY_CONFIGS.items()},
             EacsConfig: 'eacs', DepthConfig: 'depth'}
 
 
@@ -62,13 +62,49 @@ def test_device_and_node_configs_follow_the_schema():
 def test_backend_options_and_choices_are_the_schemas():
     from sphstereo_ros.disparity.flow import base, dis, sgbm
     assert base.available_backends() == tuple(sorted(schema.BACKENDS))
-    for name in schema.BACKENDS:
-        family = 'raft' if name.startswith('raft') else name
+    assert schema.spec('flow.backend').choices == tuple(sorted(schema.BACKENDS))
+    for name, record in schema.BACKENDS.items():
         options = set(base.backend_options(name)) - {'axis'}
-        assert options == set(schema.keys(f'flow.{family}')), name
+        assert options == set(schema.keys(f'flow.{record.family}')), name
     assert tuple(dis.PRESETS) == schema.spec('flow.dis.preset').choices
     assert dis.SEEDS == schema.spec('flow.dis.seed').choices
     assert tuple(sgbm.MODES) == schema.spec('flow.sgbm.mode').choices
+
+
+def test_each_backend_is_one_record_and_everything_follows_from_it():
+    """The classes the records name carry the record's name, the RAFT ones are the RAFT
+    machinery's (their architecture is the record's), and the families, family configs
+    and FlowConfig attributes are those of the records."""
+    from sphstereo_ros.disparity.flow import base
+    from sphstereo_ros.disparity.flow.raft import RaftFlow
+    for name, record in schema.BACKENDS.items():
+        cls = base.backend_class(name)
+        assert cls.name == name and record.name == name
+        assert issubclass(cls, RaftFlow) == record.is_raft, name
+        assert getattr(cls, 'variant', None) == record.raft, name
+        assert set(record.devices) <= {'cpu', 'cuda'} and 'cpu' in record.devices, name
+        flow = FlowConfig(backend=name)
+        assert flow.record is record and flow.family == record.family
+        assert flow.is_raft == record.is_raft
+        assert flow.options() == getattr(flow, record.family).options()
+    families = {b.family for b in schema.BACKENDS.values()}
+    assert set(schema.FLOW_FAMILIES) == families == set(config.FAMILY_CONFIGS)
+    assert {f.name for f in dataclasses.fields(FlowConfig)} == {'backend', *families}
+    assert FlowConfig(backend='no_such_backend').options() == {}
+    assert not FlowConfig(backend='no_such_backend').is_raft
+
+
+def test_an_option_row_of_no_backend_family_is_refused_at_import():
+    """Every flow.<family>.* row gets a field of its family's config: a row under a family
+    that no backend has cannot exist (the schema refuses itself)."""
+    row = schema.Spec(name='flow.no_such_family.size', kind='int', default=3,
+                      description='x', change='frame')
+    with pytest.raises(ValueError, match='no_such_family'):
+        schema._check_families((*schema.FLOW_SPECS, row))
+    schema._check_families(schema.FLOW_SPECS)
+    for spec in schema.FLOW_SPECS:
+        family = spec.name.split('.')[1]
+        assert hasattr(config.FAMILY_CONFIGS[family](), spec.key), spec.name
 
 
 def _params(**extra):
@@ -110,8 +146,10 @@ def _same(a: PipelineConfig, b: PipelineConfig) -> bool:
                                        'number >= 0 and <= 1000'),
     ({'depth': {'min_range_m': 0.1}}, r'depth.min_range_m: got 0.1, expected 0 \(no limit\) '
                                       'or more than the baseline'),
-    ({'device': {'corr': 'sparse'}}, r"device.corr: got 'sparse', expected auto \| full"),
-    ({'pipeline': {'path': 'gpu'}}, r'pipeline.path: got .gpu., expected auto \| host'),
+    ({'device': {'corr': 'no_such_corr'}}, r"device.corr: got 'no_such_corr', expected auto "
+                                           r"\| full"),
+    ({'pipeline': {'path': 'no_such_path'}}, r'pipeline.path: got .no_such_path., expected '
+                                             r'auto \| host'),
     ({'device': {'corrr': 1}}, 'device.corrr: unknown parameter'),
     ({'flow': {'dis': {'finest': 1}}}, r'flow.dis.finest: unknown parameter'),
     ({'erp': {'widht': 3}}, 'erp.widht: unknown parameter'),

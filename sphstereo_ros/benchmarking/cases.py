@@ -1,10 +1,10 @@
 """The paths ``sphstereo bench`` times, built from its command line."""
 from __future__ import annotations
 
+import dataclasses
 import functools
 
-import dataclasses
-
+from .. import schema
 from ..config import DeviceConfig, EacsConfig
 from ..disparity.flow.base import make_backend
 from ..disparity.pipeline import StereoPipeline
@@ -26,7 +26,7 @@ def _fits(path: str, variant: str) -> bool:
 
 def raft_weights(backend: str, path: str | None) -> tuple[str | None, str]:
     """``(checkpoint or None, note)`` for a RAFT backend: the file if it fits, else random."""
-    variant = backend.removeprefix('raft_')
+    variant = schema.backend(backend).raft
     if path is None:
         return None, RANDOM_NOTE
     if not _fits(path, variant):
@@ -40,7 +40,7 @@ def build_path(rig, backend: str, device: str, variant: dict, args):
     settings = EacsConfig(consistency_check=args.consistency == 'on')
     eacs = {key: getattr(settings, key) for key in
             ('consistency_check', 'consistency_px', 'negative_tolerance_px')}
-    if not backend.startswith('raft'):
+    if not schema.backend(backend).is_raft:
         flow = make_backend(backend, axis=rig.erp.disparity_axis)
         return PipelinePath(StereoPipeline(rig=rig, backend=flow, eacs=settings)), {
             'weights': 'n/a', 'eacs': eacs}

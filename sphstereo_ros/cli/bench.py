@@ -6,6 +6,7 @@ import json
 import math
 import sys
 
+from .. import schema
 from ..benchmarking import timing as bench
 from ..benchmarking.cases import RANDOM_NOTE, build_path
 from ..device import runtime
@@ -77,7 +78,7 @@ def run(args) -> int:
                        fisheye_size=args.fisheye or _fisheye_size(size))
         frames = _frames(rig, args)
         for backend in backends:
-            for device in (devices if backend.startswith('raft') else ['cpu']):
+            for device in _devices_of(backend, devices):
                 for variant in _case_variants(backend, variants, args.baseline):
                     rows.append(_case(rig, frames, backend, device, variant, args, messages))
                     print(_progress(rows[-1]), file=sys.stderr, flush=True)
@@ -136,7 +137,7 @@ def _parse_variant(spec: str) -> dict:
 
 
 def _devices(requested, backends) -> list:
-    if not any(b.startswith('raft') for b in backends):
+    if not any('cuda' in schema.backend(b).devices for b in backends):
         return ['cpu']
     present = ['cpu'] + (['cuda'] if runtime.cuda_available() else [])
     if requested is None:
@@ -146,6 +147,12 @@ def _devices(requested, backends) -> list:
         raise CliError(f'--device {" ".join(missing)}: not present on this machine '
                        '(torch.cuda.is_available() is False)')
     return list(requested)
+
+
+def _devices_of(backend: str, devices: list) -> list:
+    """The devices of ``devices`` the backend computes on (its record's); the CPU for a
+    backend that runs on none of them."""
+    return [d for d in devices if d in schema.backend(backend).devices] or ['cpu']
 
 
 def _messages():
@@ -179,7 +186,7 @@ def _image_note(args) -> str:
 
 
 def _case_variants(backend: str, variants: list, baseline: bool) -> list:
-    if not backend.startswith('raft'):
+    if not schema.backend(backend).is_raft:
         return [{'name': 'pipeline', 'kind': 'pipeline', 'options': {}}]
     first = [{'name': 'baseline', 'kind': 'baseline', 'options': {}}] if baseline else []
     return first + variants

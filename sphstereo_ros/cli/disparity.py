@@ -10,7 +10,7 @@ from ..disparity.visualize import colour_disparity
 from ..geometry.erp import fixed_point_maps, remap
 from ..params import ConfigError, load_params_file
 from ..pipelines import make_pipeline
-from ..schema import spec
+from ..schema import backend, spec
 from .common import CliError, check_pair, out_dir, read_image, write_outputs
 
 HELP = 'disparity and range of one fisheye pair (writes .npy maps and pictures)'
@@ -33,12 +33,13 @@ def pipeline_from_args(params: dict, args, *, rig=None):
     if args.backend:
         params['flow.backend'] = args.backend
     name = str(params.get('flow.backend', spec('flow.backend').default))
+    record = backend(name)
     raft_only = {'weights': 'checkpoint', 'device': 'device', 'iterations': 'iterations'}
     for arg, option in raft_only.items():
         value = getattr(args, arg)
         if value is None:
             continue
-        if not name.startswith('raft'):
+        if record is None or not record.is_raft:
             raise CliError(f'--{arg} applies to the raft backends, not {name!r}')
         params[f'flow.raft.{option}'] = value
     try:

@@ -9,30 +9,23 @@ convention). ``valid`` is False where the model has no solution, outside the
 lens's field of view (a cone of ``fov_deg`` about +z) and outside the image
 (beyond the outermost pixel centres).
 
-Models (parameter layout in :class:`CameraParams`):
-
-- ``equidistant``: Kannala-Brandt, as ``cv2.fisheye``, ROS ``equidistant`` and
-  Kalibr ``pinhole-equi``; ``distortion = (k1, k2, k3, k4)``.
-- ``double_sphere``: Usenko et al. 2018 (Kalibr ``ds``); ``distortion = (xi, alpha)``.
-- ``unified``: Mei's unified model (Kalibr ``omni`` without tangential terms);
-  ``distortion = (xi,)``.
-- ``equirectangular``: a full 360 x 180 degree panorama in the camera frame;
-  no intrinsics, no distortion, every ray valid.
+Each model is one :class:`~sphstereo_ros.geometry.camera_record.CameraModel` record
+(its terms, formulas, check and a line of docs): the fisheye ones in
+:mod:`~sphstereo_ros.geometry.fisheye`, ``equirectangular`` (a full 360 x 180 degree
+panorama in the camera frame; no intrinsics, no distortion, every ray valid) here.
+:data:`MODELS` holds them all; :func:`markdown_table` is the models table of
+docs/conventions.md.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 
 from . import fisheye as _fe
-
-#: Number of distortion terms each model takes.
-DISTORTION_TERMS = {'equidistant': 4, 'double_sphere': 2, 'unified': 1, 'equirectangular': 0}
-#: Number of intrinsics each model takes ((fx, fy, cx, cy) or none).
-INTRINSIC_TERMS = {'equidistant': 4, 'double_sphere': 4, 'unified': 4, 'equirectangular': 0}
-MODELS = tuple(DISTORTION_TERMS)
+from .camera_record import CameraModel
 
 
 @dataclass(frozen=True)
@@ -91,36 +84,36 @@ DISTORTION_TOLERANCE = 1e-8
 
 def check_params(params: CameraParams) -> None:
     """Raise ``ValueError`` naming the field when ``params`` is not usable."""
-    if not isinstance(params.model, str) or params.model not in DISTORTION_TERMS:
+    if not isinstance(params.model, str) or params.model not in MODELS:
         raise ValueError(f"model: got {params.model!r}, expected one of {', '.join(MODELS)}")
+    model = MODELS[params.model]
     for name in ('width', 'height'):
         value = getattr(params, name)
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
             raise ValueError(f'{name}: got {value!r}, expected a positive integer')
-    for name, table in (('intrinsics', INTRINSIC_TERMS), ('distortion', DISTORTION_TERMS)):
-        values = getattr(params, name)
+    for name in ('intrinsics', 'distortion'):
+        values, count = getattr(params, name), len(getattr(model, name))
         if not isinstance(values, (tuple, list, np.ndarray)):
-            raise ValueError(f'{name}: got {values!r}, expected a list of '
-                             f'{table.get(params.model, "")} numbers')
+            raise ValueError(f'{name}: got {values!r}, expected a list of {count} numbers')
         values = tuple(values)
         if not all(isinstance(v, (int, float, np.number)) and not isinstance(v, bool)
                    for v in values):
             raise ValueError(f'{name}: got {list(values)}, expected numbers')
-        if len(values) != table[params.model]:
+        if len(values) != count:
             raise ValueError(f'{name}: got {len(values)} values {list(values)}, model '
-                             f'{params.model!r} expects {table[params.model]}')
+                             f'{params.model!r} expects {count}')
         if not all(math.isfinite(float(v)) for v in values):
             raise ValueError(f'{name}: got {list(values)}, expected finite numbers')
     if params.intrinsics and (params.intrinsics[0] <= 0 or params.intrinsics[1] <= 0):
         raise ValueError(f'intrinsics: got fx, fy = {params.intrinsics[:2]}, expected > 0')
     if params.intrinsics:
         _check_plausible(params)
-    if params.model != 'equirectangular':
+    if not model.panorama:
         if isinstance(params.fov_deg, bool) or \
                 not isinstance(params.fov_deg, (int, float, np.number)) or \
                 not (0.0 < float(params.fov_deg) <= 360.0):
             raise ValueError(f'fov_deg: got {params.fov_deg!r}, expected 0 < fov_deg <= 360')
-    _fe.check_model_terms(params.model, tuple(params.distortion))
+    model.check(tuple(params.distortion))
 
 
 #: fx and fy, in multiples of half the image's shorter side, that a lens can have:
@@ -161,11 +154,9 @@ def project(points_in_camera: np.ndarray, params: CameraParams):
         Invalid entries hold finite but meaningless pixels.
     """
     points = _as_last(points_in_camera, 3, 'points_in_camera')
-    if params.model == 'equirectangular':
-        pixels = _project_equirect(points, params)
-        valid = np.linalg.norm(points, axis=-1) > 0
-    else:
-        pixels, valid = _fe.PROJECT[params.model](points, params)
+    model = model_of(params)
+    pixels, valid = model.project(points, params)
+    if not model.panorama:
         valid &= _inside_fov(points, params.fov_deg)
     valid &= _inside_image(pixels, params) & np.all(np.isfinite(pixels), axis=-1)
     return np.where(np.isfinite(pixels), pixels, -1.0), valid
@@ -183,10 +174,9 @@ def unproject(pixels: np.ndarray, params: CameraParams):
         entries hold a finite unit vector (``+z``) so callers need no NaN checks.
     """
     pixels = _as_last(pixels, 2, 'pixels')
-    if params.model == 'equirectangular':
-        rays, valid = _unproject_equirect(pixels, params), np.ones(pixels.shape[:-1], bool)
-    else:
-        rays, valid = _fe.UNPROJECT[params.model](pixels, params)
+    model = model_of(params)
+    rays, valid = model.unproject(pixels, params)
+    if not model.panorama:
         valid &= _inside_fov(rays, params.fov_deg)
     valid &= _inside_image(pixels, params) & np.all(np.isfinite(rays), axis=-1)
     rays = np.where(valid[..., None], rays, np.array([0.0, 0.0, 1.0]))
@@ -213,22 +203,51 @@ def _inside_fov(rays: np.ndarray, fov_deg: float) -> np.ndarray:
 def _inside_image(pixels: np.ndarray, params: CameraParams) -> np.ndarray:
     """Within the outermost pixel centres: bilinear sampling there needs no border."""
     u, v = pixels[..., 0], pixels[..., 1]
-    if params.model == 'equirectangular':  # the whole sphere: every ray is in the image
+    if model_of(params).panorama:  # the whole sphere: every ray is in the image
         return (u >= -0.5) & (u <= params.width - 0.5) & (v >= -0.5) & (v <= params.height - 0.5)
     return (u >= 0) & (u <= params.width - 1) & (v >= 0) & (v <= params.height - 1)
 
 
-def _project_equirect(points: np.ndarray, params: CameraParams) -> np.ndarray:
+def _project_equirect(points: np.ndarray, params: CameraParams):
     x, y, z = points[..., 0], points[..., 1], points[..., 2]
     lon = np.arctan2(x, z)
     lat = np.arctan2(-y, np.hypot(x, z))  # = asin(-y / |p|), stable near the poles
     lon = np.where(lon >= math.pi, lon - 2 * math.pi, lon)
     u = (lon + math.pi) * params.width / (2 * math.pi) - 0.5
     v = (math.pi / 2 - lat) * params.height / math.pi - 0.5
-    return np.stack([u, v], axis=-1)
+    return np.stack([u, v], axis=-1), np.linalg.norm(points, axis=-1) > 0
 
 
-def _unproject_equirect(pixels: np.ndarray, params: CameraParams) -> np.ndarray:
+def _unproject_equirect(pixels: np.ndarray, params: CameraParams):
     lon = (pixels[..., 0] + 0.5) * (2 * math.pi / params.width) - math.pi
     lat = math.pi / 2 - (pixels[..., 1] + 0.5) * (math.pi / params.height)
-    return np.stack([np.cos(lat) * np.sin(lon), -np.sin(lat), np.cos(lat) * np.cos(lon)], axis=-1)
+    rays = np.stack([np.cos(lat) * np.sin(lon), -np.sin(lat), np.cos(lat) * np.cos(lon)],
+                    axis=-1)
+    return rays, np.ones(pixels.shape[:-1], bool)
+
+
+EQUIRECTANGULAR = CameraModel(
+    name='equirectangular', intrinsics=(), distortion=(), project=_project_equirect,
+    unproject=_unproject_equirect, equivalent='a 360 camera', panorama=True)
+
+#: Every camera model, by name (``camN.model``'s choices, in this order).
+MODELS = MappingProxyType({m.name: m for m in (*_fe.MODELS, EQUIRECTANGULAR)})
+
+
+def model_of(params: CameraParams) -> CameraModel:
+    """The record of ``params.model``."""
+    return MODELS[params.model]
+
+
+def terms_text(names: tuple) -> str:
+    """``[k1, k2]`` of a model's term names, as the parameter descriptions show them."""
+    return f"[{', '.join(names)}]"
+
+
+def markdown_table() -> str:
+    """The models table of docs/conventions.md, one row per record."""
+    rows = ['| model | `intrinsics` | `distortion` | equivalent |', '|---|---|---|---|']
+    rows += [f"| `{m.name}` | {', '.join(m.intrinsics) or '(none)'} | "
+             f"{', '.join(m.distortion) or '(none)'} | {m.equivalent} |"
+             for m in MODELS.values()]
+    return '\n'.join(rows)

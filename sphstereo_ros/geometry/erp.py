@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .camera_models import project
+from .camera_models import model_of, project
 
 ORIENTATIONS = ('left_right', 'top_bottom')
 
@@ -167,7 +167,7 @@ def build_maps(rig) -> ErpMaps:
     def one_camera(cam, r_rect):
         # rays_in_cam = R_rect^T @ rays_in_rect, written as a row-vector product.
         pixels, valid = project(rays @ r_rect, cam)
-        if cam.model == 'equirectangular':
+        if model_of(cam).panorama:
             # Within half a pixel of a pole: sample the polar row itself, since the
             # remap's column wrap must not wrap rows onto the other pole.
             pixels[..., 1] = np.clip(pixels[..., 1], 0.0, cam.height - 1.0)
@@ -179,8 +179,7 @@ def build_maps(rig) -> ErpMaps:
             one_camera, (rig.cam0, rig.cam1), (rig.R_rect0, rig.R_rect1))
     maps, valids = (map0, map1), (valid0, valid1)
     return ErpMaps(map0=maps[0], map1=maps[1], valid0=valids[0], valid1=valids[1],
-                   wrap0=rig.cam0.model == 'equirectangular',
-                   wrap1=rig.cam1.model == 'equirectangular')
+                   wrap0=model_of(rig.cam0).panorama, wrap1=model_of(rig.cam1).panorama)
 
 
 def remap(image: np.ndarray, maps: ErpMaps, cam: int, *, fixed_point=None) -> np.ndarray:

@@ -1,28 +1,25 @@
-"""The projection formulas of the fisheye models (used through ``camera_models``).
+"""The fisheye camera models: their formulas and their records (used through
+``camera_models``).
 
 Each ``project_*`` takes ``(..., 3)`` points and returns ``(pixels, valid)``;
 each ``unproject_*`` takes ``(..., 2)`` pixels and returns ``(rays, valid)``
 with unit rays. Field-of-view and image-bounds checks are added by the caller.
-Singular points are handled with ``np.where``, never with branches on data.
+Singular points are handled with ``np.where``, never with branches on data. Each model's
+:class:`~sphstereo_ros.geometry.camera_record.CameraModel` follows its formulas;
+:data:`MODELS` lists them.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from .camera_record import CameraModel
+
+#: The intrinsics of every fisheye model, pixels.
+PINHOLE_TERMS = ('fx', 'fy', 'cx', 'cy')
+
 #: Newton steps of the Kannala-Brandt inverse; 12 reach 1e-12 rad for the
 #: distortion of real 180-220 degree lenses (|k_i| < 0.1).
 NEWTON_STEPS = 12
-
-
-def check_model_terms(model: str, distortion: tuple) -> None:
-    """Raise ``ValueError`` for distortion terms a model cannot use."""
-    if model == 'double_sphere':
-        xi, alpha = distortion
-        if not (-1.0 <= xi <= 1.0) or not (0.0 <= alpha < 1.0):
-            raise ValueError(f'distortion: double_sphere (xi, alpha) = ({xi}, {alpha}), '
-                             'expected -1 <= xi <= 1 and 0 <= alpha < 1')
-    if model == 'unified' and distortion[0] < 0.0:
-        raise ValueError(f'distortion: unified xi = {distortion[0]}, expected xi >= 0')
 
 
 def _focal(params):
@@ -78,6 +75,14 @@ def unproject_equidistant(pixels, params):
     return rays, valid
 
 
+EQUIDISTANT = CameraModel(
+    name='equidistant', intrinsics=PINHOLE_TERMS, distortion=('k1', 'k2', 'k3', 'k4'),
+    project=project_equidistant, unproject=unproject_equidistant,
+    equivalent='OpenCV `cv2.fisheye`, ROS `equidistant`, Kalibr `pinhole-equi`: `theta_d = '
+               'theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)`; unprojection '
+               f'by {NEWTON_STEPS} Newton steps')
+
+
 # --- double sphere (Usenko, Demmel, Cremers 2018) ---------------------------
 
 def project_double_sphere(points, params):
@@ -108,6 +113,19 @@ def unproject_double_sphere(pixels, params):
     return _normalise(rays, valid)
 
 
+def check_double_sphere(distortion: tuple) -> None:
+    xi, alpha = distortion
+    if not (-1.0 <= xi <= 1.0) or not (0.0 <= alpha < 1.0):
+        raise ValueError(f'distortion: double_sphere (xi, alpha) = ({xi}, {alpha}), '
+                         'expected -1 <= xi <= 1 and 0 <= alpha < 1')
+
+
+DOUBLE_SPHERE = CameraModel(
+    name='double_sphere', intrinsics=PINHOLE_TERMS, distortion=('xi', 'alpha'),
+    project=project_double_sphere, unproject=unproject_double_sphere,
+    check=check_double_sphere, equivalent='Usenko et al. 2018, Kalibr `ds`')
+
+
 # --- unified (Mei 2007) -----------------------------------------------------
 
 def project_unified(points, params):
@@ -131,13 +149,22 @@ def unproject_unified(pixels, params):
     return _normalise(rays, valid)
 
 
+def check_unified(distortion: tuple) -> None:
+    if distortion[0] < 0.0:
+        raise ValueError(f'distortion: unified xi = {distortion[0]}, expected xi >= 0')
+
+
+UNIFIED = CameraModel(
+    name='unified', intrinsics=PINHOLE_TERMS, distortion=('xi',), project=project_unified,
+    unproject=unproject_unified, check=check_unified,
+    equivalent='Mei 2007, Kalibr `omni` without tangential terms')
+
+
 def _normalise(rays, valid):
     norm = np.linalg.norm(rays, axis=-1, keepdims=True)
     valid = valid & (norm[..., 0] > 0)
     return rays / np.where(norm > 0, norm, 1.0), valid
 
 
-PROJECT = {'equidistant': project_equidistant, 'double_sphere': project_double_sphere,
-           'unified': project_unified}
-UNPROJECT = {'equidistant': unproject_equidistant, 'double_sphere': unproject_double_sphere,
-             'unified': unproject_unified}
+#: The fisheye models, in the order of the docs.
+MODELS = (EQUIDISTANT, DOUBLE_SPHERE, UNIFIED)

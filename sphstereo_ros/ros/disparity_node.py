@@ -15,10 +15,9 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+from typing import Mapping
 
-import cv2
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TransformStamped
 from rclpy.clock import Clock, ClockType
@@ -26,22 +25,21 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 from rclpy.qos_overriding_options import QoSOverridingOptions
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Header
-from stereo_msgs.msg import DisparityImage
 
 from ..config import node_config, pipeline_config
 from ..disparity.pipeline import StereoPipeline
-from ..geometry import triangulation
 from ..geometry.rig import rect_quaternion, static_transform_command
 from ..params import ConfigError, NODE_NAME
 from ..pipeline_process import PipelineProcess
 from ..pipelines import make_pipeline, rebuilt_pipeline
 from ..schema import RECT_SUFFIX
-from . import conversions, node_params
+from . import conversions, node_params, outputs
 from .diagnostics import Limits, PipelineMonitor
 from .live_parameters import LiveParameters
 from .online_calibration import CalibrationTracker
+from .outputs import OUTPUT_QOS, OUTPUTS, FrameOutputs
 from .spin import spin_node
 from .sync import StereoSync, stamp_to_ns
 from .worker import LatestSlot, Worker
@@ -50,12 +48,6 @@ from .worker import LatestSlot, Worker
 LOG_EVERY_S = 5.0
 #: Seconds between two looks at the outputs' subscriber counts (``lazy``).
 DEMAND_EVERY_S = 0.1
-#: The outputs on the ERP grid, whose frame is the rect frame (``points`` is in cam0's).
-ERP_OUTPUTS = ('disparity', 'range', 'depth', 'disparity_image', 'disparity_colour',
-               'cam0_erp', 'cam1_erp')
-OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
 _GREY = ('mono8', '8UC1')
 _GREY16 = ('mono16', '16UC1')
 
@@ -83,10 +75,7 @@ class State:
 
     pipeline: object  # StereoPipeline, DevicePipeline (pipelines.make_pipeline) or
     # PipelineProcess (either of them in a child process: worker_process)
-    max_disparity: float
-    colour_scale: float  # the disparity/colour view's hottest colour, pixels
-    valid_window: object  # sensor_msgs/RegionOfInterest
-    rays_cam0: np.ndarray | None = None  # for points, built once per rig
+    prepared: Mapping  # key -> what that output prepared for this pipeline (outputs.prepare)
     rect_quaternion: tuple = (0.0, 0.0, 0.0, 1.0)  # the rect frame in cam0's (x, y, z, w)
 
 
@@ -143,36 +132,6 @@ def top_bits(image: np.ndarray, bit_depth: int) -> np.ndarray:
     if bit_depth < 16:
         np.minimum(shifted, 255, out=shifted)
     return shifted.astype(np.uint8)
-
-
-def max_disparity(rig, min_range_m: float) -> float:
-    """DisparityImage.max_disparity, pixels: the disparity of a point at the minimum range.
-
-    With no minimum range (0) the bound is the length of the ERP grid along the
-    disparity axis: EACS refuses a match outside the grid (``eacs.inside_image``), so no
-    published disparity is larger.
-    """
-    if 0.0 < min_range_m <= rig.baseline:
-        raise ConfigError(f'parameter depth.min_range_m: got {min_range_m!r}, expected 0 '
-                          f'(no limit) or more than the baseline {rig.baseline:.6g} m')
-    if min_range_m == 0.0:
-        return float(rig.erp.width if rig.erp.disparity_axis == 0 else rig.erp.height)
-    return triangulation.max_disparity_px(rig.erp, rig.baseline, min_range_m)
-
-
-def colour_scale(rig, min_range_m: float) -> float:
-    """The disparity shown in the hottest colour of the colour view: that of a point at
-    the minimum range, or with none (0) of a point at twice the baseline."""
-    return triangulation.max_disparity_px(rig.erp, rig.baseline, min_range_m or 2 * rig.baseline)
-
-
-def colour_view(disparity: np.ndarray, max_disparity_px: float) -> np.ndarray:
-    """(H, W, 3) uint8 BGR turbo colours of 0 .. max_disparity_px; black where invalid."""
-    finite = np.isfinite(disparity)
-    scaled = np.clip(np.where(finite, disparity, 0.0) * (255.0 / max_disparity_px), 0, 255)
-    bgr = cv2.applyColorMap(scaled.astype(np.uint8), cv2.COLORMAP_TURBO)
-    bgr[~finite] = 0
-    return bgr
 
 
 class Throttle:
@@ -304,38 +263,23 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
                               'worker_process false)')
 
     def _needs(self, settings=None) -> dict:
-        """What the optional outputs need in every result (for the device path)."""
-        settings = settings or self._settings
-        return {'with_erp': settings.publish_erp,
-                'with_range': (settings.publish_range or settings.publish_depth
-                               or settings.publish_points)}
+        """What the outputs switched on need in every result (``with_erp``,
+        ``with_range``: outputs.pipeline_needs)."""
+        return outputs.pipeline_needs(settings or self._settings)
 
     def _state_of(self, pipeline, settings=None) -> State:
-        rig = pipeline.rig
-        rays = (triangulation.cam0_rays(rig.erp, rig.R_rect0)
-                if (settings or self._settings).publish_points else None)
         return State(pipeline=pipeline,
-                     max_disparity=max_disparity(rig, pipeline.min_range_m),
-                     colour_scale=colour_scale(rig, pipeline.min_range_m),
-                     valid_window=conversions.roi_from_mask(pipeline.maps.valid),
-                     rays_cam0=rays, rect_quaternion=rect_quaternion(rig))
+                     prepared=outputs.prepare(pipeline, settings or self._settings),
+                     rect_quaternion=rect_quaternion(pipeline.rig))
 
     def _outputs_for(self, settings, existing=None) -> dict:
-        """The output publishers ``settings`` switch on: those of ``existing`` kept, the
-        others created."""
-        existing, topics = existing or {}, self._topics
-        optional = (('disparity', DisparityImage, None), ('range', Image, 'publish_range'),
-                    ('depth', Image, 'publish_depth'), ('points', PointCloud2, 'publish_points'),
-                    ('cam0_erp', Image, 'publish_erp'), ('cam1_erp', Image, 'publish_erp'),
-                    ('disparity_image', Image, 'publish_disparity_image'),
-                    ('disparity_colour', Image, 'publish_disparity_colour'))
-        outputs = {}
-        for key, kind, switch in optional:
-            if switch is None or getattr(settings, switch):
-                outputs[key] = existing.get(key) or self.create_publisher(
-                    kind, topics(key), OUTPUT_QOS,
+        """``{key: publisher}`` of the outputs ``settings`` switch on: those of
+        ``existing`` kept, the others created."""
+        existing = existing or {}
+        return {o.key: existing.get(o.key) or self.create_publisher(
+                    o.message, self._topics(o.key), OUTPUT_QOS,
                     qos_overriding_options=QoSOverridingOptions.with_default_policies())
-        return outputs
+                for o in outputs.switched_on(settings)}
 
     def _make_publishers(self) -> None:
         topics = self._topics
@@ -547,34 +491,13 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
             self._reject('pipeline error', f'{type(exc).__name__}: {exc}', error=True)
 
     def _messages(self, state: State, header: Header, cam0_header: Header, result) -> list:
-        """``(publisher, message)`` of every output; ``header`` is the rect frame's (the
-        ERP grid), ``cam0_header`` cam0's (points)."""
-        rig, settings, pubs = state.pipeline.rig, self._settings, self._outputs
-        disparity = conversions.disparity_to_message(
-            result.disparity, header=header, f=rig.erp.f_alpha, t=rig.baseline,
-            min_disparity=0.0, max_disparity=state.max_disparity, delta_d=settings.delta_d,
-            valid_window=state.valid_window)
-        out = [(pubs['disparity'], disparity)]
-        if 'disparity_image' in pubs:  # the same pixels as a plain Image (-1 invalid)
-            out.append((pubs['disparity_image'], disparity.image))
-        for key in ('range', 'depth'):  # depth: the deprecated name of the same image
-            if key in pubs:
-                out.append((pubs[key], conversions.numpy_to_image(
-                    result.range_m, '32FC1', header=header)))
-        if 'points' in pubs:
-            points = triangulation.points_in_cam0(result.range_m, rig.erp, rig.R_rect0,
-                                                  rays=state.rays_cam0)
-            out.append((pubs['points'], conversions.points_to_cloud(points,
-                                                                    header=cam0_header)))
-        if 'cam0_erp' in pubs:
-            encoding = 'rgb8' if result.erp0.ndim == 3 else 'mono8'
-            out += [(pubs[f'cam{cam}_erp'], conversions.numpy_to_image(
-                erp, encoding, header=header)) for cam, erp in enumerate((result.erp0,
-                                                                           result.erp1))]
-        if 'disparity_colour' in pubs:
-            out.append((pubs['disparity_colour'], conversions.numpy_to_image(
-                colour_view(result.disparity, state.colour_scale), 'bgr8', header=header)))
-        return out
+        """``(publisher, message)`` of every output switched on, in the order of
+        ``OUTPUTS``; ``header`` is the rect frame's (the ERP grid), ``cam0_header`` cam0's
+        (points)."""
+        frame = FrameOutputs(state, result, self._settings)
+        headers = {outputs.RECT: header, outputs.CAM0: cam0_header}
+        return [(publisher, OUTPUTS[key].build(frame, headers[OUTPUTS[key].frame]))
+                for key, publisher in self._outputs.items()]
 
     def frames(self, cam0_frame: str) -> tuple[str, str]:
         """``(cam0 frame, rect frame)`` ids for images whose cam0 frame id is

@@ -8,7 +8,6 @@ folder is a pure function of the arguments: same arguments, same bytes.
 from __future__ import annotations
 
 import errno
-import hashlib
 import os
 import shutil
 import uuid
@@ -29,17 +28,17 @@ from .scenes import SCENE_KINDS, make_scene
 PHOTOMETRIC_PRESETS = ('none', 'mild', 'strong')
 # (gain spread, offset spread in grey levels, noise sigma in grey levels)
 _PRESET_SPREAD = {'none': (0.0, 0.0, 0.0), 'mild': (0.08, 6.0, 1.0), 'strong': (0.25, 20.0, 3.0)}
-_SOURCES = ('geometry/camera_models.py', 'geometry/fisheye.py', 'geometry/erp.py',
-            'geometry/rig.py', 'params.py', 'schema.py', 'config.py')
+#: The version of what the generator writes: raise it in the commit that changes the
+#: rendered images or the ground truth (the scenes, textures, tracer, photometry, the
+#: camera models' formulas, the ERP grid), and every cached benchmark is generated anew.
+#: A change of anything else (descriptions, parameters, docs) leaves the caches alone.
+GENERATOR_VERSION = 2
 
 
 def generator_stamp() -> str:
-    """sha256 of the generator's source (this package and the geometry it uses)."""
-    root = Path(__file__).resolve().parent
-    digest = hashlib.sha256()
-    for path in sorted(root.glob('*.py')) + [root.parent / name for name in _SOURCES]:
-        digest.update(path.name.encode() + b'\0' + path.read_bytes())
-    return digest.hexdigest()
+    """What a dataset's ``dataset.yaml`` and a cached benchmark record of the generator
+    that made them: ``sphstereo_ros synthetic v<GENERATOR_VERSION>``."""
+    return f'sphstereo_ros synthetic v{GENERATOR_VERSION}'
 
 
 def scene_kinds(scene) -> tuple[str, ...]:

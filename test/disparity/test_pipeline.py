@@ -1,6 +1,7 @@
 """StereoPipeline on small synthetic rigs: every backend against the geometric ground truth,
 the result's contract, and one set of defaults everywhere."""
 import inspect
+import re
 from pathlib import Path
 
 import numpy as np
@@ -159,7 +160,8 @@ def test_defaults_come_from_the_schema_in_every_place(repo_root):
     ('eacs.speckle_size', -1, 'eacs.speckle_size: got -1, expected integer >= 0'),
     ('eacs.speckle_size', 2.5, 'eacs.speckle_size: got 2.5, expected integer >= 0'),
     ('eacs.speckle_range_px', -0.5, 'eacs.speckle_range_px: got -0.5, expected number >= 0'),
-    ('flow.backend', 'farneback', "flow.backend: got 'farneback', expected dis | raft_large"),
+    ('flow.backend', 'no_such_backend', re.escape("flow.backend: got 'no_such_backend', "
+                                                  f"expected {' | '.join(schema.BACKENDS)}")),
     ('flow.dis.blur_sigma', -0.5, r'flow.dis.blur_sigma: got -0.5, expected number >= 0 and '
      '<= 5'),
     ('flow.dis.blur_sigma', 100.0, 'flow.dis.blur_sigma: got 100.0, expected number >= 0 and '

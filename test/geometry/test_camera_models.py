@@ -6,11 +6,12 @@ import cv2
 import numpy as np
 import pytest
 
-from sphstereo_ros.geometry.camera_models import CameraParams, project, unproject
+from sphstereo_ros.geometry.camera_models import MODELS, CameraParams, project, unproject
 
 K4 = (0.021, -0.0063, 0.0011, -0.00012)  # a real 195-220 degree lens has terms of this size
 
-MODELS = {
+#: One example camera per model of the registry (camera_models.MODELS).
+EXAMPLES = {
     'equidistant': CameraParams(model='equidistant', width=780, height=760,
                                 intrinsics=(190.0, 191.0, 391.3, 378.7), distortion=K4,
                                 fov_deg=210.0),
@@ -22,6 +23,20 @@ MODELS = {
                             fov_deg=190.0),
     'equirectangular': CameraParams(model='equirectangular', width=720, height=360),
 }
+
+
+def test_every_model_has_an_example_and_a_complete_record():
+    """The tests below run on every model of the registry: each needs an example here."""
+    assert set(EXAMPLES) == set(MODELS)
+    for name, model in MODELS.items():
+        cam = EXAMPLES[name]
+        assert model.name == name and cam.model == name
+        assert len(cam.intrinsics) == len(model.intrinsics), name
+        assert len(cam.distortion) == len(model.distortion), name
+        assert model.equivalent and callable(model.project) and callable(model.unproject)
+        with pytest.raises(ValueError, match=f'model {name!r} expects {len(model.distortion)}'):
+            CameraParams(model=name, width=cam.width, height=cam.height,
+                         intrinsics=cam.intrinsics, distortion=(*cam.distortion, 0.0))
 
 
 def random_rays(rng, n, max_theta_deg):
@@ -37,7 +52,7 @@ def k_matrix(cam):
 
 
 def test_equidistant_matches_cv2_fisheye_projection():
-    cam = MODELS['equidistant']
+    cam = EXAMPLES['equidistant']
     rays = random_rays(np.random.default_rng(1), 500, 85.0)  # cv2.fisheye: z > 0 only
     points = rays * np.random.default_rng(2).uniform(0.5, 30.0, (500, 1))
     expected, _ = cv2.fisheye.projectPoints(points[:, None, :], np.zeros(3), np.zeros(3),
@@ -48,7 +63,7 @@ def test_equidistant_matches_cv2_fisheye_projection():
 
 
 def test_equidistant_matches_cv2_fisheye_unprojection():
-    cam = MODELS['equidistant']
+    cam = EXAMPLES['equidistant']
     rays = random_rays(np.random.default_rng(3), 500, 80.0)
     pixels, _ = project(rays, cam)
     criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-14)
@@ -66,7 +81,7 @@ def test_equidistant_matches_cv2_fisheye_unprojection():
 
 @pytest.mark.parametrize('name', sorted(MODELS))
 def test_round_trip_over_whole_field_of_view(name):
-    cam = MODELS[name]
+    cam = EXAMPLES[name]
     u, v = np.meshgrid(np.linspace(0, cam.width - 1, 97), np.linspace(0, cam.height - 1, 89))
     pixels = np.stack([u, v], -1)
     rays, valid = unproject(pixels, cam)
@@ -75,18 +90,18 @@ def test_round_trip_over_whole_field_of_view(name):
     back, valid_back = project(rays, cam)
     assert valid_back[valid].all()
     err = np.abs(back - pixels)[valid]
-    if name == 'equirectangular':  # the seam: u = -0.5 and u = width - 0.5 are one column
+    if MODELS[name].panorama:  # the seam: u = -0.5 and u = width - 0.5 are one column
         err[:, 0] = np.minimum(err[:, 0], np.abs(err[:, 0] - cam.width))
     assert err.max() < 1e-6
     theta = np.degrees(np.arccos(np.clip(rays[..., 2], -1, 1)))[valid]
-    if name != 'equirectangular':
+    if not MODELS[name].panorama:
         assert theta.max() > 94.0, 'round trip must include rays beyond 90 degrees'
 
 
 @pytest.mark.parametrize('name', sorted(MODELS))
 def test_rays_round_trip_beyond_ninety_degrees(name):
-    cam = MODELS[name]
-    limit = 179.0 if name == 'equirectangular' else cam.fov_deg / 2 - 0.01
+    cam = EXAMPLES[name]
+    limit = 179.0 if MODELS[name].panorama else cam.fov_deg / 2 - 0.01
     rays = random_rays(np.random.default_rng(4), 2000, limit)
     pixels, valid = project(rays * 3.7, cam)
     assert valid.all()
@@ -98,7 +113,7 @@ def test_rays_round_trip_beyond_ninety_degrees(name):
 @pytest.mark.parametrize('name', sorted(MODELS))
 @pytest.mark.parametrize('shape', [(3,), (7, 3), (2, 5, 4, 3)])
 def test_batch_shapes(name, shape):
-    cam = MODELS[name]
+    cam = EXAMPLES[name]
     rays = random_rays(np.random.default_rng(5), int(np.prod(shape[:-1])), 60).reshape(shape)
     pixels, valid = project(rays, cam)
     assert pixels.shape == shape[:-1] + (2,) and valid.shape == shape[:-1]
@@ -109,9 +124,9 @@ def test_batch_shapes(name, shape):
     np.testing.assert_array_equal(flat.reshape(pixels.shape), pixels)
 
 
-@pytest.mark.parametrize('name', ['equidistant', 'double_sphere', 'unified'])
+@pytest.mark.parametrize('name', [m for m in MODELS if not MODELS[m].panorama])
 def test_outside_field_of_view_is_invalid(name):
-    cam = MODELS[name]
+    cam = EXAMPLES[name]
     half = cam.fov_deg / 2
     inside = random_rays(np.random.default_rng(6), 200, half - 0.5)
     theta = np.radians(np.linspace(half + 0.5, 179.0, 200))
@@ -148,7 +163,7 @@ def test_double_sphere_unprojection_without_solution_is_invalid():
 
 
 def test_equirectangular_axes_and_pixel_centres():
-    cam = MODELS['equirectangular']
+    cam = EXAMPLES['equirectangular']
     w, h = cam.width, cam.height
     rays = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, -1.0, 0.001], [0, 0, -1.0]])
     pixels, valid = project(rays, cam)
@@ -163,7 +178,7 @@ def test_equirectangular_axes_and_pixel_centres():
 
 
 @pytest.mark.parametrize('kwargs, match', [
-    (dict(model='fisheye'), r"model: got 'fisheye'"),
+    (dict(model='no_such_model'), r"model: got 'no_such_model'"),
     (dict(distortion=(0.1, 0.2)), r'distortion: got 2 values'),
     (dict(intrinsics=(100.0, 100.0, 50.0)), r'intrinsics: got 3 values'),
     (dict(width=0), r'width: got 0'),
@@ -201,9 +216,9 @@ def test_real_lenses_pass_the_plausibility_check(model, focal, distortion):
 
 def test_bad_array_shapes_are_rejected():
     with pytest.raises(ValueError, match=r'points_in_camera: expected shape \(\.\.\., 3\)'):
-        project(np.zeros((4, 2)), MODELS['unified'])
+        project(np.zeros((4, 2)), EXAMPLES['unified'])
     with pytest.raises(ValueError, match=r'pixels: expected shape \(\.\.\., 2\)'):
-        unproject(np.zeros((4, 3)), MODELS['unified'])
+        unproject(np.zeros((4, 3)), EXAMPLES['unified'])
 
 
 def test_camera_params_compare_by_value_and_hash_whatever_sequences_they_got():

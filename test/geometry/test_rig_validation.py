@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from sphstereo_ros.config import load_rig, rig_from_params, rig_to_params, write_params
+from sphstereo_ros.geometry.camera_models import MODELS
 from sphstereo_ros.geometry.rig import (ConfigError, Rig, make_rig, rect_rotation,
                                         rotation_from_euler_deg)
 from sphstereo_ros.params import flatten, load_params_file
@@ -67,8 +68,8 @@ def test_every_model_loads(model):
 
 
 def test_unknown_model():
-    _rejects({'cam0.model': 'pinhole'}, r"cam0\.model: got 'pinhole'",
-             r'expected one of equidistant, double_sphere, unified, equirectangular')
+    _rejects({'cam0.model': 'no_such_model'}, r"cam0\.model: got 'no_such_model'",
+             'expected one of ' + ', '.join(MODELS))
     _rejects({'cam0.model': ['equidistant']}, r"cam0\.model: got \['equidistant'\]",
              r'expected one of equidistant')  # a list, not a traceback
 

@@ -16,14 +16,14 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from geometry_msgs.msg import TransformStamped
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from stereo_msgs.msg import DisparityImage
 
 from sphstereo_ros import config, params
 from sphstereo_ros.config import pipeline_config
 from sphstereo_ros.disparity.pipeline import StereoPipeline
 from sphstereo_ros.geometry.rig import make_rig
-from sphstereo_ros.ros import conversions
+from sphstereo_ros.ros import conversions, outputs
 from sphstereo_ros.ros.disparity_node import DisparityNode
 from sphstereo_ros.ros.sync import stamp_to_ns
 from sphstereo_ros.synthetic.render import render_pair
@@ -33,9 +33,8 @@ TIMEOUT_S = 10.0
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-OUTPUTS = {'disparity': DisparityImage, 'depth': Image, 'range': Image, 'points': PointCloud2,
-           'cam0/image_erp': Image, 'cam1/image_erp': Image, 'disparity/image': Image,
-           'disparity/colour': Image}
+#: The message type of every output's default topic (the node's records).
+OUTPUTS = {outputs.default_topic(o): o.message for o in outputs.OUTPUTS.values()}
 
 
 def small_rig(orientation='left_right', **kwargs):
@@ -103,12 +102,9 @@ class Harness:
         self.node = None
         self.node = DisparityNode(context=self.context)
         self.tester = Node('node_tester', context=self.context)
-        self.received = {topic: {} for topic in outputs}
-        self.diagnostics = []
+        self.received, self.diagnostics = {}, []
         self._lock = threading.Lock()
-        subscriptions = [self.tester.create_subscription(
-            OUTPUTS[topic], topic, lambda m, t=topic: self._store(t, m), RELIABLE)
-            for topic in outputs]
+        subscriptions = [self._subscribe(topic) for topic in outputs]
         self.tester.create_subscription(DiagnosticArray, '/diagnostics',
                                         self.diagnostics.append, RELIABLE)
         self.images = [self.tester.create_publisher(Image, f'cam{c}/image_raw', RELIABLE)
@@ -129,6 +125,19 @@ class Harness:
                                > 0 for raw, packed in zip(self.images, self.compressed))
                    and all(s.get_publisher_count() > 0 for s in subscriptions),
                    what='discovery between the node and the test node')
+
+    def _subscribe(self, topic):
+        self.received.setdefault(topic, {})
+        return self.tester.create_subscription(
+            OUTPUTS[topic], topic, lambda m, t=topic: self._store(t, m), RELIABLE)
+
+    def follow(self, topic, timeout_s=TIMEOUT_S):
+        """Subscribe ``topic`` too (an output switched on while the node runs), once the
+        node publishes it; its messages then arrive in ``received[topic]``."""
+        subscription = self._subscribe(topic)
+        wait_until(lambda: subscription.get_publisher_count() > 0, timeout_s,
+                   f'the node publishing {topic}')
+        return subscription
 
     def _store(self, topic, msg):
         with self._lock:

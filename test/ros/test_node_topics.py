@@ -16,7 +16,7 @@ import pytest
 from sphstereo_ros import params
 from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.geometry.triangulation import points_in_cam0
-from sphstereo_ros.ros import conversions
+from sphstereo_ros.ros import conversions, outputs
 from sphstereo_ros.ros.sync import stamp_to_ns
 from sphstereo_ros.synthetic.groundtruth import compute_ground_truth
 from sphstereo_ros.synthetic.scenes import make_scene
@@ -93,19 +93,20 @@ def test_grey_pairs_and_configured_frame_and_min_range(harness_of):
 
 
 def test_optional_outputs(harness_of):
+    """Every output of the node's records at once, each in the frame its record names."""
     rig = small_rig('top_bottom')
-    topics = ('disparity', 'depth', 'points', 'cam0/image_erp', 'cam1/image_erp',
-              'disparity/image', 'disparity/colour')
-    harness = harness_of(rig, 'publish_depth:=true', 'publish_points:=true',
-                         'publish_erp:=true', 'publish_disparity_image:=true',
-                         'publish_disparity_colour:=true', 'rect_frame_id:=rig_rect',
-                         outputs=topics)
+    topics = {outputs.default_topic(o): o for o in outputs.OUTPUTS.values()}
+    switches = sorted({f'{o.switch}:=true' for o in topics.values() if o.switch})
+    harness = harness_of(rig, *switches, 'rect_frame_id:=rig_rect', outputs=tuple(topics))
     image0, image1 = render(rig)
     stamp = harness.send_pair(image0, image1)
     got = {topic: harness.output(stamp, topic) for topic in topics}
     result = pipeline_of(harness.params_file)(image0, image1)
+    frames = {outputs.RECT: 'rig_rect', outputs.CAM0: 'cam0_optical'}
     assert {t: m.header.frame_id for t, m in got.items()} == {
-        **{t: 'rig_rect' for t in topics}, 'points': 'cam0_optical'}  # points: cam0's frame
+        t: frames[o.frame] for t, o in topics.items()}
+    assert {t: type(m) for t, m in got.items()} == {t: o.message for t, o in topics.items()}
+    assert {o.frame for o in topics.values()} == set(frames)  # points: cam0's frame
     depth = conversions.image_to_numpy(got['depth'])
     assert got['depth'].encoding == '32FC1'
     np.testing.assert_array_equal(depth, result.range_m)  # NaN where invalid, both
@@ -132,6 +133,33 @@ def test_optional_outputs(harness_of):
     scale = np.clip(np.nan_to_num(result.disparity) * 255 / hottest, 0, 255).astype(np.uint8)
     colours = cv2.applyColorMap(scale, cv2.COLORMAP_TURBO)
     np.testing.assert_array_equal(view[result.valid], colours[result.valid])
+
+
+def test_outputs_switched_on_while_the_node_runs_are_followed(harness_of):
+    """Every switchable output, set on through live parameters: the harness follows the
+    topics that appear, and the first pair after the change reaches each of them in its
+    record's frame, with the pipeline's disparity."""
+    from rclpy.parameter import Parameter
+    rig = small_rig()
+    harness = harness_of(rig)
+    switchable = [o for o in outputs.OUTPUTS.values() if o.switch]
+    assert switchable and not any(getattr(harness.node._settings, o.switch)
+                                  for o in switchable)  # all off at start-up
+    results = harness.node.set_parameters_atomically(
+        [Parameter(switch, value=True) for switch in sorted({o.switch for o in switchable})])
+    assert results.successful, results.reason
+    for o in switchable:
+        harness.follow(outputs.default_topic(o))
+    image0, image1 = render(rig)
+    stamp = harness.send_pair(image0, image1)
+    result = pipeline_of(harness.params_file)(image0, image1)
+    for o in switchable:
+        msg = harness.output(stamp, outputs.default_topic(o))
+        assert isinstance(msg, o.message)
+        assert msg.header.frame_id == {outputs.RECT: 'cam0_optical_rect',
+                                       outputs.CAM0: 'cam0_optical'}[o.frame], o.key
+    plain = harness.output(stamp, 'disparity/image')
+    np.testing.assert_array_equal(conversions.image_to_numpy(plain), expected_image(result))
 
 
 def _camera_info(camera, model='equidistant'):
@@ -175,7 +203,7 @@ def test_camera_info_replaces_intrinsics_and_rebuilds_only_on_change(harness_of)
         msg = _infos_then_pair(harness, true_rig, image0, image1, wait=repeat == 1)
     _assert_intrinsics_used(harness, msg, true_rig, image0, image1)
     assert waiting not in harness.received['disparity']
-    harness.infos[1].publish(_camera_info(true_rig.cam0, model='plumb_bob'))
+    harness.infos[1].publish(_camera_info(true_rig.cam0, model='no_such_model'))
     stamp = harness.send_pair(image0, image1)
     harness.output(stamp)
     status = harness.diagnostic_values(stamp, until=lambda d: 'Rejected: camera_info' in

@@ -4,7 +4,7 @@ import shutil
 import numpy as np
 import pytest
 
-from sphstereo_ros.synthetic import benchmark
+from sphstereo_ros.synthetic import dataset
 from sphstereo_ros.synthetic.benchmark import BENCHMARKS, benchmark_dataset
 from sphstereo_ros.synthetic.dataset import (frame_seed, generate_dataset, photometric_pair,
                                              write_dataset)
@@ -174,7 +174,7 @@ def test_benchmark_is_generated_once_and_again_when_the_generator_changes(
     marker = folder / 'marker'
     marker.write_text('kept while the stamp matches')
     assert benchmark_dataset('tiny', cache_dir=tmp_path) == folder and marker.exists()
-    monkeypatch.setattr(benchmark, 'generator_stamp', lambda: 'a changed generator')
+    monkeypatch.setattr(dataset, 'GENERATOR_VERSION', dataset.GENERATOR_VERSION + 1)
     assert benchmark_dataset('tiny', cache_dir=tmp_path) == folder
     assert not marker.exists() and len(Dataset(folder)) == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ['tiny']  # no staging left

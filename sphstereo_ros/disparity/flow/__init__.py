@@ -1,7 +1,8 @@
 """Optical-flow backends behind one small interface (see `base`).
 
-`make_backend('dis' | 'sgbm' | 'raft_small' | 'raft_large', **options)` builds one;
-importing this package does not import torch (the RAFT modules load on demand).
+`make_backend(name, **options)` builds the backend of one record of
+`sphstereo_ros.schema.BACKENDS`; importing this package does not import torch (the RAFT
+modules load on demand).
 """
 from .base import (FlowBackend, available_backends, backend_from_config, backend_options,
                    make_backend)

@@ -3,7 +3,8 @@
 A backend turns a pair of images into dense flow from the first image to the second,
 ``flow = (u1 - u0, v1 - v0)`` in pixels (docs/conventions.md, "Disparity and range"). It knows
 nothing of rigs or ROS. Adding a backend means writing one module with a `FlowBackend`
-subclass and adding one line to `_BACKENDS` below.
+subclass and adding its record to `sphstereo_ros.schema.BACKENDS`, with its
+``flow.<family>.*`` option rows (docs/code.md, "Adding a flow backend").
 """
 from __future__ import annotations
 
@@ -14,21 +15,12 @@ import inspect
 import cv2
 import numpy as np
 
+from ... import schema
 from ...config import FlowConfig, check_option
 from ...params import ConfigError
 
 __all__ = ['FlowBackend', 'available_backends', 'backend_class', 'backend_from_config',
            'backend_options', 'check_image_pair', 'check_option', 'make_backend', 'to_gray']
-
-# name -> 'module:Class' relative to this package. Modules are imported only when their
-# backend is asked for, so a CPU pipeline never pays for importing torch.
-_BACKENDS = {
-    'dis': '.dis:DisFlow',
-    'sgbm': '.sgbm:SgbmFlow',
-    'raft_large': '.raft:RaftLargeFlow',
-    'raft_small': '.raft:RaftSmallFlow',
-}
-
 
 def check_image_pair(image0, image1) -> None:
     """Raise ValueError unless image0 and image1 are uint8 arrays of one shape (H, W) or (H, W, 3).
@@ -122,16 +114,17 @@ class FlowBackend(abc.ABC):
 
 
 def available_backends() -> tuple[str, ...]:
-    """Names accepted by `make_backend`, sorted (the schema's ``flow.backend`` choices)."""
-    return tuple(sorted(_BACKENDS))
-
-
+    """Names accepted by `make_backend`, sorted: those of `schema.BACKENDS`, the
+    ``flow.backend`` choices."""
+    return tuple(sorted(schema.BACKENDS))
 
 def backend_class(name: str) -> type[FlowBackend]:
-    """The `FlowBackend` subclass registered under name; ValueError for an unknown name."""
-    if name not in _BACKENDS:
+    """The `FlowBackend` subclass of the record ``name`` in `schema.BACKENDS` (its module
+    imported now); ValueError for an unknown name."""
+    record = schema.backend(name)
+    if record is None:
         raise ValueError(f'flow backend must be one of {available_backends()}, got {name!r}')
-    module_name, class_name = _BACKENDS[name].split(':')
+    module_name, class_name = record.target.split(':')
     module = importlib.import_module(module_name, package=__package__)
     return getattr(module, class_name)
 
@@ -170,13 +163,12 @@ def make_backend(name: str, *, axis: int | None = None, **options) -> FlowBacken
 def backend_from_config(flow: FlowConfig, *, axis: int | None = None,
                         **overrides) -> FlowBackend:
     """The backend ``flow.backend`` with the options of its family
-    (``flow.dis``, ``flow.sgbm`` or ``flow.raft``); ``overrides`` win over them.
+    (``flow.<family>``); ``overrides`` win over them.
 
     Raises:
         ConfigError: ``flow.backend 'NAME': `` and what the backend refused.
     """
     try:
-        options = flow.options() if flow.backend in _BACKENDS else {}
-        return make_backend(flow.backend, axis=axis, **{**options, **overrides})
+        return make_backend(flow.backend, axis=axis, **{**flow.options(), **overrides})
     except ValueError as exc:
         raise ConfigError(f'flow.backend {flow.backend!r}: {exc}') from None
