@@ -172,8 +172,8 @@ def test_defaults_come_from_the_schema_in_every_place(repo_root):
     ('eacs.consistancy_px', 0.5, 'eacs.consistancy_px: unknown parameter; known are '
      'eacs.consistency_check, eacs.consistency_px'),
     ('depth.min_range', 5.0, 'depth.min_range: unknown parameter'),
-    ('flow.backnd', 'sgbm', r'flow.backnd: unknown parameter; known are flow.backend and '
-     r'flow.<dis \| raft \| sgbm>.<option>'),
+    ('flow.backnd', 'sgbm', re.escape('flow.backnd: unknown parameter; known are flow.backend '
+                                      f"and flow.<{' | '.join(schema.FLOW_FAMILIES)}>.<option>")),
     ('flow.dis.finest', 1, r'flow.dis.finest: unknown parameter; the flow.dis.\* options are '
      'preset, finest_scale'),
     ('flow.sgbm.blocksize', 5, r'flow.sgbm.blocksize: unknown parameter; the flow.sgbm.\*'),
