@@ -3,6 +3,7 @@ import cv2
 import numpy as np
 import pytest
 
+from sphstereo_ros import schema
 from sphstereo_ros.disparity.eacs import consistent, percentiles, remove_speckles, select_disparity
 from sphstereo_ros.disparity.flow.base import make_backend
 from sphstereo_ros.disparity.metrics import disparity_metrics, mean_metrics
@@ -160,14 +161,14 @@ def test_metrics_against_hand_computed_values():
 
 
 @pytest.mark.parametrize('axis', [0, 1])
-@pytest.mark.parametrize('backend', ['dis', 'sgbm'])
+@pytest.mark.parametrize('backend', [n for n, r in schema.BACKENDS.items() if not r.is_raft])
 def test_known_shift_with_the_consistency_check_on_every_cpu_backend(axis, backend):
     """Sign and channel through forward and backward flow; the check keeps a rigid shift."""
     image0 = texture(96, 128, seed=2)
     d = 3.5
     image1 = shifted(image0, -d if axis == 0 else 0.0, -d if axis == 1 else 0.0)
-    flow_backend = make_backend(backend, axis=axis, num_disparities=16) if backend == 'sgbm' \
-        else make_backend(backend)
+    small = {'sgbm': {'num_disparities': 16}}  # a search range for the 128 px rows
+    flow_backend = make_backend(backend, axis=axis, **small.get(backend, {}))
     forward, backward = flow_backend.forward_backward(image0, image1)
     inner = np.zeros(image0.shape, bool)
     inner[12:-12, 20:-20] = True

@@ -1,23 +1,32 @@
 """The flow backend interface: registry, option checks and input validation at the door."""
+import re
+
 import numpy as np
 import pytest
+
+from sphstereo_ros import schema
 
 from sphstereo_ros.disparity.flow.base import (FlowBackend, available_backends, backend_options,
                                                check_image_pair, check_option, make_backend)
 
 
-def test_registry_lists_every_backend_and_builds_each_cpu_one():
-    assert available_backends() == ('dis', 'raft_large', 'raft_small', 'sgbm')
-    for name in ('dis', 'sgbm'):
+def test_registry_lists_every_backend_and_builds_each_one_that_needs_no_weights():
+    assert available_backends() == tuple(sorted(schema.BACKENDS))
+    plain = [name for name, record in schema.BACKENDS.items() if not record.is_raft]
+    assert plain  # the CPU backends
+    for name in plain:
         backend = make_backend(name)
         assert isinstance(backend, FlowBackend)
         assert backend.name == name and backend.device == 'cpu'
-    assert 'iterations' in backend_options('raft_small')
+    for name, record in schema.BACKENDS.items():
+        if record.is_raft:
+            assert 'iterations' in backend_options(name)
 
 
 def test_unknown_backend_names_the_choices():
-    with pytest.raises(ValueError, match=r"one of \('dis', .*got 'farneback'"):
-        make_backend('farneback')
+    with pytest.raises(ValueError, match=re.escape(f'one of {available_backends()}, got '
+                                                   "'no_such_backend'")):
+        make_backend('no_such_backend')
 
 
 def test_unknown_option_names_allowed_ones():

@@ -15,21 +15,28 @@ from sphstereo_ros.geometry.camera_models import MODELS
 from sphstereo_ros.geometry.rig import (ConfigError, Rig, make_rig, rect_rotation,
                                         rotation_from_euler_deg)
 from sphstereo_ros.params import flatten, load_params_file
+from test_camera_models import EXAMPLES
 
 DELETE = object()
 IDENTITY = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-#: A valid camera of each model for a 96 x 96 image (intrinsics, distortion).
-CAMERAS = {
-    'equidistant': ([30.0, 30.0, 47.5, 47.5], [0.01, -0.004, 0.0008, -0.0001]),
-    'double_sphere': ([28.0, 28.0, 47.5, 47.5], [-0.18, 0.59]),
-    'unified': ([40.0, 40.0, 47.5, 47.5], [0.9]),
-    'equirectangular': ([], []),
-}
+SIZE = 96
+
+
+def _scaled(cam) -> tuple[list, list]:
+    """(intrinsics, distortion) of example camera ``cam`` on a SIZE x SIZE image."""
+    sx, sy = SIZE / cam.width, SIZE / cam.height
+    scale = [sx, sy, sx, sy][:len(cam.intrinsics)]
+    return [v * s for v, s in zip(cam.intrinsics, scale)], list(cam.distortion)
+
+
+#: A valid camera of each model of the registry for a 96 x 96 image (intrinsics,
+#: distortion): the examples of the camera model tests, scaled.
+CAMERAS = {name: _scaled(cam) for name, cam in EXAMPLES.items()}
 
 
 def _params(changes=None):
     """Flat parameters of a valid small left_right rig, with ``changes`` applied."""
-    flat = flatten(rig_to_params(make_rig(fisheye_size=96, erp_size=(32, 24))))
+    flat = flatten(rig_to_params(make_rig(fisheye_size=SIZE, erp_size=(32, 24))))
     for key, value in (changes or {}).items():
         if value is DELETE:
             flat.pop(key, None)
