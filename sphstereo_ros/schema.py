@@ -177,6 +177,9 @@ class Spec:
             ok = value <= self.high
         if not ok:
             raise ConfigError(f'parameter {self.name}: got {given!r}, expected {self.allowed}')
+        if self.kind == 'str' and '\x00' in value:  # ROS would cut the string there
+            raise ConfigError(f'parameter {self.name}: got {given!r}, a string with a NUL '
+                              'character (ROS strings end at the first NUL)')
         return value
 
 

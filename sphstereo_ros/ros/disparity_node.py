@@ -200,6 +200,7 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
 
     def _configure_with(self, pipeline) -> None:
         settings = self._settings
+        self._init_live_state()
         self._state = self._state_of(pipeline)
         self._lock, self._publish_lock, self._closed = threading.Lock(), threading.Lock(), False
         self._throttle = Throttle(LOG_EVERY_S)
@@ -295,8 +296,17 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
     def _check_demand(self) -> None:
         """Take images while an output has a subscriber (always, unless ``lazy``); none
         while nobody listens, as stereo_image_proc does."""
-        wanted = not self._settings.lazy or any(
-            publisher.get_subscription_count() > 0 for publisher in self._outputs.values())
+        if self._settings.lazy:
+            # Under the publish lock: no publisher is destroyed while it is asked. A change
+            # not yet swapped in counts too: its new outputs' subscribers wake the node.
+            pending = self.pending_outputs()
+            with self._publish_lock:
+                if self._closed:
+                    return
+                wanted = any(publisher.get_subscription_count() > 0 for publisher in
+                             (*self._outputs.values(), *pending.values()))
+        else:
+            wanted = True
         if wanted == self._taking:
             return
         self._taking = wanted
@@ -461,6 +471,13 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         return self._state
 
     def _process(self, job) -> None:
+        try:
+            with self._frame_lock:
+                self._process_frame(job)
+        finally:  # a change made during the frame applies as it ends, frames or not
+            self.commit_if_free()
+
+    def _process_frame(self, job) -> None:
         frame0, frame1 = job
         state = self._current_state()
         generation = self._generation
@@ -576,8 +593,9 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
                                 f'{expected:.2f} Hz')
         array = self._monitor.to_diagnostics(now_s=now_s, stamp=now.to_msg(),
                                              sync=self._sync.stats)
-        array.status[1].values.append(KeyValue(key='Configuration generation',
-                                               value=str(self._published_generation)))
+        array.status[1].values += [
+            KeyValue(key='Configuration generation', value=str(self._published_generation)),
+            KeyValue(key='Configuration generation in use', value=str(self._generation))]
         array.status.append(self._cameras_status(now_s))
         if self._tracker is not None:
             array.status.append(self._tracker.status(

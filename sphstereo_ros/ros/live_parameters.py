@@ -2,15 +2,28 @@
 SetParameters service, rqt_reconfigure): docs/node.md, "Live tuning".
 
 A parameter of change class ``frame`` or ``rebuild`` may be set; ``fixed`` ones are
-read-only (rclpy refuses them, and their descriptions say why). A new set of values is
-checked as at start-up (the schema's one-line reasons), the pipeline it needs is built
-in the calling (executor) thread while the worker goes on publishing with the old one,
-and everything (settings, pipeline, publishers, calibration tracker) is swapped at once
-by the worker between two frames: no output is computed with half of a change. Each
-swap is a new configuration generation, shown on /diagnostics for the outputs.
+read-only (rclpy refuses them, and their descriptions say why). The one rule, enforced
+here:
+
+- every value is checked against the schema as at start-up, a value that is not set
+  (``NOT_SET``, which rclpy would take as "delete the parameter") and a string with a NUL
+  included, with the schema's one-line reasons;
+- the pipeline a change needs is built in the calling (executor) thread while the worker
+  goes on publishing with the old one; any exception while preparing (a rig the values
+  make invalid, no memory for the maps) refuses the change with one line and leaves the
+  running configuration as it was;
+- everything (settings, pipeline, publishers, calibration tracker, image sizes) is
+  swapped at once between two frames, at once when no frame is being computed (frames
+  or not), else as that frame ends: no output is computed with half of a change;
+- a publisher the worker may still use is never destroyed before the swap, and no
+  publisher is destroyed while lazy work counts subscribers (both under the publish
+  lock); lazy work counts the subscribers of a change's new outputs too.
+
+Each swap is a new configuration generation, shown on /diagnostics.
 """
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 from rcl_interfaces.msg import SetParametersResult
@@ -42,9 +55,14 @@ class Pending:
 class LiveParameters:
     """The parameter callbacks of disparity_node (a mixin of ``DisparityNode``)."""
 
+    def _init_live_state(self) -> None:
+        """Before anything else of the node: no change pending, no frame computed."""
+        self._generation, self._published_generation, self._pending = 0, 0, None
+        # Held while a frame is computed and published, and while a change is swapped in.
+        self._frame_lock = threading.Lock()
+
     def _start_live_parameters(self, values: dict) -> None:
-        self._values, self._generation, self._pending, self._refusal = dict(values), 0, None, None
-        self._published_generation = 0
+        self._values, self._refusal = dict(values), None
         self.add_pre_set_parameters_callback(self._check_new_values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -61,6 +79,9 @@ class LiveParameters:
             spec = BY_NAME.get(parameter.name)
             if spec is not None and spec.change != FIXED:
                 try:
+                    if parameter.type_ == Parameter.Type.NOT_SET:
+                        raise ConfigError(f'parameter {spec.name}: got no value (not set), '
+                                          f'expected {spec.allowed}')
                     spec.check(parameter.value)
                 except ConfigError as exc:
                     self._refusal = self._refusal or str(exc)
@@ -81,13 +102,15 @@ class LiveParameters:
         values = {**self._values, **changes}
         try:
             pending = self._prepare(values, changes)
-        except (ConfigError, ValueError, OSError, RuntimeError) as exc:
-            return SetParametersResult(successful=False, reason=' '.join(str(exc).split()))
+        except Exception as exc:  # whatever it is, the running configuration stays
+            return SetParametersResult(successful=False, reason=refusal_text(exc))
         with self._lock:
             replaced, self._pending = self._pending, pending
-        if replaced is not None:  # a change not yet swapped in: its publishers unused
-            self._drop_unused(replaced.outputs, pending.outputs)
+        if replaced is not None:  # a change never swapped in: its own new publishers
+            with self._publish_lock:
+                self._drop_unused(replaced.outputs, pending.outputs, self._outputs)
         self._values = values
+        self.commit_if_free()
         return SetParametersResult(successful=True)
 
     def _latest(self):
@@ -124,20 +147,39 @@ class LiveParameters:
                        outputs=self._outputs_for(settings, outputs), tracker=tracker,
                        generation=generation + 1)
 
-    # -- worker thread: swap --------------------------------------------------------------
+    def pending_outputs(self) -> dict:
+        """The publishers of a change not yet swapped in ({} if none)."""
+        with self._lock:
+            return dict(self._pending.outputs) if self._pending is not None else {}
+
+    # -- swap: between two frames -----------------------------------------------------------
+
+    def commit_if_free(self) -> None:
+        """Swap in a pending change now unless a frame is being computed; the worker calls
+        this too after each frame, so a change made meanwhile applies as that frame ends.
+        (It loops: a change stored while another thread held the lock is not left over.)"""
+        while self._pending is not None and self._frame_lock.acquire(blocking=False):
+            try:
+                self._commit_pending()
+            finally:
+                self._frame_lock.release()
 
     def _commit_pending(self) -> bool:
-        """Swap in a prepared change, between two frames; True if one was."""
+        """Swap in a prepared change, between two frames (the frame lock held); True if
+        one was."""
         with self._lock:
             pending, self._pending = self._pending, None
             if pending is None:
                 return False
-            if self._settings.use_camera_info and None not in self._info:
+            rig = pending.state.pipeline.rig
+            if pending.settings.use_camera_info and None not in self._info:
                 self._info_pending = True  # the intrinsics from CameraInfo apply again
+            else:  # images of the new rig's size are taken from now on
+                self._sizes = [(c.width, c.height) for c in (rig.cam0, rig.cam1)]
         with self._publish_lock:
             old = self._outputs
             self._outputs = pending.outputs
-        self._drop_unused(old, pending.outputs)
+            self._drop_unused(old, pending.outputs)
         self._settings, self._config, self._state = pending.settings, pending.config, \
             pending.state
         self._tracker, self._generation = pending.tracker, pending.generation
@@ -152,8 +194,20 @@ class LiveParameters:
         self.get_logger().info(f'configuration {pending.generation} in use')
         return True
 
-    def _drop_unused(self, old: dict, new: dict) -> None:
-        kept = {id(p) for p in new.values()}
+    def _drop_unused(self, old: dict, *keep: dict) -> None:
+        """Destroy the publishers of ``old`` that none of ``keep`` has (the publish lock
+        held)."""
+        kept = {id(p) for outputs in keep for p in outputs.values()}
         for publisher in old.values():
             if id(publisher) not in kept:
                 self.destroy_publisher(publisher)
+
+
+def refusal_text(exc: BaseException) -> str:
+    """The one-line reason of a refused change: the text of a ConfigError or ValueError
+    as it is, the exception's type first for anything else (a MemoryError has no text of
+    its own)."""
+    text = ' '.join(str(exc).split())
+    if isinstance(exc, (ConfigError, ValueError)) and text:
+        return text
+    return f'{type(exc).__name__}: {text}' if text else type(exc).__name__

@@ -121,8 +121,10 @@ class Harness:
         self.executor.add_node(self.tester)
         self._thread = threading.Thread(target=self.executor.spin, daemon=True)
         self._thread.start()
-        wait_until(lambda: all(raw.get_subscription_count() + packed.get_subscription_count()
-                               > 0 for raw, packed in zip(self.images, self.compressed))
+        # With no output followed a lazy node takes no images: nothing to discover then.
+        wait_until(lambda: not outputs or all(
+            raw.get_subscription_count() + packed.get_subscription_count() > 0
+            for raw, packed in zip(self.images, self.compressed))
                    and all(s.get_publisher_count() > 0 for s in subscriptions),
                    what='discovery between the node and the test node')
 

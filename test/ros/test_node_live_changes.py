@@ -1,0 +1,194 @@
+"""The one rule of live changes (docs/node.md, "Live tuning"), defect by defect: a change
+never destroys what the worker uses, a value that is not set or holds a NUL is refused,
+any failure while preparing leaves the running configuration, a new camera size is taken
+from the swap on, lazy work sees a change's new outputs, and a change applies at once
+with no frames flowing. The node runs in this process (``set_parameters`` goes through
+the same callbacks as the SetParameters service)."""
+import threading
+import time
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+
+from sphstereo_ros.geometry.rig import make_rig
+from sphstereo_ros.ros import live_parameters
+from test_node_support import (Harness, disparity_pixels, expected_image, pipeline_of, render,
+                               small_rig, wait_until, write_small_params)
+
+
+@pytest.fixture()
+def harness_of(tmp_path):
+    made = []
+
+    def make(rig, *overrides, outputs=('disparity',), **extra):
+        path = write_small_params(tmp_path / f'params{len(made)}.yaml', rig, **extra)
+        made.append(Harness(path, *overrides, outputs=outputs))
+        return made[-1]
+    yield make
+    for harness in made:
+        harness.close()
+
+
+class Stream:
+    """Sends the pair ``images`` at about ``rate_hz`` from a thread until stopped."""
+
+    def __init__(self, harness, images, rate_hz=30.0):
+        self.harness, self.images, self.period = harness, images, 1.0 / rate_hz
+        self._stop = threading.Event()
+        self.sent = []
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            self.sent.append(self.harness.send_pair(*self.images))
+            time.sleep(self.period)
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join(2.0)
+
+
+def rejected(harness, after_ns):
+    """The ``Rejected: *`` counts of the first diagnostics array after ``after_ns``."""
+    pairs = harness.diagnostic_values(after_ns)['disparity_node: input pairs'][2]
+    return {k: v for k, v in pairs.items() if k.startswith('Rejected')}
+
+
+def test_switching_outputs_while_frames_flow_destroys_nothing_in_use(harness_of):
+    """Defect 1: with range and the ERP pair on and only cam1/image_erp subscribed, the
+    request [publish_points on, publish_range off] and its reverse, again and again while
+    frames flow, once killed the node (a publisher destroyed under lazy work's count) and
+    lost frames as pipeline errors."""
+    rig = small_rig()
+    harness = harness_of(rig, 'publish_range:=true', 'publish_erp:=true',
+                         outputs=('cam1/image_erp',))
+    stream = Stream(harness, render(rig))
+    try:
+        wait_until(lambda: harness.received['cam1/image_erp'], what='the first ERP image')
+        for repeat in range(12):
+            on = repeat % 2 == 0
+            for _ in range(2):  # the same request twice, as reported
+                result = harness.node.set_parameters_atomically(
+                    [Parameter('publish_points', value=on),
+                     Parameter('publish_range', value=not on)])
+                assert result.successful, result.reason
+            time.sleep(0.05)
+        count = len(harness.received['cam1/image_erp'])
+        wait_until(lambda: len(harness.received['cam1/image_erp']) > count + 3,
+                   what='ERP images after the changes')
+    finally:
+        stream.stop()
+    assert harness._thread.is_alive()  # the executor never raised
+    last = stream.sent[-1]
+    assert not any(k.startswith('Rejected: pipeline error') for k in rejected(harness, last))
+
+
+@pytest.mark.parametrize('name', ['stale_s', 'delta_d', 'eacs.consistency_px',
+                                  'depth.min_range_m', 'publish_range', 'calibration.online',
+                                  'frame_id', 'flow.dis.patch_size'])
+def test_a_value_that_is_not_set_is_refused_and_the_parameter_stays(harness_of, name):
+    """Defect 2: NOT_SET was accepted: rclpy deleted the parameter (never to be read or
+    set again), or the node died of it (stale_s) or failed every frame (delta_d)."""
+    rig = small_rig()
+    harness = harness_of(rig)
+    before = harness.node.get_parameter(name).value
+    result = harness.node.set_parameters([Parameter(name, Parameter.Type.NOT_SET)])[0]
+    assert not result.successful
+    assert result.reason.startswith(f'parameter {name}: got no value (not set), expected ')
+    assert harness.node.get_parameter(name).value == before  # still there, unchanged
+    image0, image1 = render(rig)
+    stamp = harness.send_pair(image0, image1)
+    expected = expected_image(pipeline_of(harness.params_file)(image0, image1))
+    np.testing.assert_array_equal(disparity_pixels(harness.output(stamp)), expected)
+    harness.diagnostic_values(stamp)  # the diagnostics timer still runs
+
+
+def test_a_nul_in_a_string_is_refused_not_cut(harness_of):
+    harness = harness_of(small_rig())
+    result = harness.node.set_parameters([Parameter('frame_id', value='a\x00b')])[0]
+    assert not result.successful and 'NUL' in result.reason
+    assert harness.node.get_parameter('frame_id').value == ''
+
+
+def test_any_failure_while_preparing_a_change_refuses_it_and_keeps_the_running_one(
+        harness_of, monkeypatch):
+    """Defect 3: no memory for the maps of a larger grid (numpy's MemoryError, injected
+    here where the pipeline is built) escaped the callback and ended the node."""
+    rig = small_rig()
+    harness = harness_of(rig)
+
+    def no_memory(*args, **kwargs):
+        raise MemoryError('Unable to allocate 412. MiB for an array with shape (3000, 3000, 2)')
+    monkeypatch.setattr(live_parameters, 'make_pipeline', no_memory)
+    result = harness.node.set_parameters_atomically(
+        [Parameter('erp.width', value=3000), Parameter('erp.height', value=3000)])
+    assert not result.successful
+    assert result.reason == ('MemoryError: Unable to allocate 412. MiB for an array with '
+                             'shape (3000, 3000, 2)')
+    assert harness.node.get_parameter('erp.width').value == 96
+    image0, image1 = render(rig)
+    stamp = harness.send_pair(image0, image1)
+    assert disparity_pixels(harness.output(stamp)).shape == (96, 96)
+    assert harness._thread.is_alive()
+
+
+def test_a_live_change_of_camera_size_takes_the_new_images(harness_of):
+    """Defect 4: after cam0/cam1 went from 160 to 200 px, every 200 px image was refused
+    as the wrong size, for good (the sizes were never updated at the swap)."""
+    harness = harness_of(small_rig())
+    bigger = make_rig(fisheye_size=200, erp_size=(96, 96))
+    changes = {f'cam{c}.{key}': value for c in (0, 1) for key, value in (
+        ('width', 200), ('height', 200), ('intrinsics', list(bigger.cam0.intrinsics)))}
+    result = harness.node.set_parameters_atomically(
+        [Parameter(name, value=value) for name, value in changes.items()])
+    assert result.successful, result.reason
+    image0, image1 = render(bigger)
+    stamp = harness.send_pair(image0, image1)
+    expected = pipeline_of(harness.params_file, **changes)(image0, image1)
+    np.testing.assert_array_equal(disparity_pixels(harness.output(stamp)),
+                                  expected_image(expected))
+    assert 'Rejected: size' not in rejected(harness, stamp)
+
+
+def test_an_output_switched_on_while_idle_wakes_the_lazy_node(harness_of):
+    """Defect 5: with nobody subscribed (idle), publish_range set on and then only range
+    subscribed: nothing came, the new publisher waiting in a change never swapped in."""
+    rig = small_rig()
+    harness = harness_of(rig, outputs=())
+    wait_until(lambda: harness.node._taking is False, what='the node idle')
+    result = harness.node.set_parameters([Parameter('publish_range', value=True)])[0]
+    assert result.successful, result.reason
+    harness.follow('range')
+    images = render(rig)
+    deadline = time.monotonic() + 10.0
+    while not harness.received['range'] and time.monotonic() < deadline:
+        harness.send_pair(*images)
+        time.sleep(0.1)
+    assert harness.received['range'], 'no range image after subscribing'
+
+
+def test_a_change_applies_at_once_with_no_pairs_arriving(harness_of):
+    """Defect 6: with the cameras down, stale_s 0 and hardware_id robotA were accepted
+    but never shown: the change waited for a frame to be swapped in."""
+    harness = harness_of(small_rig())
+    now = harness.node.get_clock().now().nanoseconds
+    result = harness.node.set_parameters_atomically(
+        [Parameter('stale_s', value=0.0), Parameter('hardware_id', value='robotA')])
+    assert result.successful, result.reason
+    assert harness.node._generation == 1  # swapped in during the call: no frame is running
+
+    def shown():
+        for array in reversed(list(harness.diagnostics)):
+            if array.status and all(s.hardware_id == 'robotA' for s in array.status) and \
+                    array.header.stamp.sec * 10 ** 9 + array.header.stamp.nanosec > now:
+                return {s.name: s for s in array.status}
+        return None
+    wait_until(lambda: shown() is not None, what='diagnostics under robotA')
+    statuses = shown()
+    output = {kv.key: kv.value for kv in statuses['disparity_node: disparity output'].values}
+    assert output['Configuration generation in use'] == '1'
+    assert output['Configuration generation'] == '0'  # no disparity published since
+    assert all(ord(s.level) == 0 for s in statuses.values()), \
+        {n: (ord(s.level), s.message) for n, s in statuses.items()}  # stale_s 0: no ERROR
