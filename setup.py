@@ -15,7 +15,7 @@ setup(
         ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml') + glob('config/*.xml'))),
     ],
     install_requires=['setuptools'],
-    zip_safe=False,  # synthetic/dataset.py reads the package's own source files
+    zip_safe=False,  # installed as plain files, where ament and `ros2 run` look
     maintainer='sphstereo_ros maintainers',
     maintainer_email='maintainers@sphstereo-ros.invalid',
     description='Omnidirectional (fisheye / 360) stereo disparity for ROS 2 via '

@@ -9,15 +9,29 @@ import cv2
 import numpy as np
 
 from ..config import load_rig
+from ..disparity import image_codec
 from ..params import partial_name, replace_text
 from . import CliError
 
 
 def read_image(path, what: str) -> np.ndarray:
-    """Read an image file unchanged (grey, BGR or BGRA; 8 or 16 bit)."""
+    """Read an image file unchanged (grey, BGR or BGRA; 8 or 16 bit). A JPEG or PNG whose
+    header declares more than ``image_codec.MAX_SIDE_PX`` pixels a side is refused before
+    it is decoded."""
     path = Path(path)
     if not path.is_file():
         raise CliError(f'{what} {path}: no such file')
+    try:
+        with open(path, 'rb') as file:
+            head = file.read(1 << 20)
+    except OSError as exc:
+        raise CliError(f'{what} {path}: cannot read it ({_reason(exc)})') from None
+    codec = image_codec.codec_of(head)
+    if codec is not None:
+        try:
+            image_codec.header_size(head, codec)
+        except image_codec.CodecError as exc:
+            raise CliError(f'{what} {path}: {exc}') from None
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise CliError(f'{what} {path}: not a readable image')

@@ -25,6 +25,7 @@ from sensor_msgs.msg import (CameraInfo, CompressedImage, Image, PointCloud2, Po
 from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
+from ..disparity import image_codec
 from ..geometry.camera_models import CameraParams
 
 WANTS = ('native', 'rgb', 'gray')
@@ -133,13 +134,14 @@ def image_to_numpy(msg: Image, *, want: str = 'native') -> np.ndarray:
 #: The codecs of image_transport's ``compressed`` plugin, with what a whole file of each
 #: begins and ends with: a cut-off message is refused before the decoder sees it (which
 #: would decode the rows it has and print a warning of its own).
-CODECS = {'jpeg': (b'\xff\xd8', b'\xff\xd9'),
-          'png': (b'\x89PNG\r\n\x1a\n', b'IEND\xaeB`\x82')}
+CODECS = {'jpeg': (image_codec.JPEG_START, image_codec.JPEG_END),
+          'png': (image_codec.PNG_START, image_codec.PNG_END)}
 
 
 class CompressedError(ImageConversionError):
     """A CompressedImage that is not decoded; ``reason`` is ``'format'`` (a format
-    string of no known codec) or ``'data'`` (cut off, or refused by the decoder)."""
+    string of no known codec), ``'data'`` (cut off, or refused by the decoder) or
+    ``'size'`` (a header declaring another size than the one expected)."""
 
     def __init__(self, reason: str, text: str):
         super().__init__(text)
@@ -166,13 +168,17 @@ def compressed_codec(format_string: str) -> str:
     return found
 
 
-def compressed_to_numpy(msg: CompressedImage, *, want: str = 'rgb') -> np.ndarray:
-    """The pixels of a JPEG or PNG CompressedImage: ``want='rgb'`` gives (H, W, 3) RGB,
-    or (H, W) grey for a grey image (uint8, or uint16 from a 16-bit PNG).
+def compressed_to_numpy(msg: CompressedImage, *, expected_size: tuple | None = None
+                        ) -> np.ndarray:
+    """The pixels of a JPEG or PNG CompressedImage: (H, W, 3) RGB, or (H, W) grey for a
+    grey image (uint8, or uint16 from a 16-bit PNG). The size its header declares is
+    checked before anything is decoded: against ``expected_size`` ``(width, height)``
+    when given, and against :data:`image_codec.MAX_SIDE_PX` always (a few hundred bytes
+    can declare gigabytes of pixels). Decoding is strict (``image_codec.decode``).
 
     Raises:
         CompressedError: ``'format'`` (not JPEG or PNG), ``'data'`` (empty, cut off, or
-            not decodable).
+            not decodable), ``'size'`` (not ``expected_size``, or over the limit).
     """
     codec = compressed_codec(msg.format)
     data = _bytes_of(msg.data, 'CompressedImage')
@@ -182,14 +188,14 @@ def compressed_to_numpy(msg: CompressedImage, *, want: str = 'rgb') -> np.ndarra
     if bytes(data[-len(tail):]) != tail:
         raise CompressedError('data', f'{codec} data cut off ({data.size} bytes, no end '
                               'marker)')
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise CompressedError('data', f'{codec} data the decoder refuses ({data.size} bytes)')
-    if image.ndim == 3 and image.shape[2] == 4:
-        image = cv2.cvtColor(image, cv2.COLOR_BGRA2RGB)
-    elif image.ndim == 3:
-        image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-    return image
+    try:
+        size = image_codec.header_size(data, codec)
+        if expected_size is not None and tuple(size) != tuple(expected_size):
+            raise CompressedError('size', f'image is {size[0]} x {size[1]} ({codec} header), '
+                                  f'the rig expects {expected_size[0]} x {expected_size[1]}')
+        return image_codec.decode(data, codec)
+    except image_codec.CodecError as exc:
+        raise CompressedError(exc.reason, str(exc)) from None
 
 
 def numpy_to_compressed(image: np.ndarray, codec: str = 'jpeg', *, quality: int = 95,

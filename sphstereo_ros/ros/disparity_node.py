@@ -109,17 +109,18 @@ def image_for_pipeline(msg: Image, size: tuple[int, int], bit_depth: int = 16) -
 def compressed_for_pipeline(msg: CompressedImage, size: tuple[int, int],
                             bit_depth: int = 16) -> np.ndarray:
     """uint8 (H, W) grey or (H, W, 3) RGB pixels of a JPEG or PNG ``msg``; a 16-bit PNG
-    keeps the top 8 of its ``bit_depth`` significant bits, as mono16 does.
+    keeps the top 8 of its ``bit_depth`` significant bits, as mono16 does. The size its
+    header declares is checked before decoding (a decompression bomb costs nothing).
 
     Raises:
         Rejected: ``format`` (no JPEG or PNG format string), ``data`` (empty, cut off,
-            not decodable), ``size`` (not ``size = (width, height)``).
+            not decodable), ``size`` (not ``size = (width, height)``, from the header).
     """
     try:
-        image = conversions.compressed_to_numpy(msg)
+        image = conversions.compressed_to_numpy(msg, expected_size=size)
     except conversions.CompressedError as exc:
         raise Rejected(exc.reason, str(exc)) from None
-    if (image.shape[1], image.shape[0]) != size:
+    if (image.shape[1], image.shape[0]) != size:  # the header lied about the size
         raise Rejected('size', f'image is {image.shape[1]} x {image.shape[0]}, the rig '
                        f'expects {size[0]} x {size[1]}')
     return top_bits(image, bit_depth) if image.dtype == np.uint16 else image

@@ -102,6 +102,18 @@ def test_images_that_do_not_match_the_rig(dataset, tmp_path, capsys):
     _one_error_line(capsys, f'--cam1 {grey}: has 1 channels, --cam0 has 3')
 
 
+def test_a_jpeg_declaring_a_huge_size_is_refused_before_it_is_decoded(dataset, tmp_path,
+                                                                     capsys):
+    """A JPEG of a few kB declaring 30000 x 30000 pixels once took 10.8 s and 5.3 GB
+    before it was refused as the wrong size."""
+    from test_image_codec import declaring
+    ok, data = cv2.imencode('.jpg', np.zeros((160, 160, 3), np.uint8))
+    bomb = tmp_path / 'bomb.jpg'
+    bomb.write_bytes(declaring(data.tobytes(), 30000, 30000))
+    assert main(_args(dataset, tmp_path / 'out', cam0=bomb)) == 2
+    _one_error_line(capsys, f'--cam0 {bomb}: jpeg header declares 30000 x 30000 pixels')
+
+
 def test_raft_without_weights_is_refused_not_run_with_random_weights(dataset, tmp_path,
                                                                       capsys):
     assert main(_args(dataset, tmp_path / 'out') + ['--backend', 'raft_small']) == 2

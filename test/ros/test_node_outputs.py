@@ -12,6 +12,7 @@ from sphstereo_ros.geometry.rig import make_rig, static_transform_command
 from sphstereo_ros.ros import conversions
 from sphstereo_ros.synthetic.groundtruth import compute_ground_truth
 from sphstereo_ros.synthetic.scenes import make_scene
+from test_image_codec import declaring
 from test_node_support import (Harness, disparity_pixels, expected_image, pipeline_of,
                                render, wait_until, write_small_params)
 
@@ -182,8 +183,15 @@ def test_compressed_pairs_give_the_raw_pair_s_disparity(harness_of):
     (lambda m: setattr(m, 'format', 'rgb8; tiff compressed rgb8'), 'format'),
     (lambda m: setattr(m, 'data', bytes(m.data)[:2] + bytes(len(m.data) - 4)
                        + bytes(m.data)[-2:]), 'data'),  # JPEG markers, nothing decodable
+    (lambda m: setattr(m, 'data', bytes(m.data)[: len(m.data) // 2] + b'\xff\xd9'),
+     'data'),  # cut in the middle, its end marker kept: once decoded as if whole
+    (lambda m: setattr(m, 'data', declaring(bytes(m.data), 30000, 30000)), 'size'),  # a bomb
+    (lambda m: setattr(m, 'data', declaring(bytes(m.data), 3000, 3000)), 'size'),
 ])
-def test_bad_compressed_data_is_a_counted_drop(harness_of, spoil, reason):
+def test_bad_compressed_data_is_a_counted_drop(harness_of, capfd, spoil, reason):
+    """Each a counted drop under its reason, found from the header where the size is
+    wrong (a 30000 x 30000 JPEG of a few kB once took 5 GB and 24 s to decode), and no
+    codec line on stderr but the node's own throttled log line."""
     rig = tilted_rig()
     harness = harness_of(rig, 'image_transport:=compressed')
     images = render(rig)
@@ -195,6 +203,9 @@ def test_bad_compressed_data_is_a_counted_drop(harness_of, spoil, reason):
     found = harness.diagnostic_values(after, until=lambda d: int(
         d['disparity_node: input pairs'][2].get(f'Rejected: {reason}', 0)) >= 1)
     assert int(found['disparity_node: input pairs'][2][f'Rejected: {reason}']) == 1
+    codec_lines = [line for line in capfd.readouterr().err.splitlines()
+                   if 'JPEG' in line or 'libpng' in line]
+    assert all('dropped (' in line for line in codec_lines), codec_lines
 
 
 def test_two_rigs_have_status_names_and_hardware_ids_of_their_own(harness_of):
