@@ -59,12 +59,8 @@ def make_pipeline(config: PipelineConfig, *, with_erp: bool = False,
     ``device.download_extras`` / ``device.compute_range`` say).
     """
     flow = config.flow
-    if flow.is_raft and not random_weights and not (flow.raft.checkpoint or flow.raft.weights):
-        raise ConfigError(
-            f'flow.backend {flow.backend!r} needs weights: set flow.raft.checkpoint to a '
-            f'weights file (--weights on the command line) or flow.raft.weights to '
-            "torchvision's named weights (e.g. 'DEFAULT'; downloaded unless "
-            'flow.raft.download is false); with random weights its flow is meaningless')
+    if not random_weights:
+        check_weights(flow)
     if choose_path(config) == 'device':
         from .device.pipeline import DevicePipeline
         device = config.device
@@ -74,6 +70,17 @@ def make_pipeline(config: PipelineConfig, *, with_erp: bool = False,
     pipeline = StereoPipeline.from_config(config)
     pipeline.compute_range = with_range
     return pipeline
+
+
+def check_weights(flow) -> None:
+    """``ConfigError`` for a RAFT backend without weights (``flow.raft.checkpoint`` or
+    ``flow.raft.weights``): random weights are for shape and timing tests only."""
+    if flow.is_raft and not (flow.raft.checkpoint or flow.raft.weights):
+        raise ConfigError(
+            f'flow.backend {flow.backend!r} needs weights: set flow.raft.checkpoint to a '
+            f'weights file (--weights on the command line) or flow.raft.weights to '
+            "torchvision's named weights (e.g. 'DEFAULT'; downloaded unless "
+            'flow.raft.download is false); with random weights its flow is meaningless')
 
 
 def rebuilt_pipeline(pipeline, config: PipelineConfig, *, with_erp: bool = False,

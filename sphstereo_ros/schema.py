@@ -59,6 +59,9 @@ class Backend:
         raft: the RAFT architecture (``small``, ``large``) of a backend that runs through
             the RAFT machinery (a torch model that needs weights, ``flow.raft.*``, the
             device path); ``None`` for the others.
+        orthogonal: it measures the flow across the baseline axis too (dense 2-D flow);
+            False for a 1-D matcher (SGBM): then there is no orthogonal residual, no
+            drift warning and no self-calibration.
         summary: one line for the docs.
     """
 
@@ -68,6 +71,7 @@ class Backend:
     summary: str
     devices: tuple = ('cpu',)
     raft: str | None = None
+    orthogonal: bool = True
 
     @property
     def is_raft(self) -> bool:
@@ -82,7 +86,7 @@ def _backends(*records: Backend) -> MappingProxyType:
 BACKENDS = _backends(
     Backend('dis', 'dis', '.dis:DisFlow', 'OpenCV dense inverse search (CPU)'),
     Backend('sgbm', 'sgbm', '.sgbm:SgbmFlow',
-            'OpenCV semi-global matching along the epipolar lines (CPU)'),
+            'OpenCV semi-global matching along the epipolar lines (CPU)', orthogonal=False),
     Backend('raft_large', 'raft', '.raft:RaftLargeFlow', 'torchvision RAFT, large',
             devices=('cpu', 'cuda'), raft='large'),
     Backend('raft_small', 'raft', '.raft:RaftSmallFlow', 'torchvision RAFT, small',

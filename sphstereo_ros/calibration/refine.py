@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config import EacsConfig
-from ..disparity.pipeline import StereoPipeline
+from ..disparity.flow.base import gradient_energy, to_gray
+from ..disparity.pipeline import StereoPipeline, measures_orthogonal
 from ..geometry.rig import Rig
 from .rotation import (Correspondences, RotationEstimate, TooFewMatches, correction_in_cam1,
                        corrected_rig, estimate_rotation, matches_of, rotation_log)
@@ -28,6 +29,57 @@ STEP = 2
 #: (measured on std512_top_bottom from the true rig: 0.014 degrees left at 3 px,
 #: 0.006 at 1 px; docs/calibration.md).
 CONSISTENCY_PX = 1.0
+#: A matched pixel feeds a fit only where cam0's ERP image has texture: a mean squared
+#: grey-level gradient over 9 x 9 pixels (both directions added) above this, as the
+#: default of flow.dis.seed_texture. On a uniform surface the matcher's flow is its
+#: prior (mostly zero), not a measurement.
+TEXTURE_ENERGY = 50.0
+#: A frame needs this share of its valid pixels textured to say anything of the rotation
+#: (a blinded camera, a blank wall).
+MIN_TEXTURED_SHARE = 0.05
+#: A frame whose textured matches all lie within this of zero disparity (95th
+#: percentile), pixels, shows no parallax: cam1 frozen on cam0's view, or one image twice.
+NO_PARALLAX_PX = 0.1
+
+
+class Degenerate(TooFewMatches):
+    """A frame (or pair) that says nothing of cam1's rotation: ``reason`` is ``'no
+    texture'`` or ``'no parallax'``."""
+
+    def __init__(self, reason: str, text: str):
+        super().__init__(text)
+        self.reason = reason
+
+
+def frame_matches(result, grid, *, step: int) -> Correspondences:
+    """The matches of one pipeline result that can be trusted for a fit: valid, away from
+    the poles, and where cam0's ERP image (``result.erp0``) has texture.
+
+    Raises:
+        Degenerate: too few textured valid pixels, or no parallax between the cameras.
+    """
+    valid = np.isfinite(result.disparity) & np.isfinite(result.orthogonal)
+    grey = to_gray(np.ascontiguousarray(result.erp0))
+    energy = gradient_energy(grey, dx=1, dy=0) + gradient_energy(grey, dx=0, dy=1)
+    textured = valid & (energy > TEXTURE_ENERGY)
+    if textured.sum() < MIN_TEXTURED_SHARE * max(1, valid.sum()) or not textured.any():
+        raise Degenerate('no texture', f'{int(textured.sum())} of {int(valid.sum())} valid '
+                         'pixels have texture: too little to measure a rotation (a blinded '
+                         'camera, a blank view)')
+    if np.percentile(np.abs(result.disparity[textured]), 95) < NO_PARALLAX_PX:
+        raise Degenerate('no parallax', 'no parallax between the cameras (every textured '
+                         f'match within {NO_PARALLAX_PX} px of zero disparity): cam1 shows '
+                         "cam0's view (a frozen or duplicated camera)")
+    disparity = np.where(textured, result.disparity, np.nan)
+    return matches_of(disparity, result.orthogonal, grid, step=step)
+
+
+def check_measures_orthogonal(backend) -> None:
+    """``ValueError`` for a backend with no flow across the baseline (SGBM): it cannot see
+    a rotation, and would report a perfect fit."""
+    if not measures_orthogonal(backend):
+        raise ValueError(f'flow backend {backend.name!r} measures no flow across the baseline '
+                         "axis, so cam1's rotation cannot be refined with it; use dis or raft")
 
 
 @dataclass(frozen=True)
@@ -53,15 +105,28 @@ class Calibration:
     residual_after_px: float
     iterations: int
     matches: int
+    left_out: tuple = ()
 
 
 def _frame_matches(pipeline: StereoPipeline, pairs, step: int) -> list:
-    out = []
-    for image0, image1 in pairs:
-        result = pipeline(image0, image1)
-        out.append(matches_of(result.disparity, result.orthogonal, pipeline.rig.erp,
-                              step=step))
-    return out
+    return [frame_matches(pipeline(image0, image1), pipeline.rig.erp, step=step)
+            for image0, image1 in pairs]
+
+
+def _usable(pipeline: StereoPipeline, pairs, step: int) -> tuple[list, tuple]:
+    """``(pairs that say something, ((index, reason text), ...) of those left out)``."""
+    usable, left_out = [], []
+    for index, pair in enumerate(pairs):
+        try:
+            frame_matches(pipeline(*pair), pipeline.rig.erp, step=step)
+        except Degenerate as exc:
+            left_out.append((index, str(exc)))
+            continue
+        usable.append(pair)
+    if not usable:
+        raise TooFewMatches('every pair was left out: ' + '; '.join(
+            f'pair {index + 1}: {text}' for index, text in left_out))
+    return usable, tuple(left_out)
 
 
 def _spread(singles: list) -> np.ndarray:
@@ -92,15 +157,22 @@ def calibrate(rig: Rig, pairs, *, backend, eacs: EacsConfig = EacsConfig(),
     pipeline takes them), matched with ``backend`` and checked by ``eacs`` (its
     consistency check on, at :data:`CONSISTENCY_PX` at most).
 
+    A pair with too little texture or no parallax (:func:`frame_matches`) is left out
+    (``left_out`` says which and why); only textured matches feed the fit.
+
     Raises:
-        ValueError: the rig's cameras share no ERP pixel, or an image does not fit it.
-        TooFewMatches: too few valid matches to fit (weak texture, wrong rig).
+        ValueError: the rig's cameras share no ERP pixel, an image does not fit it, or
+            the backend measures no flow across the baseline (SGBM).
+        TooFewMatches: too few valid matches to fit (weak texture, wrong rig), or every
+            pair left out.
     """
     pairs = list(pairs)
     if not pairs:
         raise ValueError('no image pair to calibrate from')
+    check_measures_orthogonal(backend)
     eacs = dataclasses.replace(eacs, consistency_check=True,
                                consistency_px=min(eacs.consistency_px, CONSISTENCY_PX))
+    pairs, left_out = _usable(StereoPipeline(rig=rig, backend=backend, eacs=eacs), pairs, step)
     current, before, iterations = rig, None, 0
     sigma = np.zeros(3)
     for iterations in range(1, max_iterations + 1):
@@ -122,7 +194,7 @@ def calibrate(rig: Rig, pairs, *, backend, eacs: EacsConfig = EacsConfig(),
     return Calibration(rig=current, correction_deg=np.degrees(total),
                        sigma_deg=np.degrees(sigma), residual_before_px=before,
                        residual_after_px=final.residual_before_px, iterations=iterations,
-                       matches=final.matches)
+                       matches=final.matches, left_out=left_out)
 
 
 @dataclass
@@ -144,16 +216,32 @@ class OnlineCalibration:
     min_deg: float = 0.005
     sigma_ratio: float = 3.0
     iterations: int = 4
+    #: The trust a correction needs (:meth:`distrust`): the orthogonal residual left
+    #: after the fit at most this, pixels (a rotation explains a rig's orthogonal flow
+    #: down to about 0.1 px; noise or unrelated images leave a pixel and more) ...
+    max_residual_after_px: float = 0.5
+    #: ... at least this share of the matches inliers of the robust fit ...
+    min_inlier_share: float = 0.5
+    #: ... and the frames' own fits agreeing: their spread (standard deviation, per
+    #: axis) at most this share of the correction, or AGREEMENT_FLOOR_DEG.
+    agreement: float = 0.5
+    agreement_floor_deg: float = 0.05
     _matches: list = field(default_factory=list)
     _phi: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    _singles_std: np.ndarray = field(default_factory=lambda: np.zeros(3))
     _rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
 
     def reset(self) -> None:
-        self._matches, self._phi = [], np.zeros(3)
+        self._matches, self._phi, self._singles_std = [], np.zeros(3), np.zeros(3)
 
-    def add(self, disparity, orthogonal, grid, step: int = 4) -> int:
-        """Take one frame's matches; returns how many were kept."""
-        matches = matches_of(disparity, orthogonal, grid, step=step)
+    def add(self, result, grid, step: int = 4) -> int:
+        """Take one pipeline result's trusted matches (:func:`frame_matches`); returns how
+        many were kept.
+
+        Raises:
+            Degenerate: the frame says nothing of the rotation (it is not held).
+        """
+        matches = frame_matches(result, grid, step=step)
         if len(matches) > self.per_frame:
             keep = self._rng.choice(len(matches), self.per_frame, replace=False)
             matches = Correspondences(beta0=matches.beta0[keep], rays1=matches.rays1[keep])
@@ -185,14 +273,33 @@ class OnlineCalibration:
         except TooFewMatches:
             return None
         self._phi = estimate.phi
+        self._singles_std = (np.std(np.array(singles), axis=0, ddof=1) if len(singles) >= 2
+                             else np.zeros(3))
         return estimate, _spread(singles)
+
+    def distrust(self, estimate: RotationEstimate) -> str | None:
+        """Why the fit of a full window is not to be trusted, or None: too much orthogonal
+        flow left after it, too few inliers, or frames whose own fits disagree (what
+        noise, unrelated images and weak texture give)."""
+        if estimate.residual_after_px > self.max_residual_after_px:
+            return (f'{estimate.residual_after_px:.2f} px of orthogonal flow left after the '
+                    f'fit (more than {self.max_residual_after_px:g}): not a rotation')
+        if estimate.inliers < self.min_inlier_share * estimate.matches:
+            return (f'{estimate.inliers} inliers of {estimate.matches} matches (fewer than '
+                    f'{self.min_inlier_share:.0%})')
+        size = math.degrees(float(np.linalg.norm(estimate.phi)))
+        spread = math.degrees(float(self._singles_std.max()))
+        if spread > max(self.agreement * size, self.agreement_floor_deg):
+            return (f"the frames' own fits disagree by {spread:.3f} deg (the correction is "
+                    f'{size:.3f} deg)')
+        return None
 
     def confident(self, estimate: RotationEstimate) -> bool:
         """True when a full window's correction is worth applying: larger than
-        ``min_deg`` and than ``sigma_ratio`` times the fit's own uncertainty. (The spread
-        between frames, mostly what each scene does to the matcher, is reported but does
-        not hold a correction back: the offline fit of three frames lands within 0.01
-        degrees, docs/calibration.md.)"""
+        ``min_deg`` and than ``sigma_ratio`` times the fit's own uncertainty, and trusted
+        (:meth:`distrust`: little residual left, enough inliers, frames that agree to
+        within ``agreement`` of the correction or ``agreement_floor_deg``)."""
         sigma = math.degrees(float(np.sqrt(np.diag(estimate.covariance)).max()))
         size = math.degrees(float(np.linalg.norm(estimate.phi)))
-        return self.full and size > max(self.min_deg, self.sigma_ratio * sigma)
+        return self.full and size > max(self.min_deg, self.sigma_ratio * sigma) and \
+            self.distrust(estimate) is None

@@ -6,12 +6,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..calibration.refine import calibrate
+from ..calibration.refine import calibrate, check_measures_orthogonal
 from ..calibration.rotation import TooFewMatches
 from ..config import pipeline_config, write_params
 from ..disparity.flow.base import available_backends, backend_from_config
 from ..disparity.pipeline import bgr_to_rgb
 from ..params import ConfigError, flatten, load_params_file, nest
+from ..pipelines import check_weights
 from .common import CliError, check_output_file, check_pair, read_image
 
 HELP = "refine cam1's rotation from image pairs (no ground truth needed)"
@@ -32,6 +33,8 @@ def add_parser(subparsers) -> None:
                         'and rig.translation refined (cam1\'s centre unchanged)')
     parser.add_argument('--backend', choices=available_backends(),
                         help="flow backend (default: the params file's flow.backend, else dis)")
+    parser.add_argument('--weights', help='RAFT checkpoint file (a RAFT backend needs '
+                        'weights: flow.raft.checkpoint or flow.raft.weights, or this)')
     parser.set_defaults(func=run)
 
 
@@ -53,9 +56,16 @@ def run(args) -> int:
     params = load_params_file(params_path)
     if args.backend:
         params['flow.backend'] = args.backend
+    if args.weights:
+        params['flow.raft.checkpoint'] = args.weights
     try:
         config = pipeline_config(params)
+        if args.weights and not config.flow.is_raft:
+            raise CliError(f'--weights applies to the raft backends, not '
+                           f'{config.flow.backend!r}')
+        check_weights(config.flow)
         backend = backend_from_config(config.flow, axis=config.rig.erp.disparity_axis)
+        check_measures_orthogonal(backend)
     except (ConfigError, ValueError) as exc:
         raise CliError(str(exc)) from None
     images = [_pair(config.rig, cam0, cam1) for cam0, cam1 in pairs]
@@ -104,5 +114,6 @@ def _report(found, pairs: int) -> str:
             f'{np.linalg.norm(found.correction_deg):.4f} degrees in all\n'
             f'orthogonal residual (median |flow across the baseline axis|): '
             f'{found.residual_before_px:.3f} px before, {found.residual_after_px:.3f} px '
-            f'after ({found.matches} matched pixels of {pairs} pair(s), {found.iterations} '
-            f'fit(s))')
+            f'after ({found.matches} matched pixels of {pairs - len(found.left_out)} '
+            f'pair(s), {found.iterations} fit(s))' + ''.join(
+                f'\npair {index + 1} left out: {text}' for index, text in found.left_out))

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from .. import schema
 from ..config import DepthConfig, EacsConfig, PipelineConfig, check_min_range
 from ..geometry.erp import build_maps, check_overlap, fixed_point_maps, remap
 from ..geometry.rig import Rig
@@ -93,6 +94,9 @@ class StereoPipeline:
         #: False when no caller reads ``range_m`` (the node without range outputs):
         #: the range stage is then skipped (about a tenth of a real-time frame).
         self.compute_range = True
+        #: False for a backend with no flow across the baseline (its record's
+        #: ``orthogonal``, SGBM): results then carry no orthogonal flow and NaN figures.
+        self.measures_orthogonal = measures_orthogonal(backend)
 
     @classmethod
     def from_config(cls, config: PipelineConfig, **backend_overrides) -> 'StereoPipeline':
@@ -150,11 +154,22 @@ class StereoPipeline:
         t4 = time.perf_counter()
         timings = {'rectify': t1 - t0, 'flow': t2 - t1, 'eacs': t3 - t2, 'range': t4 - t3,
                    'total': t4 - t0}
+        measured = self.measures_orthogonal  # SGBM's 0 across the axis is no measurement
         return PipelineResult(disparity=eacs.disparity, valid=eacs.valid, range_m=rng,
-                              orthogonal_median=eacs.orthogonal_median,
-                              orthogonal_p95=eacs.orthogonal_p95, erp0=erp0, erp1=erp1,
-                              occluded=eacs.occluded, timings=timings,
-                              orthogonal=eacs.orthogonal)
+                              orthogonal_median=eacs.orthogonal_median if measured else NAN,
+                              orthogonal_p95=eacs.orthogonal_p95 if measured else NAN,
+                              erp0=erp0, erp1=erp1, occluded=eacs.occluded, timings=timings,
+                              orthogonal=eacs.orthogonal if measured else None)
+
+
+NAN = float('nan')
+
+
+def measures_orthogonal(backend: FlowBackend) -> bool:
+    """True when ``backend`` measures the flow across the baseline axis (its record's
+    ``orthogonal``; a backend of no record is taken at its word: True)."""
+    record = schema.backend(backend.name)
+    return record is None or record.orthogonal
 
 
 def bgr_to_rgb(image: np.ndarray) -> np.ndarray:

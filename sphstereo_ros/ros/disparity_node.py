@@ -29,7 +29,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Header
 
 from ..config import node_config, pipeline_config
-from ..disparity.pipeline import StereoPipeline
+from ..disparity.pipeline import StereoPipeline, measures_orthogonal
 from ..geometry.rig import rect_quaternion, static_transform_command
 from ..params import ConfigError, NODE_NAME
 from ..pipeline_process import PipelineProcess
@@ -229,12 +229,7 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         self._worker = Worker(slot=self._slot, process=self._process,
                               on_error=self._on_worker_error, name='disparity_worker')
         self._image_subscriptions, self._taking, self._transform_sent = [], None, None
-        self._tracker = None
-        if settings.calibration['online']:
-            self._check_calibration_path(pipeline)
-            self._tracker = CalibrationTracker(settings.calibration, pipeline.rig,
-                                               needs=self._needs(),
-                                               log=self.get_logger().info)
+        self._tracker = self._tracker_of(settings, self._config.rig, pipeline)
         self._make_publishers()
         self._make_info_subscriptions()
         # Subscribed once at start-up, so that a QoS override the image subscriptions
@@ -257,12 +252,20 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         if settings.frame_id:
             self._log_transform(settings.frame_id)
 
-    @staticmethod
-    def _check_calibration_path(pipeline) -> None:
+    def _tracker_of(self, settings, original, pipeline):
+        """The online calibration of ``settings`` (None when off) for ``pipeline``, whose
+        rig may carry a correction learned before; ``original``: the rig of the
+        parameters, which the correction is reported against."""
+        if not settings.calibration['online']:
+            return None
         if not isinstance(pipeline, StereoPipeline):
             raise ConfigError('parameter calibration.online: needs the host pipeline in the '
                               "node's process (pipeline.path host, or auto without CUDA; "
                               'worker_process false)')
+        return CalibrationTracker(settings.calibration, original, current=pipeline.rig,
+                                  measurable=pipeline.measures_orthogonal,
+                                  backend=pipeline.backend.name, needs=self._needs(settings),
+                                  log=self.get_logger().info)
 
     def _needs(self, settings=None) -> dict:
         """What the outputs switched on need in every result (``with_erp``,
@@ -597,6 +600,12 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         array.status[1].values += [
             KeyValue(key='Configuration generation', value=str(self._published_generation)),
             KeyValue(key='Configuration generation in use', value=str(self._generation))]
+        backend = self._state.pipeline.backend
+        if not measures_orthogonal(backend):  # no residual: max_orthogonal_px cannot apply
+            array.status[1].values.append(KeyValue(
+                key='Orthogonal residual', value=f'not measured: flow.backend '
+                f'{backend.name!r} has no flow across the baseline (max_orthogonal_px does '
+                'not apply)'))
         array.status.append(self._cameras_status(now_s))
         if self._tracker is not None:
             array.status.append(self._tracker.status(

@@ -26,6 +26,8 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass
 
+import numpy as np
+
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 
@@ -36,7 +38,6 @@ from ..pipelines import make_pipeline
 from ..schema import BY_NAME, FIXED
 from . import node_params
 from .diagnostics import Limits
-from .online_calibration import CalibrationTracker
 
 
 @dataclass(frozen=True)
@@ -128,20 +129,21 @@ class LiveParameters:
         old_settings, pipeline, tracker, outputs, generation = self._latest()
         settings = node_config(values)
         config = pipeline_config(node_params.pipeline_params(values))
+        # A learned correction (the running rig is not the parameters'): dropped with a
+        # new pipeline, and when calibration.online goes off (docs/calibration.md).
+        corrected = not isinstance(pipeline, PipelineProcess) and \
+            not np.array_equal(pipeline.rig.rotation, config.rig.rotation)
         if any(name.startswith(node_params.PIPELINE_PREFIXES) for name in changes) or \
-                self._needs(settings) != self._needs(old_settings):
+                self._needs(settings) != self._needs(old_settings) or \
+                (corrected and not settings.calibration['online']):
             if isinstance(pipeline, PipelineProcess):
                 raise ConfigError('with worker_process the pipeline is set at start-up; '
                                   'restart the node to change it')
             pipeline = make_pipeline(config, **self._needs(settings))
             tracker = None
         if tracker is None or any(name.startswith('calibration.') for name in changes):
-            tracker = None
-            if settings.calibration['online']:
-                self._check_calibration_path(pipeline)
-                tracker = CalibrationTracker(settings.calibration, pipeline.rig,
-                                             needs=self._needs(settings),
-                                             log=self.get_logger().info)
+            # reported against the parameters' rig, whatever correction is in use
+            tracker = self._tracker_of(settings, config.rig, pipeline)
         return Pending(values=values, settings=settings, config=config,
                        state=self._state_of(pipeline, settings),
                        outputs=self._outputs_for(settings, outputs), tracker=tracker,

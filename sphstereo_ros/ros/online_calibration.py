@@ -17,7 +17,7 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-from ..calibration.refine import OnlineCalibration
+from ..calibration.refine import Degenerate, OnlineCalibration
 from ..calibration.rotation import corrected_rig, correction_in_cam1, rotation_log
 from ..pipelines import rebuilt_pipeline
 
@@ -32,16 +32,23 @@ class CalibrationTracker:
 
     Args:
         settings: the ``calibration`` mapping of the node's configuration.
-        original: the rig of the parameter file (the correction is reported against it).
+        original: the rig of the parameter file, with the parameters set since (the
+            correction is reported against it, whatever pipeline is in use).
+        current: the rig of the pipeline in use (a corrected one when a correction was
+            learned before); default ``original``.
+        measurable: False for a backend with no flow across the baseline (SGBM): nothing
+            is fitted, and the status says why.
         needs: what the rebuilt pipeline must compute (``with_erp``, ``with_range``).
         log: ``callable(text)`` for an INFO line when a correction is applied.
     """
 
-    def __init__(self, settings, original, *, needs: dict, log=None):
+    def __init__(self, settings, original, *, needs: dict, current=None,
+                 measurable: bool = True, backend: str = '', log=None):
         self._online = OnlineCalibration(frames=int(settings['frames']),
                                          min_deg=float(settings['min_deg']))
         self._warn_deg = float(settings['warn_deg'])
         self._original, self._needs, self._log = original, needs, log or (lambda text: None)
+        self._measurable, self._backend = measurable, backend
         self._lock = threading.Lock()
         self._building: threading.Thread | None = None
         self._ready = None  # (pipeline, config) of the corrected rig
@@ -49,7 +56,9 @@ class CalibrationTracker:
         self._applied = 0
         self._last = None  # (estimate, sigma_deg) of the latest fit
         self._fit_s = 0.0
-        self._current = original
+        self._current = original if current is None else current
+        self._left_out: dict = {}  # reason -> frames not held (no texture, no parallax)
+        self._refused = None  # why the last full window's fit was not applied
 
     def observe(self, pipeline, config, result) -> None:
         """One published frame of ``pipeline`` (built from ``config``)."""
@@ -60,7 +69,12 @@ class CalibrationTracker:
                 return  # the frames of the old rig no longer count
         start = time.perf_counter()
         grid = pipeline.rig.erp
-        self._online.add(result.disparity, result.orthogonal, grid)
+        try:
+            self._online.add(result, grid)
+        except Degenerate as exc:  # a frame that says nothing of the rotation
+            with self._lock:
+                self._left_out[exc.reason] = self._left_out.get(exc.reason, 0) + 1
+            return
         self._observed += 1
         deciding = self._online.full  # a window of frames since the last correction
         if self._observed % FIT_EVERY and not deciding:
@@ -78,8 +92,12 @@ class CalibrationTracker:
         if not deciding:
             return
         if not self._online.confident(estimate):
-            self._online.reset()  # nothing to correct: start a new window
+            with self._lock:
+                self._refused = self._online.distrust(estimate)
+            self._online.reset()  # nothing to correct, or not to be trusted: a new window
             return
+        with self._lock:
+            self._refused = None
         # a significant correction: build the corrected pipeline meanwhile
         new_config = dataclasses.replace(config, rig=corrected_rig(pipeline.rig, estimate.phi))
         thread = threading.Thread(target=self._build, args=(pipeline, new_config),
@@ -131,6 +149,12 @@ class CalibrationTracker:
         values += [KeyValue(key='Corrections applied', value=str(self._applied)),
                    KeyValue(key='Frames held', value=str(self._online.frames_held)),
                    KeyValue(key='Fit time (s)', value='%f' % self._fit_s)]
+        with self._lock:
+            left_out, refused = dict(self._left_out), self._refused
+        values += [KeyValue(key=f'Frames left out: {reason}', value=str(count))
+                   for reason, count in sorted(left_out.items())]
+        if refused is not None:
+            values.append(KeyValue(key='Last fit not applied', value=refused))
         if last is not None:
             estimate, sigma_deg, rig = last
             pending, _ = correction_in_cam1(rig, estimate.phi)
@@ -146,6 +170,10 @@ class CalibrationTracker:
             message = (f"cam1's rotation corrected by {size:.3f} deg, more than "
                        f'calibration.warn_deg {self._warn_deg:g}: the rig moved or its '
                        'parameter file is off (sphstereo calibrate writes a refined one)')
+        if not self._measurable:
+            level = DiagnosticStatus.WARN
+            message = (f'flow.backend {self._backend!r} measures no flow across the baseline: '
+                       "cam1's rotation is not refined (use dis or raft)")
         if not math.isfinite(size):
             level = DiagnosticStatus.ERROR
         return DiagnosticStatus(name=name, hardware_id=hardware_id, level=level,

@@ -108,3 +108,52 @@ def test_bad_input(folders, tmp_path, capsys):
                  '--write-params', str(out)]) == 2
     _one_error_line(capsys, 'no pixel of the ERP grid is seen by both cameras')
     assert not out.exists()
+
+
+def _images(tmp_path, data, *kinds):
+    """Image files: 'good' (the dataset's frame 0, per camera), 'black', 'same' (cam0's
+    image as cam1's)."""
+    paths = {0: [], 1: []}
+    for index, kind in enumerate(kinds):
+        for cam in (0, 1):
+            if kind == 'black':
+                path = tmp_path / f'black{index}_{cam}.png'
+                cv2.imwrite(str(path), np.zeros((240, 240, 3), np.uint8))
+            else:
+                path = data / f"cam{0 if kind == 'same' else cam}" / '000000.png'
+            paths[cam].append(str(path))
+    return ['--cam0', *paths[0], '--cam1', *paths[1]]
+
+
+def test_degenerate_pairs_are_left_out_or_refused(folders, tmp_path, capsys):
+    """A black pair once gave '+0.0000 +- 0.0000' and a written file; with a good pair, its
+    zero-flow matches collapsed the correction to 0; identical images gave +- 0.0000."""
+    truth, data = folders
+    out = tmp_path / 'out.yaml'
+    base = ['calibrate', '--params', str(data / 'rig.yaml'), '--write-params', str(out)]
+    assert main(base + _images(tmp_path, data, 'black')) == 2
+    _one_error_line(capsys, 'cannot calibrate: every pair was left out: pair 1: ',
+                    'valid pixels have texture')
+    assert main(base + _images(tmp_path, data, 'same')) == 2
+    _one_error_line(capsys, 'cannot calibrate: ', 'no parallax between the cameras')
+    assert not out.exists()
+    assert main(base + _images(tmp_path, data, 'good', 'black')) == 0
+    printed = capsys.readouterr().out
+    assert 'of 1 pair(s)' in printed and 'pair 2 left out: ' in printed
+    assert rotation_error_deg(load_rig(out), truth) < 0.05  # the good pair's correction
+
+
+def test_a_backend_that_cannot_see_a_rotation_or_has_no_weights_is_refused(folders, tmp_path,
+                                                                         capsys):
+    """SGBM (no flow across the baseline) once printed '+0.0000 +- 0.0000' for a rig 0.86
+    degrees off and exited 0; RAFT ran with random weights."""
+    truth, data = folders
+    out = tmp_path / 'out.yaml'
+    base = ['calibrate', '--dataset', str(data), '--write-params', str(out)]
+    assert main(base + ['--backend', 'sgbm']) == 2
+    _one_error_line(capsys, "flow backend 'sgbm' measures no flow across the baseline")
+    assert main(base + ['--backend', 'raft_small']) == 2
+    _one_error_line(capsys, "flow.backend 'raft_small' needs weights", '--weights')
+    assert main(base + ['--weights', str(tmp_path / 'w.pth')]) == 2
+    _one_error_line(capsys, "--weights applies to the raft backends, not 'dis'")
+    assert not out.exists()

@@ -192,3 +192,37 @@ def test_a_change_applies_at_once_with_no_pairs_arriving(harness_of):
     assert output['Configuration generation'] == '0'  # no disparity published since
     assert all(ord(s.level) == 0 for s in statuses.values()), \
         {n: (ord(s.level), s.message) for n, s in statuses.items()}  # stale_s 0: no ERROR
+
+
+def test_calibration_changes_keep_reporting_against_the_parameter_file(harness_of):
+    """Defect 11: after a correction was learned, calibration.warn_deg 0.2 -> 0.1 showed
+    'corrected by 0.0000 deg' at OK (the new tracker measured from the corrected rig), and
+    calibration.online false kept the correction with no status at all."""
+    from sphstereo_ros.calibration.rotation import rotation_error_deg, turn_cam1
+    truth = make_rig(fisheye_size=200, erp_size=(128, 128))
+    believed = turn_cam1(truth, [0.5, -0.6, 0.4])
+    harness = harness_of(believed, 'calibration.online:=true')
+    images = render(truth)
+    status = 'disparity_node: calibration'
+    deadline = time.monotonic() + 30.0
+    while harness.node._tracker._applied == 0 and time.monotonic() < deadline:
+        harness.output(harness.send_pair(*images))
+    assert harness.node._tracker._applied >= 1
+    corrected = harness.node._state.pipeline.rig
+    assert rotation_error_deg(corrected, believed) > 0.5
+    result = harness.node.set_parameters([Parameter('calibration.warn_deg', value=0.1)])[0]
+    assert result.successful, result.reason
+    assert harness.node._state.pipeline.rig is corrected  # the correction stays in use
+    stamp = harness.output(harness.send_pair(*images)).header.stamp
+    found = harness.diagnostic_values(stamp.sec * 10 ** 9 + stamp.nanosec, until=lambda d:
+                                      'calibration.warn_deg 0.1' in d[status][1])
+    level, message, values = found[status]
+    assert level == 1 and message.startswith("cam1's rotation corrected by 0.")
+    assert float(message.split('corrected by ')[1].split(' deg')[0]) > 0.5
+    result = harness.node.set_parameters([Parameter('calibration.online', value=False)])[0]
+    assert result.successful, result.reason
+    # off: the rig of the parameters again, no calibration status
+    assert rotation_error_deg(harness.node._state.pipeline.rig, believed) == 0.0
+    stamp = harness.output(harness.send_pair(*images)).header.stamp
+    after = harness.diagnostic_values(stamp.sec * 10 ** 9 + stamp.nanosec)
+    assert status not in after

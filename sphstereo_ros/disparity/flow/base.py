@@ -20,7 +20,8 @@ from ...config import FlowConfig, check_option
 from ...params import ConfigError
 
 __all__ = ['FlowBackend', 'available_backends', 'backend_class', 'backend_from_config',
-           'backend_options', 'check_image_pair', 'check_option', 'make_backend', 'to_gray']
+           'backend_options', 'check_image_pair', 'check_option', 'gradient_energy',
+           'make_backend', 'to_gray']
 
 def check_image_pair(image0, image1) -> None:
     """Raise ValueError unless image0 and image1 are uint8 arrays of one shape (H, W) or (H, W, 3).
@@ -39,6 +40,14 @@ def check_image_pair(image0, image1) -> None:
     if image0.shape != image1.shape:
         raise ValueError(f'image1 must have the shape of image0 {image0.shape}, '
                          f'got {image1.shape}')
+
+
+def gradient_energy(grey: np.ndarray, *, dx: int, dy: int, window: int = 9) -> np.ndarray:
+    """float32 (H, W) mean over ``window`` x ``window`` pixels of the squared Sobel
+    derivative (``dx``, ``dy``: 1 along that axis, 0 not) of uint8 ``grey``, grey
+    levels^2 per pixel^2: where it is small the image has no texture to match."""
+    gradient = cv2.Sobel(grey, cv2.CV_32F, dx, dy, ksize=3)
+    return cv2.boxFilter(gradient * gradient, -1, (window, window))
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from ...schema import defaults, spec
-from .base import FlowBackend, check_option, to_gray
+from .base import FlowBackend, check_option, gradient_energy, to_gray
 from .sgbm import SgbmFlow
 
 #: The defaults of every option: the schema's ``flow.dis.*`` (sphstereo_ros.schema).
@@ -225,9 +225,7 @@ class DisFlow(FlowBackend):
         """DIS's initial flow from SGBM's flow out of the uint8 ``grey`` image: SGBM's
         value along the axis where it has one and ``grey`` has texture (``seed_texture``),
         0 elsewhere and across the axis."""
-        gradient = cv2.Sobel(grey, cv2.CV_32F, int(self.axis == 0), int(self.axis == 1),
-                             ksize=3)
-        energy = cv2.boxFilter(gradient * gradient, -1, (9, 9))
+        energy = gradient_energy(grey, dx=int(self.axis == 0), dy=int(self.axis == 1))
         along = sgbm_flow[..., self.axis]
         start = np.zeros(sgbm_flow.shape, np.float32)
         start[..., self.axis] = np.where(np.isfinite(along) & (energy > self.seed_texture),
