@@ -10,6 +10,7 @@ module is the bottom layer of the package: it imports nothing else of it.
 """
 from __future__ import annotations
 
+import errno
 import os
 import stat
 import uuid
@@ -130,13 +131,47 @@ def check_regular_file(path) -> None:
         raise ConfigError(f'params file {path}: {kind}; expected a regular YAML file')
 
 
+def output_target(path) -> Path:
+    """The file a writer of ``path`` replaces: ``path`` itself when it is missing or a
+    regular file; for a symbolic link, the file it points to (written through: the link
+    stays, as in a ``colcon build --symlink-install`` tree).
+
+    Raises:
+        OSError: naming what is there instead (its ``strerror`` says it): a device, FIFO,
+            socket or folder, or a link to a missing file or to one of those. Nothing is
+            written over them.
+    """
+    path = Path(path)
+    target = path
+    if path.is_symlink():
+        target = Path(os.path.realpath(path))
+        if not target.exists():
+            raise OSError(errno.ENOENT, f'a symbolic link to the missing {target}; not '
+                          'written through', str(path))
+    try:
+        mode = target.stat().st_mode
+    except FileNotFoundError:
+        return target
+    if not stat.S_ISREG(mode):
+        kind = _KINDS.get(stat.S_IFMT(mode), 'not a regular file')
+        via = f' (the target of the link {path})' if target != path else ''
+        raise OSError(errno.EINVAL, f'{kind}{via}, not a regular file; nothing written',
+                      str(path))
+    return target
+
+
+_KINDS = {stat.S_IFCHR: 'a character device', stat.S_IFBLK: 'a block device',
+          stat.S_IFIFO: 'a FIFO', stat.S_IFSOCK: 'a socket', stat.S_IFDIR: 'a folder'}
+
+
 def replace_text(path, text: str) -> None:
     """Write ``text`` to ``path`` through a hidden partial file beside it and a rename, so
     that an earlier file is only ever replaced by a complete one, also with several
-    writers at once (each has a partial file of its own: :func:`partial_name`). On an
-    ``OSError`` the partial file is removed (where the file system lets it) and the error
-    raised."""
-    path = Path(path)
+    writers at once (each has a partial file of its own: :func:`partial_name`). A
+    symbolic link is written through, anything but a regular file refused
+    (:func:`output_target`). On an ``OSError`` the partial file is removed (where the file
+    system lets it) and the error raised."""
+    path = output_target(path)
     partial = partial_name(path)
     try:
         partial.write_text(text)

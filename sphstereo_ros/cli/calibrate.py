@@ -53,6 +53,10 @@ def run(args) -> int:
     else:
         raise CliError('give --dataset DIR, or --params P.yaml --cam0 A.png [...] --cam1 '
                        'A1.png [...]')
+    if Path(args.write_params).exists() and Path(args.write_params).resolve() == \
+            params_path.resolve():
+        raise CliError(f'--write-params {args.write_params}: is the input params file; write '
+                       'a new file (its other node sections and its comments would be lost)')
     params = load_params_file(params_path)
     if args.backend:
         params['flow.backend'] = args.backend

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..config import load_rig
 from ..disparity import image_codec
-from ..params import partial_name, replace_text
+from ..params import output_target, partial_name, replace_text
 from . import CliError
 
 
@@ -77,7 +77,10 @@ def write_outputs(folder, outputs: dict) -> None:
     folder, written = Path(folder), []
     try:
         for name, array in outputs.items():
-            final = folder / name
+            try:  # a link is written through; a device or FIFO in its place is refused
+                final = output_target(folder / name)
+            except OSError as exc:
+                raise CliError(f'{folder / name}: cannot write it ({_reason(exc)})') from None
             partial = partial_name(final)
             written.append((partial, final))
             if final.suffix == '.npy':
@@ -124,10 +127,16 @@ def _publish(folder: Path, written: list) -> None:
 
 def check_output_file(path, what: str) -> None:
     """``CliError`` before any work when ``path`` cannot become a file: a folder is in its
-    place, or the folder it goes in is missing or not writable."""
+    place, something that is not a regular file (a device, a FIFO, a link to a missing
+    file: :func:`~sphstereo_ros.params.output_target`), or the folder it goes in is
+    missing or not writable. A symbolic link to a file is written through."""
     path = Path(path)
-    if path.is_dir():
+    if path.is_dir() and not path.is_symlink():
         raise CliError(f'{what} {path}: cannot write it (a folder is in its place)')
+    try:
+        path = output_target(path)
+    except OSError as exc:
+        raise CliError(f'{what} {path}: cannot write it ({_reason(exc)})') from None
     parent = path.parent if str(path.parent) else Path('.')
     if not parent.is_dir():
         raise CliError(f'{what} {path}: cannot write it (no folder {parent})')
