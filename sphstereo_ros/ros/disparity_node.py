@@ -229,6 +229,7 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         self._worker = Worker(slot=self._slot, process=self._process,
                               on_error=self._on_worker_error, name='disparity_worker')
         self._image_subscriptions, self._taking, self._transform_sent = [], None, None
+        self._transform_logged = None
         self._tracker = self._tracker_of(settings, self._config.rig, pipeline)
         self._make_publishers()
         self._make_info_subscriptions()
@@ -535,10 +536,8 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         if sent != self._transform_sent:
             messages.append((self._transform, conversions.rotation_to_transform(
                 state.rect_quaternion, parent=parent, child=child, header=cam0_header)))
-            if self._transform_sent is None or self._transform_sent[0] != parent:
-                if not self._settings.frame_id:
-                    self._log_transform(header0.frame_id)
             self._transform_sent = sent
+            self._log_transform(header0.frame_id)  # a launch file built from it goes stale
         # destroy_node takes the same lock: no publish on a destroyed publisher.
         with self._publish_lock:
             if self._closed:
@@ -553,7 +552,13 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         return True
 
     def _log_transform(self, cam0_frame: str) -> None:
+        """Log the static_transform_publisher line of the rect frame, once for each set of
+        frames and rotation (at start-up with frame_id, then whenever they change)."""
         parent, child = self.frames(cam0_frame)
+        logged = (parent, child, rect_quaternion(self._state.pipeline.rig))
+        if logged == self._transform_logged:
+            return
+        self._transform_logged = logged
         command = static_transform_command(self._state.pipeline.rig, parent, child)
         self.get_logger().info(f'the ERP outputs are in {child}, {parent} turned by R_rect0 '
                                f'(on {self._topics("rect_transform")}); for /tf_static: '

@@ -189,3 +189,10 @@ def test_a_folder_given_as_checkpoint_is_called_a_folder(tmp_path):
         make_backend('raft_small', checkpoint=tmp_path, device='cpu')
     with pytest.raises(raft_weights.WeightsError, match='absent.pth for raft_small does not exist'):
         make_backend('raft_small', checkpoint=tmp_path / 'absent.pth', device='cpu')
+
+
+def test_a_device_as_checkpoint_is_named_for_what_it_is():
+    """/dev/zero was called a file that "does not exist"."""
+    from sphstereo_ros.disparity.flow.raft_weights import WeightsError, read_checkpoint
+    with pytest.raises(WeightsError, match='/dev/zero for raft_small is not a regular file'):
+        read_checkpoint('/dev/zero', 'small')

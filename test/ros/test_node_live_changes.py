@@ -226,3 +226,23 @@ def test_calibration_changes_keep_reporting_against_the_parameter_file(harness_o
     stamp = harness.output(harness.send_pair(*images)).header.stamp
     after = harness.diagnostic_values(stamp.sec * 10 ** 9 + stamp.nanosec)
     assert status not in after
+
+
+def test_a_new_rect_frame_is_logged_again_with_its_transform(harness_of, capfd):
+    """Defect 13: a rect frame changed at run time was published on rect_transform, but
+    the static_transform_publisher line a launch file is built from was not logged again."""
+    rig = small_rig()
+    harness = harness_of(rig)
+    images = render(rig)
+    harness.output(harness.send_pair(*images))
+    result = harness.node.set_parameters([Parameter('rect_frame_id', value='rig_rect')])[0]
+    assert result.successful, result.reason
+    harness.output(harness.send_pair(*images))
+    harness.output(harness.send_pair(*images))
+    lines = [line for line in capfd.readouterr().err.splitlines()
+             if 'static_transform_publisher' in line]
+    assert len(lines) == 2, lines
+    assert lines[0].endswith('--child-frame-id cam0_optical_rect')
+    assert lines[1].endswith('--child-frame-id rig_rect')
+    wait_until(lambda: harness.transforms and harness.transforms[-1].child_frame_id ==
+               'rig_rect', what='the new rect transform')

@@ -195,7 +195,9 @@ def read_checkpoint(path: str | Path, variant: str) -> dict[str, torch.Tensor]:
     """
     path = Path(path)
     if not path.is_file():
-        what = 'is a folder, not a file' if path.is_dir() else 'does not exist'
+        what = ('is a folder, not a file' if path.is_dir() else
+                'is not a regular file (a device, a FIFO ...)' if path.exists() else
+                'does not exist')
         raise WeightsError(f'checkpoint file {path} for raft_{variant} {what}; '
                            f'{_ADVICE[variant]}')
     try:
