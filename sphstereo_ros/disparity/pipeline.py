@@ -18,6 +18,7 @@ from ..config import DepthConfig, EacsConfig, PipelineConfig, check_min_range
 from ..geometry.erp import build_maps, check_overlap, fixed_point_maps, remap
 from ..geometry.rig import Rig
 from ..geometry.triangulation import max_disparity_map, range_from_disparity
+from .camera_faults import camera_fault
 from .eacs import select_disparity
 from .flow.base import FlowBackend, backend_from_config
 
@@ -37,6 +38,9 @@ class PipelineResult:
         timings: seconds per stage (``rectify``, ``flow``, ``eacs``, ``range``, ``total``).
         orthogonal: ``(H, W)`` float32 flow across the disparity axis, NaN where
             invalid (None from a path that does not keep it).
+        fault: why the frame could not be matched (a blinded or duplicated camera,
+            :func:`~sphstereo_ros.disparity.camera_faults.camera_fault`): every pixel is
+            then invalid; None for a frame matched as usual.
     """
 
     disparity: np.ndarray
@@ -49,6 +53,7 @@ class PipelineResult:
     occluded: np.ndarray
     timings: dict = field(default_factory=dict)
     orthogonal: np.ndarray = None
+    fault: str | None = None
 
 
 class StereoPipeline:
@@ -122,6 +127,18 @@ class StereoPipeline:
         """``ValueError`` unless both images are uint8 and of their camera's size."""
         check_pair(self.rig, image0, image1)
 
+    def _faulted(self, erp0, erp1, fault: str, t0: float) -> PipelineResult:
+        """The result of a pair :func:`camera_fault` refuses: every pixel invalid."""
+        shape = self.maps.valid.shape
+        elapsed = time.perf_counter() - t0
+        return PipelineResult(
+            disparity=_nan_like(shape), valid=np.zeros(shape, bool),
+            range_m=_nan_like(shape) if self.compute_range else None,
+            orthogonal_median=NAN, orthogonal_p95=NAN, erp0=erp0, erp1=erp1,
+            occluded=np.zeros(shape, bool), orthogonal=None, fault=fault,
+            timings={'rectify': elapsed, 'flow': 0.0, 'eacs': 0.0, 'range': 0.0,
+                     'total': elapsed})
+
     def rectify(self, image0: np.ndarray, image1: np.ndarray):
         """The ERP pair ``(erp0, erp1)`` of a fisheye pair (same dtype and channels)."""
         self.check_images(image0, image1)
@@ -132,6 +149,9 @@ class StereoPipeline:
         """Disparity of one fisheye pair: uint8 ``(H, W)`` grey or ``(H, W, 3)`` RGB images."""
         t0 = time.perf_counter()
         erp0, erp1 = self.rectify(image0, image1)
+        fault = camera_fault(erp0, erp1, self.maps.valid)
+        if fault is not None:  # holes, not zero-disparity free space
+            return self._faulted(erp0, erp1, fault, t0)
         t1 = time.perf_counter()
         settings = self.eacs
         if settings.consistency_check:
@@ -170,6 +190,10 @@ def measures_orthogonal(backend: FlowBackend) -> bool:
     ``orthogonal``; a backend of no record is taken at its word: True)."""
     record = schema.backend(backend.name)
     return record is None or record.orthogonal
+
+
+def _nan_like(shape) -> np.ndarray:
+    return np.full(shape, np.nan, np.float32)
 
 
 def bgr_to_rgb(image: np.ndarray) -> np.ndarray:

@@ -43,6 +43,13 @@ class RateWindow:
         self._total = 0
         self._lock = threading.Lock()
 
+    def restart(self, now_s: float) -> None:
+        """An empty window from ``now_s`` (a new time line, or waking from idle); the count
+        since start-up is kept."""
+        with self._lock:
+            self._times.clear()
+            self._start_s = now_s
+
     def tick(self, now_s: float) -> None:
         """Record one event at ``now_s`` (seconds, not decreasing between calls)."""
         with self._lock:
@@ -183,6 +190,7 @@ class PipelineMonitor:
         self._last_pair_s: float | None = None
         self._last_frame_s: float | None = None
         self._idle: str | None = None
+        self._fault: str | None = None  # of the last frame: a blinded or duplicated camera
         self._lock = threading.Lock()
 
     def set_limits(self, limits: Limits, *, backend: str, device: str,
@@ -223,11 +231,10 @@ class PipelineMonitor:
         back (a bag played again). Counts and latency samples are kept; the stamp delays
         of the input, measured against the old time line (before ``/clock``: against 0),
         start again."""
-        window_s = self._window_s
         with self._lock:
             self._start_s, self._last_pair_s, self._last_frame_s = now_s, None, None
-            self._pairs_in = RateWindow(window_s=window_s, start_s=now_s)
-            self._frames_out = RateWindow(window_s=window_s, start_s=now_s)
+            self._pairs_in.restart(now_s)  # 'Events since startup' go on counting
+            self._frames_out.restart(now_s)
             self._stamp_delay = LatencyWindow(size=self._samples)
 
     def pair_received(self, *, now_s: float, stamp_s: float) -> None:
@@ -249,14 +256,17 @@ class PipelineMonitor:
 
     def frame_published(self, *, now_s: float, stamp_s: float,
                         stage_times_s: Mapping[str, float],
-                        orthogonal_median_px: float | None = None) -> None:
-        """A disparity stamped ``stamp_s`` went out at ``now_s``; stage times in seconds."""
+                        orthogonal_median_px: float | None = None,
+                        fault: str | None = None) -> None:
+        """A disparity stamped ``stamp_s`` went out at ``now_s``; stage times in seconds;
+        ``fault``: why every pixel of it is invalid (a blinded or duplicated camera), an
+        ERROR of the output status until a frame without one."""
         self._frames_out.tick(now_s)
         self._latency.add(now_s - stamp_s)
         if orthogonal_median_px is not None:
             self._orthogonal.add(orthogonal_median_px)
         with self._lock:
-            self._last_frame_s = now_s
+            self._last_frame_s, self._fault = now_s, fault
             for name, seconds in stage_times_s.items():
                 self._stages.setdefault(name, LatencyWindow(size=self._samples)).add(seconds)
 
@@ -293,8 +303,18 @@ class PipelineMonitor:
         if self._limits.stale_s > 0 and silent_s > self._limits.stale_s:
             status.level = DiagnosticStatus.ERROR
             status.message = (f'No stereo pair for {silent_s:.1f} s'
-                              + (' since start-up' if last is None else ''))
+                              + (' since start-up' if last is None else '')
+                              + self._refused_note())
         return status
+
+    def _refused_note(self) -> str:
+        """``'; images refused: encoding (82 so far)'`` when images have been rejected
+        before they could pair (the real reason of a silence), else ''."""
+        with self._lock:
+            top = self._rejected.most_common(1)
+        if not top:
+            return ''
+        return f'; images refused: {top[0][0]} ({top[0][1]} so far; see the log)'
 
     def _output_status(self, now_s: float) -> DiagnosticStatus:
         limits = self._limits
@@ -303,7 +323,7 @@ class PipelineMonitor:
         with self._lock:
             stages, replaced = dict(self._stages), self._replaced
             last, last_pair = self._last_frame_s, self._last_pair_s
-            rejected = self._rejected.most_common(1)
+            rejected, fault = self._rejected.most_common(1), self._fault
         silent_s = now_s - (self._start_s if last is None else last)
         values = _frequency_values(rate, limits.expected_rate_hz)
         values.append(_kv('Time since last disparity (s)', float(silent_s)))
@@ -334,7 +354,11 @@ class PipelineMonitor:
                                 f'{since}{reason}')
             else:  # the input status reports the silence as its error
                 level = DiagnosticStatus.WARN
-                warnings.insert(0, f'No disparity for {silent_s:.1f} s{since}: no input')
+                warnings.insert(0, f'No disparity for {silent_s:.1f} s{since}: no input'
+                                + self._refused_note())
+        if fault is not None:
+            level = DiagnosticStatus.ERROR
+            warnings.insert(0, f'{fault}: every pixel published invalid')
         return DiagnosticStatus(
             name=self._names[1], values=values, level=level,
             message='; '.join(warnings) if warnings else 'Publishing disparity')

@@ -46,6 +46,9 @@ from .worker import LatestSlot, Worker
 
 #: Seconds between two log lines of one rejection reason.
 LOG_EVERY_S = 5.0
+#: Stamps of the two cameras closer than this (s) but not equal: exact sync is the wrong
+#: choice, and the log and diagnostics say so.
+SYNC_HINT_S = 0.1
 #: Seconds between two looks at the outputs' subscriber counts (``lazy``).
 DEMAND_EVERY_S = 0.1
 _GREY = ('mono8', '8UC1')
@@ -241,7 +244,10 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         if settings.lazy:  # on the steady clock: simulated time may not run yet
             self.create_timer(DEMAND_EVERY_S, self._check_demand,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.create_timer(1.0, self._publish_diagnostics)
+        # On the steady clock: with use_sim_time and no /clock yet, ROS-time timers never
+        # fire, and the diagnostics would be silent while outputs flow.
+        self.create_timer(1.0, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         rig = pipeline.rig
         self.get_logger().info(
             f'{rig.orientation} rig, baseline {rig.baseline:.4f} m, ERP {rig.erp.width} x '
@@ -352,6 +358,11 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
     def _topics(self, key: str) -> str:
         return self._settings.topics[key]
 
+    def _image_topic(self, cam: int) -> str:
+        """The resolved topic camera ``cam``'s images are taken from."""
+        topic = self.resolve_topic_name(self._topics(f'cam{cam}_image'))
+        return topic + '/compressed' if self._settings.image_transport == 'compressed' else topic
+
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
@@ -402,7 +413,21 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
             self._last_stamp_ns[cam] = stamp_ns
         if sum(after.dropped) > sum(before.dropped):
             self._log_throttled('unpaired', f'messages without a partner dropped so far: '
-                                f'cam0 {after.dropped[0]}, cam1 {after.dropped[1]}')
+                                f'cam0 {after.dropped[0]}, cam1 {after.dropped[1]}'
+                                + self._sync_hint())
+
+    def _sync_hint(self) -> str:
+        """With exact sync: ``'; the cameras' stamps differ by 3.0 ms: approximate_sync
+        true pairs them'`` when the latest stamps of the two cameras are that close but not
+        equal (drivers that do not share a trigger), else ''."""
+        last = self._last_stamp_ns
+        if self._settings.approximate_sync or None in last or last[0] == last[1]:
+            return ''
+        apart_s = abs(last[0] - last[1]) * 1e-9
+        if apart_s > SYNC_HINT_S:
+            return ''
+        return (f"; the cameras' stamps differ by {apart_s * 1e3:.1f} ms: approximate_sync "
+                f'true (sync_tolerance_s >= {apart_s:.3g}) pairs them')
 
     def _log_throttled(self, key: str, text: str) -> None:
         if self._throttle.allow(key):
@@ -492,17 +517,20 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
             raise Rejected('size', str(exc)) from None
         result = state.pipeline(frame0.image, frame1.image)
         start = time.perf_counter()
-        if not self._publish(state, frame0.header, result):
+        if not self._publish(state, frame0.header, result, frame1.header.frame_id):
             return
         self._published_generation = generation
         stages = {'convert': frame0.convert_s + frame1.convert_s,
                   **{k: v for k, v in result.timings.items() if k != 'total'},
                   'publish': time.perf_counter() - start}
         residual = result.orthogonal_median
+        fault = getattr(result, 'fault', None)
+        if fault is not None:
+            self._log_throttled('camera fault', f'{fault}; every pixel published invalid')
         self._monitor.frame_published(
             now_s=self._now_s(), stamp_s=stamp_to_ns(frame0.header.stamp) * 1e-9,
             stage_times_s=stages,
-            orthogonal_median_px=residual if math.isfinite(residual) else None)
+            orthogonal_median_px=residual if math.isfinite(residual) else None, fault=fault)
         if self._tracker is not None:
             self._tracker.observe(state.pipeline, self._config, result)
 
@@ -512,12 +540,10 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         else:
             self._reject('pipeline error', f'{type(exc).__name__}: {exc}', error=True)
 
-    def _messages(self, state: State, header: Header, cam0_header: Header, result) -> list:
+    def _messages(self, state: State, headers: dict, result) -> list:
         """``(publisher, message)`` of every output switched on, in the order of
-        ``OUTPUTS``; ``header`` is the rect frame's (the ERP grid), ``cam0_header`` cam0's
-        (points)."""
+        ``OUTPUTS``; ``headers``: the header of each frame an output can lie in."""
         frame = FrameOutputs(state, result, self._settings)
-        headers = {outputs.RECT: header, outputs.CAM0: cam0_header}
         return [(publisher, OUTPUTS[key].build(frame, headers[OUTPUTS[key].frame]))
                 for key, publisher in self._outputs.items()]
 
@@ -527,11 +553,14 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         parent = self._settings.frame_id or cam0_frame
         return parent, self._settings.rect_frame_id or parent + RECT_SUFFIX
 
-    def _publish(self, state: State, header0: Header, result) -> bool:
+    def _publish(self, state: State, header0: Header, result, cam1_frame: str = '') -> bool:
         parent, child = self.frames(header0.frame_id)
         cam0_header = Header(stamp=header0.stamp, frame_id=parent)
-        header = Header(stamp=header0.stamp, frame_id=child)
-        messages = self._messages(state, header, cam0_header, result)
+        headers = {outputs.RECT: Header(stamp=header0.stamp, frame_id=child),
+                   outputs.CAM0: cam0_header,
+                   outputs.RECT1: Header(stamp=header0.stamp,
+                                         frame_id=(cam1_frame or 'cam1') + RECT_SUFFIX)}
+        messages = self._messages(state, headers, result)
         sent = (parent, child, state.rect_quaternion)
         if sent != self._transform_sent:
             messages.append((self._transform, conversions.rotation_to_transform(
@@ -576,7 +605,7 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
                 values.append(KeyValue(key=f'CameraInfo received cam{cam}',
                                        value=str(self._info_received[cam])))
             if self._settings.stale_s > 0 and since > self._settings.stale_s:
-                silent.append(f'cam{cam} silent for {since:.1f} s')
+                silent.append(f'cam{cam} ({self._image_topic(cam)}) silent for {since:.1f} s')
         values += [KeyValue(key='Map rebuilds', value=str(self._rebuilds)),
                    KeyValue(key='Clock jumps', value=str(self._jumps))]
         idle = self._monitor.idle
@@ -602,6 +631,9 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
                                 f'{expected:.2f} Hz')
         array = self._monitor.to_diagnostics(now_s=now_s, stamp=now.to_msg(),
                                              sync=self._sync.stats)
+        hint = self._sync_hint()
+        if hint and array.status[0].level != DiagnosticStatus.OK:
+            array.status[0].message += hint
         array.status[1].values += [
             KeyValue(key='Configuration generation', value=str(self._published_generation)),
             KeyValue(key='Configuration generation in use', value=str(self._generation))]

@@ -26,9 +26,11 @@ from ..geometry import triangulation
 from ..params import ConfigError
 from . import conversions
 
-#: The frames an output can lie in: the rect frame (on the ERP grid, ``rect_frame_id``)
-#: or cam0's (``frame_id``).
-RECT, CAM0 = 'rect', 'cam0'
+#: The frames an output can lie in: the rect frame (on the ERP grid, ``rect_frame_id``),
+#: cam0's (``frame_id``), or cam1's rect frame (cam1's rectified image on the grid: cam1's
+#: frame turned by R_rect1, parallel to the rect frame at cam1's centre; cam1's image
+#: frame id + ``_rect``).
+RECT, CAM0, RECT1 = 'rect', 'cam0', 'rect1'
 #: What an output can need in every result -> the keyword of ``pipelines.make_pipeline``.
 NEEDS = {'erp': 'with_erp', 'range': 'with_range'}
 
@@ -46,7 +48,8 @@ class Output:
         key: its name: the topic is the parameter ``topics.<key>``.
         message: the ROS message class.
         switch: the bool parameter that switches it on (``publish_range``); None: always.
-        frame: :data:`RECT` (the ERP grid, header ``rect_frame_id``) or :data:`CAM0`.
+        frame: :data:`RECT` (the ERP grid, header ``rect_frame_id``), :data:`CAM0` or
+            :data:`RECT1`.
         build: ``(frame: FrameOutputs, header) -> message`` for one result; ``header``
             has the result's stamp and the id of ``frame``.
         what: the docs' words after the message type (encoding, units, invalid pixels).
@@ -193,7 +196,7 @@ OUTPUTS = _records(
                                                             pipeline.rig.R_rect0)),
     Output('cam0_erp', Image, 'publish_erp', RECT, _erp(0),
            'rgb8 or mono8, the rectified cam0 image', frozenset({'erp'})),
-    Output('cam1_erp', Image, 'publish_erp', RECT, _erp(1),
+    Output('cam1_erp', Image, 'publish_erp', RECT1, _erp(1),
            'rgb8 or mono8, the rectified cam1 image', frozenset({'erp'})),
     Output('disparity_colour', Image, 'publish_disparity_colour', RECT, _colour,
            'bgr8 colour view (turbo from 0 to the disparity at `depth.min_range_m`, or at '
@@ -245,7 +248,8 @@ OTHER_ROWS = (
 
 def markdown_table() -> str:
     """The outputs table of docs/node.md, one row per record (then :data:`OTHER_ROWS`)."""
-    frames = {RECT: 'rect (`rect_frame_id`)', CAM0: 'cam0 (`frame_id`)'}
+    frames = {RECT: 'rect (`rect_frame_id`)', CAM0: 'cam0 (`frame_id`)',
+              RECT1: "cam1's rect (cam1's frame id + `_rect`)"}
     rows = ['| topic | type | frame | QoS | when |', '|---|---|---|---|---|']
     rows += [f'| `{default_topic(o)}` | `{message_type(o.message)}`, {o.what} | '
              f'{frames[o.frame]} | {OUTPUT_QOS_TEXT} | '

@@ -36,7 +36,7 @@ from std_msgs.msg import Header
 
 from ..config import rig_from_params
 from ..params import ConfigError, load_params_file
-from ..schema import FIXED, Spec
+from ..schema import FIXED, RECT_SUFFIX, Spec
 from ..synthetic.groundtruth import compute_ground_truth
 from ..synthetic.render import render_pair
 from ..synthetic.scenes import SCENE_KINDS, make_scene
@@ -76,8 +76,8 @@ SPECS = [
        "rig's intrinsics (equidistant cameras only; others are skipped with a warning)"),
     _s('publish_gt', 'bool', False, 'also publish the ground-truth disparity on gt/disparity '
        '(32FC1, ERP pixels, -1 invalid)'),
-    _s('cam0_frame_id', 'str', 'cam0_optical_frame', 'frame_id of cam0 images and of the '
-       'ground truth'),
+    _s('cam0_frame_id', 'str', 'cam0_optical_frame', 'frame_id of cam0 images; the ground '
+       "truth, on the ERP grid, carries the rect frame's: this + '" + RECT_SUFFIX + "'"),
     _s('cam1_frame_id', 'str', 'cam1_optical_frame', 'frame_id of cam1 images'),
     _s('hardware_id', 'str', 'synthetic_rig', 'hardware_id of its diagnostics (pairs '
        'published, on /diagnostics at 1 Hz)'),
@@ -183,7 +183,8 @@ class SimNode(node_params.StartupQosErrors, Node):
             self._add_camera_info(rig, values, qos)
         if values['publish_gt']:
             self._prebuilt.append(conversions.numpy_to_image(
-                self.rendered.gt_disparity, '32FC1', frame_id=values['cam0_frame_id']))
+                self.rendered.gt_disparity, '32FC1',
+                frame_id=values['cam0_frame_id'] + RECT_SUFFIX))  # the ERP grid's frame
             self._outputs.append(self.create_publisher(
                 Image, 'gt/disparity', qos,
                 qos_overriding_options=overrides.with_default_policies()))

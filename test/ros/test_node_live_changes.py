@@ -246,3 +246,104 @@ def test_a_new_rect_frame_is_logged_again_with_its_transform(harness_of, capfd):
     assert lines[1].endswith('--child-frame-id rig_rect')
     wait_until(lambda: harness.transforms and harness.transforms[-1].child_frame_id ==
                'rig_rect', what='the new rect transform')
+
+
+# -- diagnostics name the real reason (defect 14) ------------------------------------------
+
+def status_of(harness, name, until, after_ns=-1, timeout_s=10.0):
+    found = harness.diagnostic_values(after_ns, timeout_s=timeout_s,
+                                      until=lambda d: name in d and until(d[name]))
+    return found[name]
+
+
+def test_every_image_refused_names_the_reason_not_just_the_silence(harness_of):
+    """Every image in an unsupported encoding: the input status said only 'No stereo pair
+    for 9 s since start-up', the output 'no input'."""
+    rig = small_rig()
+    harness = harness_of(rig, 'stale_s:=0.5')
+    image0, image1 = render(rig)
+    for _ in range(5):
+        harness.send_pair(image0[..., 0].astype(np.float32), image1[..., 0].astype(np.float32),
+                          encoding='32FC1')  # a float image: not one the node takes
+        time.sleep(0.05)
+    level, message, _ = status_of(harness, 'disparity_node: input pairs',
+                                  lambda s: 'images refused' in s[1])
+    assert level == 2 and message.startswith('No stereo pair for ')
+    assert 'images refused: encoding (' in message
+    level, message, _ = status_of(harness, 'disparity_node: disparity output',
+                                  lambda s: 'refused' in s[1])
+    assert 'no input; images refused: encoding' in message
+
+
+def test_stamps_a_few_ms_apart_with_exact_sync_say_approximate_sync(harness_of, capfd):
+    rig = small_rig()
+    harness = harness_of(rig, 'stale_s:=0.5')
+    image0, image1 = render(rig)
+    for _ in range(6):
+        stamp = harness.stamp()
+        harness.send(0, harness.image_message(image0, stamp=stamp))
+        harness.send(1, harness.image_message(image1, stamp=harness.stamp(0.003),
+                                              frame_id='cam1_optical'))
+        time.sleep(0.05)
+    level, message, _ = status_of(harness, 'disparity_node: input pairs',
+                                  lambda s: 'approximate_sync' in s[1])
+    assert level == 2 and "the cameras' stamps differ by 3." in message
+    assert 'approximate_sync true' in message
+    assert any('approximate_sync true' in line for line in capfd.readouterr().err.splitlines())
+
+
+def test_a_silent_camera_is_named_with_its_topic(harness_of):
+    rig = small_rig()
+    harness = harness_of(rig, 'stale_s:=0.5')
+    image0, _ = render(rig)
+    for _ in range(15):
+        harness.send(0, harness.image_message(image0))
+        time.sleep(0.05)
+    level, message, _ = status_of(harness, 'disparity_node: cameras',
+                                  lambda s: 'silent' in s[1])
+    assert level == 1 and 'cam1 (/cam1/image_raw) silent for ' in message
+    assert 'cam0' not in message
+
+
+def test_diagnostics_go_out_under_simulated_time_before_any_clock(harness_of):
+    """With use_sim_time and no /clock, outputs flowed but /diagnostics was silent."""
+    rig = small_rig()
+    harness = harness_of(rig, 'use_sim_time:=true')
+    found = harness.diagnostic_values(-1, timeout_s=5.0)
+    assert 'disparity_node: input pairs' in found
+
+
+def test_events_since_start_up_are_kept_when_the_node_wakes_from_idle(harness_of):
+    rig = small_rig()
+    harness = harness_of(rig)
+    images = render(rig)
+    for _ in range(3):
+        harness.output(harness.send_pair(*images))
+    harness.tester.destroy_subscription(
+        next(s for s in harness.tester.subscriptions if s.topic_name == '/disparity'))
+    wait_until(lambda: harness.node._taking is False, what='the node idle')
+    harness.follow('disparity')
+    wait_until(lambda: harness.node._taking, what='the node awake')
+    stamp = harness.send_pair(*images)
+    harness.output(stamp)
+    values = harness.diagnostic_values(stamp, until=lambda d: int(
+        d['disparity_node: disparity output'][2]['Events since startup']) >= 4)
+    assert int(values['disparity_node: disparity output'][2]['Events since startup']) == 4
+
+
+def test_a_blinded_camera_is_an_error_and_no_free_space(harness_of):
+    """A black camera gave 100 % valid zero disparity: free space to a costmap."""
+    rig = small_rig()
+    harness = harness_of(rig)
+    image0, image1 = render(rig)
+    stamp = harness.send_pair(np.zeros_like(image0), image1)
+    assert (disparity_pixels(harness.output(stamp)) == -1.0).all()
+    level, message, _ = status_of(harness, 'disparity_node: disparity output',
+                                  lambda s: 'blinded' in s[1], after_ns=stamp)
+    assert level == 2 and message.startswith('cam0 blinded: ')
+    assert 'every pixel published invalid' in message
+    stamp = harness.send_pair(image0, image1)  # the lens uncovered: back to work
+    assert (disparity_pixels(harness.output(stamp)) >= 0).mean() > 0.3
+    level, message, _ = status_of(harness, 'disparity_node: disparity output',
+                                  lambda s: 'blinded' not in s[1], after_ns=stamp)
+    assert level == 0, message

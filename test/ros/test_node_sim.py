@@ -114,7 +114,8 @@ def test_ground_truth_on_the_erp_grid_with_minus_one_invalid(sim_of):
     msg = sim.first('gt/disparity')[0]
     image = sim.first('cam0/image_raw')[0]
     assert (msg.encoding, msg.width, msg.height) == ('32FC1', rig.erp.width, rig.erp.height)
-    assert msg.header.frame_id == image.header.frame_id
+    # on the ERP grid: the rect frame's id, as disparity_node's disparity carries it
+    assert msg.header.frame_id == image.header.frame_id + '_rect'
     assert stamp_to_ns(msg.header.stamp) in {stamp_to_ns(m.header.stamp) for m in
                                              sim.first('cam0/image_raw', 2)}
     scene = make_scene('room', 6, camera_centres=np.stack([np.zeros(3), rig.cam1_centre]))

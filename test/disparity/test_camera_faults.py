@@ -1,0 +1,55 @@
+"""A blinded or duplicated camera gives holes, not zero-disparity free space."""
+import numpy as np
+import pytest
+
+from sphstereo_ros.disparity.camera_faults import camera_fault
+from sphstereo_ros.disparity.flow.base import make_backend
+from sphstereo_ros.disparity.pipeline import StereoPipeline
+from sphstereo_ros.geometry.rig import make_rig
+from sphstereo_ros.synthetic.render import render_pair
+from sphstereo_ros.synthetic.scenes import make_scene
+
+RIG = make_rig(fisheye_size=160, erp_size=(96, 96))
+
+
+def pair(kind='room', seed=3):
+    scene = make_scene(kind, seed, camera_centres=np.stack([np.zeros(3), RIG.cam1_centre]))
+    return render_pair(scene, RIG, supersampling=1)
+
+
+def capped(seed=0):
+    """A covered lens: dark, with sensor noise of 2 grey levels."""
+    rng = np.random.default_rng(seed)
+    return (rng.normal(10, 2, (160, 160, 3))).clip(0, 255).astype(np.uint8)
+
+
+@pytest.fixture(scope='module')
+def pipeline():
+    return StereoPipeline(rig=RIG, backend=make_backend('dis'))
+
+
+@pytest.mark.parametrize('make, words', [
+    (lambda: (np.zeros((160, 160, 3), np.uint8), pair()[1]), 'cam0 blinded'),
+    (lambda: (pair()[0], capped()), 'cam1 blinded'),
+    (lambda: (pair()[0], pair()[0]), 'cam0 and cam1 send the same image'),
+])
+def test_a_faulty_camera_gives_an_all_invalid_frame_that_says_why(pipeline, make, words):
+    """A black camera once gave 100 % valid zero disparity: free space as far as the
+    robot could tell."""
+    result = pipeline(*make())
+    assert result.fault is not None and result.fault.startswith(words), result.fault
+    assert not result.valid.any() and np.isnan(result.disparity).all()
+    assert np.isnan(result.range_m).all()
+
+
+@pytest.mark.parametrize('kind', ['room', 'outdoor', 'lowtex'])
+def test_real_scenes_are_no_fault(pipeline, kind):
+    for seed in (1, 2):
+        result = pipeline(*pair(kind, seed))
+        assert result.fault is None, (kind, seed, result.fault)
+        assert result.valid.mean() > 0.3
+
+
+def test_the_check_needs_what_both_cameras_see():
+    erp = np.zeros((8, 8), np.uint8)
+    assert camera_fault(erp, erp, np.zeros((8, 8), bool)) is None  # nothing seen: no verdict
