@@ -58,6 +58,11 @@ def frame_matches(result, grid, *, step: int) -> Correspondences:
     Raises:
         Degenerate: too few textured valid pixels, or no parallax between the cameras.
     """
+    fault = getattr(result, 'fault', None)
+    if fault is not None:  # the pipeline found the pair unmatchable: all invalid
+        raise Degenerate('no parallax' if 'same image' in fault else 'no texture', fault)
+    if result.orthogonal is None:
+        raise Degenerate('no texture', 'no flow across the baseline in the result')
     valid = np.isfinite(result.disparity) & np.isfinite(result.orthogonal)
     grey = to_gray(np.ascontiguousarray(result.erp0))
     energy = gradient_energy(grey, dx=1, dy=0) + gradient_energy(grey, dx=0, dy=1)

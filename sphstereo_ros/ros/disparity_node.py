@@ -49,6 +49,9 @@ LOG_EVERY_S = 5.0
 #: Stamps of the two cameras closer than this (s) but not equal: exact sync is the wrong
 #: choice, and the log and diagnostics say so.
 SYNC_HINT_S = 0.1
+#: Steady seconds without a diagnostics array (the ROS clock stands: simulated time with
+#: no /clock) after which one is sent all the same.
+DIAGNOSTICS_FALLBACK_S = 1.5
 #: Seconds between two looks at the outputs' subscriber counts (``lazy``).
 DEMAND_EVERY_S = 0.1
 _GREY = ('mono8', '8UC1')
@@ -244,9 +247,11 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         if settings.lazy:  # on the steady clock: simulated time may not run yet
             self.create_timer(DEMAND_EVERY_S, self._check_demand,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
-        # On the steady clock: with use_sim_time and no /clock yet, ROS-time timers never
-        # fire, and the diagnostics would be silent while outputs flow.
-        self.create_timer(1.0, self._publish_diagnostics,
+        self._diagnostics_sent_s = time.monotonic()
+        self.create_timer(1.0, self._publish_diagnostics)
+        # With use_sim_time and no /clock (yet), ROS-time timers never fire: a steady
+        # timer sends the array when none has gone out for DIAGNOSTICS_FALLBACK_S.
+        self.create_timer(DIAGNOSTICS_FALLBACK_S / 3, self._diagnostics_fallback,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         rig = pipeline.rig
         self.get_logger().info(
@@ -616,7 +621,12 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
             level=DiagnosticStatus.WARN if silent and not idle else DiagnosticStatus.OK,
             message=message, values=values)
 
+    def _diagnostics_fallback(self) -> None:
+        if time.monotonic() - self._diagnostics_sent_s >= DIAGNOSTICS_FALLBACK_S:
+            self._publish_diagnostics()
+
     def _publish_diagnostics(self) -> None:
+        self._diagnostics_sent_s = time.monotonic()
         now = self.get_clock().now()
         now_s = now.nanoseconds * 1e-9
         if now_s < self._last_diagnostics_s or self._start_s <= 0.0 < now_s:

@@ -62,7 +62,7 @@ class CalibrationTracker:
 
     def observe(self, pipeline, config, result) -> None:
         """One published frame of ``pipeline`` (built from ``config``)."""
-        if result.orthogonal is None:
+        if not self._measurable:
             return
         with self._lock:
             if self._building is not None or self._ready is not None:

@@ -133,7 +133,7 @@ def test_degenerate_pairs_are_left_out_or_refused(folders, tmp_path, capsys):
     base = ['calibrate', '--params', str(data / 'rig.yaml'), '--write-params', str(out)]
     assert main(base + _images(tmp_path, data, 'black')) == 2
     _one_error_line(capsys, 'cannot calibrate: every pair was left out: pair 1: ',
-                    'valid pixels have texture')
+                    'cam0 blinded: 0.0% of what it sees has texture')
     assert main(base + _images(tmp_path, data, 'same')) == 2
     _one_error_line(capsys, 'cannot calibrate: ', 'no parallax between the cameras')
     assert not out.exists()

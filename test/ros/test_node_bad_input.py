@@ -128,7 +128,8 @@ def test_one_camera_silent(harness, images):
         time.sleep(0.1)
     found = counter(harness, INPUT, 'Dropped unpaired cam0', unpaired + 3, start)
     warn = harness.diagnostic_values(start, until=lambda d: d[CAMERAS][0] == 1)
-    assert 'cam1 silent' in warn[CAMERAS][1] and 'cam0' not in warn[CAMERAS][1]
+    assert 'cam1 (/' in warn[CAMERAS][1] and '/cam1/image_raw) silent' in warn[CAMERAS][1]
+    assert 'cam0' not in warn[CAMERAS][1]
     assert int(found[CAMERAS][2]['Received cam0']) > int(found[CAMERAS][2]['Received cam1'])
     after = good_pair_is_correct(harness, images)
     for _ in range(30):  # both cameras sending at 10 Hz: OK again

@@ -216,12 +216,14 @@ def test_restart_counts_silence_and_rates_from_the_new_start():
     monitor = running_monitor()  # pairs and frames up to START + 5 s
     monitor.pair_received(now_s=START + 5.0, stamp_s=START + 60.0)  # the old time line
     later = START + 100.0
+    counted = values_of(diagnose(monitor, now_s=START + 5.0)[0])['Events since startup']
+    assert int(counted) > 0
     monitor.restart(later)
     pairs, output = diagnose(monitor, now_s=later + 1.0)
     assert pairs.level == output.level == DiagnosticStatus.OK
     assert values_of(pairs)['Time since last pair (s)'] == '1.000000'
     assert values_of(pairs)['Events in window'] == '0'
-    assert values_of(pairs)['Events since startup'] == '0'
+    assert values_of(pairs)['Events since startup'] == counted  # counts go on
     assert values_of(output)['Latency p95 (s)'] == '0.050000'  # samples are kept
     assert values_of(pairs)['Earliest timestamp delay:'] == 'nan'  # delays start again
     pairs, _ = diagnose(monitor, now_s=later + 3.0)
