@@ -135,7 +135,7 @@ def test_degenerate_pairs_are_left_out_or_refused(folders, tmp_path, capsys):
     _one_error_line(capsys, 'cannot calibrate: every pair was left out: pair 1: ',
                     'cam0 blinded: 0.0% of what it sees has texture')
     assert main(base + _images(tmp_path, data, 'same')) == 2
-    _one_error_line(capsys, 'cannot calibrate: ', 'no parallax between the cameras')
+    _one_error_line(capsys, 'cannot calibrate: ', 'cam0 and cam1 send the same image')
     assert not out.exists()
     assert main(base + _images(tmp_path, data, 'good', 'black')) == 0
     printed = capsys.readouterr().out
