@@ -13,21 +13,9 @@ from rclpy.parameter import Parameter
 
 from sphstereo_ros.geometry.rig import make_rig
 from sphstereo_ros.ros import live_parameters
-from test_node_support import (Harness, disparity_pixels, expected_image, pipeline_of, render,
-                               small_rig, wait_until, write_small_params)
-
-
-@pytest.fixture()
-def harness_of(tmp_path):
-    made = []
-
-    def make(rig, *overrides, outputs=('disparity',), **extra):
-        path = write_small_params(tmp_path / f'params{len(made)}.yaml', rig, **extra)
-        made.append(Harness(path, *overrides, outputs=outputs))
-        return made[-1]
-    yield make
-    for harness in made:
-        harness.close()
+from test_node_support import (disparity_pixels, expected_image, pipeline_of, render, small_rig,
+                               wait_until)
+from test_node_topics import harness_of  # noqa: F401 (a fixture)
 
 
 class Stream:
