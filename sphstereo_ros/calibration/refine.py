@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config import EacsConfig
-from ..disparity.flow.base import gradient_energy, to_gray
+from ..disparity.flow.base import TEXTURE_ENERGY, texture_energy, to_gray
 from ..disparity.pipeline import StereoPipeline, measures_orthogonal
 from ..geometry.rig import Rig
 from .rotation import (Correspondences, RotationEstimate, TooFewMatches, correction_in_cam1,
@@ -29,11 +29,6 @@ STEP = 2
 #: (measured on std512_top_bottom from the true rig: 0.014 degrees left at 3 px,
 #: 0.006 at 1 px; docs/calibration.md).
 CONSISTENCY_PX = 1.0
-#: A matched pixel feeds a fit only where cam0's ERP image has texture: a mean squared
-#: grey-level gradient over 9 x 9 pixels (both directions added) above this, as the
-#: default of flow.dis.seed_texture. On a uniform surface the matcher's flow is its
-#: prior (mostly zero), not a measurement.
-TEXTURE_ENERGY = 50.0
 #: A frame needs this share of its valid pixels textured to say anything of the rotation
 #: (a blinded camera, a blank wall).
 MIN_TEXTURED_SHARE = 0.05
@@ -53,7 +48,10 @@ class Degenerate(TooFewMatches):
 
 def frame_matches(result, grid, *, step: int) -> Correspondences:
     """The matches of one pipeline result that can be trusted for a fit: valid, away from
-    the poles, and where cam0's ERP image (``result.erp0``) has texture.
+    the poles, and where cam0's ERP image (``result.erp0``) has texture (its
+    :func:`~sphstereo_ros.disparity.flow.base.texture_energy` above ``TEXTURE_ENERGY``:
+    on a uniform surface the matcher's flow is its prior, mostly zero, not a
+    measurement).
 
     Raises:
         Degenerate: too few textured valid pixels, or no parallax between the cameras.
@@ -65,8 +63,7 @@ def frame_matches(result, grid, *, step: int) -> Correspondences:
         raise Degenerate('no texture', 'no flow across the baseline in the result')
     valid = np.isfinite(result.disparity) & np.isfinite(result.orthogonal)
     grey = to_gray(np.ascontiguousarray(result.erp0))
-    energy = gradient_energy(grey, dx=1, dy=0) + gradient_energy(grey, dx=0, dy=1)
-    textured = valid & (energy > TEXTURE_ENERGY)
+    textured = valid & (texture_energy(grey) > TEXTURE_ENERGY)
     if textured.sum() < MIN_TEXTURED_SHARE * max(1, valid.sum()) or not textured.any():
         raise Degenerate('no texture', f'{int(textured.sum())} of {int(valid.sum())} valid '
                          'pixels have texture: too little to measure a rotation (a blinded '
@@ -118,12 +115,13 @@ def _frame_matches(pipeline: StereoPipeline, pairs, step: int) -> list:
             for image0, image1 in pairs]
 
 
-def _usable(pipeline: StereoPipeline, pairs, step: int) -> tuple[list, tuple]:
-    """``(pairs that say something, ((index, reason text), ...) of those left out)``."""
-    usable, left_out = [], []
+def _usable(pipeline: StereoPipeline, pairs, step: int) -> tuple[list, list, tuple]:
+    """``(pairs that say something, their matches with ``pipeline``, ((index, reason
+    text), ...) of those left out)``."""
+    usable, frames, left_out = [], [], []
     for index, pair in enumerate(pairs):
         try:
-            frame_matches(pipeline(*pair), pipeline.rig.erp, step=step)
+            frames.append(frame_matches(pipeline(*pair), pipeline.rig.erp, step=step))
         except Degenerate as exc:
             left_out.append((index, str(exc)))
             continue
@@ -131,7 +129,7 @@ def _usable(pipeline: StereoPipeline, pairs, step: int) -> tuple[list, tuple]:
     if not usable:
         raise TooFewMatches('every pair was left out: ' + '; '.join(
             f'pair {index + 1}: {text}' for index, text in left_out))
-    return usable, tuple(left_out)
+    return usable, frames, tuple(left_out)
 
 
 def _spread(singles: list) -> np.ndarray:
@@ -177,12 +175,14 @@ def calibrate(rig: Rig, pairs, *, backend, eacs: EacsConfig = EacsConfig(),
     check_measures_orthogonal(backend)
     eacs = dataclasses.replace(eacs, consistency_check=True,
                                consistency_px=min(eacs.consistency_px, CONSISTENCY_PX))
-    pairs, left_out = _usable(StereoPipeline(rig=rig, backend=backend, eacs=eacs), pairs, step)
+    pairs, frames, left_out = _usable(StereoPipeline(rig=rig, backend=backend, eacs=eacs),
+                                      pairs, step)  # the first iteration's matches too
     current, before, iterations = rig, None, 0
     sigma = np.zeros(3)
     for iterations in range(1, max_iterations + 1):
-        pipeline = StereoPipeline(rig=current, backend=backend, eacs=eacs)
-        frames = _frame_matches(pipeline, pairs, step)
+        if iterations > 1:
+            pipeline = StereoPipeline(rig=current, backend=backend, eacs=eacs)
+            frames = _frame_matches(pipeline, pairs, step)
         estimate, spread = _fit(frames, current.erp, min_matches)
         if before is None:
             before = estimate.residual_before_px

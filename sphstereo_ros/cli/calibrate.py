@@ -2,6 +2,7 @@
 flow channel (docs/calibration.md); writes a complete parameter file."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -53,8 +54,7 @@ def run(args) -> int:
     else:
         raise CliError('give --dataset DIR, or --params P.yaml --cam0 A.png [...] --cam1 '
                        'A1.png [...]')
-    if Path(args.write_params).exists() and Path(args.write_params).resolve() == \
-            params_path.resolve():
+    if Path(args.write_params).exists() and os.path.samefile(args.write_params, params_path):
         raise CliError(f'--write-params {args.write_params}: is the input params file; write '
                        'a new file (its other node sections and its comments would be lost)')
     params = load_params_file(params_path)

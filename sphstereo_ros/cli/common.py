@@ -15,23 +15,27 @@ from . import CliError
 
 
 def read_image(path, what: str) -> np.ndarray:
-    """Read an image file unchanged (grey, BGR or BGRA; 8 or 16 bit). A JPEG or PNG whose
-    header declares more than ``image_codec.MAX_SIDE_PX`` pixels a side is refused before
-    it is decoded."""
+    """Read an image file (grey, BGR or BGRA; 8 or 16 bit). A JPEG or PNG goes through
+    ``image_codec`` (its header's size checked before decoding, against
+    ``image_codec.MAX_SIDE_PX``; strict decoding: a JPEG cut short is refused; an alpha
+    channel dropped); other formats through OpenCV."""
     path = Path(path)
     if not path.is_file():
         raise CliError(f'{what} {path}: no such file')
     try:
         with open(path, 'rb') as file:
-            head = file.read(1 << 20)
+            head = file.read(16)
+            codec = image_codec.codec_of(head)
+            data = head + file.read() if codec is not None else None
     except OSError as exc:
         raise CliError(f'{what} {path}: cannot read it ({_reason(exc)})') from None
-    codec = image_codec.codec_of(head)
     if codec is not None:
         try:
-            image_codec.header_size(head, codec)
+            image_codec.header_size(data, codec)
+            rgb = image_codec.decode(data, codec)
         except image_codec.CodecError as exc:
             raise CliError(f'{what} {path}: {exc}') from None
+        return cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR) if rgb.ndim == 3 else rgb
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise CliError(f'{what} {path}: not a readable image')

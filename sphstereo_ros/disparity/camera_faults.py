@@ -3,29 +3,30 @@ camera's image on both topics (a duplicated or frozen driver).
 
 The flow of such a pair is zero, and zero disparity reads as free space far away: a
 robot would drive into whatever the camera cannot see. :func:`camera_fault` names the
-fault of one rectified pair; the pipeline then marks every pixel of that frame invalid
-(holes, not free space) and says why (``PipelineResult.fault``), and the node reports it
-as an ERROR on /diagnostics. It looks at every second pixel of each ERP image (about
+fault of one rectified pair; the host pipeline (:class:`~sphstereo_ros.disparity.pipeline.
+StereoPipeline`) then marks every pixel of that frame invalid (holes, not free space) and
+says why (``PipelineResult.fault``), and the node reports it as an ERROR on /diagnostics.
+The device path does not check yet (docs/gpu.md). It looks at each ERP image averaged
+over 4 x 4 pixels (sensor noise of a covered lens averages out, texture stays; about
 0.5 ms at 640 x 640).
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
-from .flow.base import gradient_energy, to_gray
+from .flow.base import TEXTURE_ENERGY, texture_energy, to_gray
 
-#: A pixel has texture where the mean squared grey-level gradient over 9 x 9 pixels
-#: (both directions added) is above this (as ``flow.dis.seed_texture``).
-TEXTURE_ENERGY = 50.0
-#: A camera is blinded when less than this share of the pixels it sees has texture. On
-#: the standard benchmark the weakly textured frames have 13-25 %, a capped lens with
-#: sensor noise of 2 grey levels 0.6 %.
+#: A camera is blinded when less than this share of the pixels it sees has texture, on
+#: its ERP image averaged over FACTOR x FACTOR pixels. On the standard benchmark the
+#: weakly textured frames have 16-41 %; a dark covered lens with sensor noise of 4 grey
+#: levels 1.2 % (of 8 grey levels: 96 %, not caught).
 BLIND_SHARE = 0.02
+FACTOR = 4
 #: The two images are one camera's when they differ by less than this mean absolute grey
 #: level over the pixels both see (two real cameras differ by 3 and more: noise, gain,
 #: parallax).
 SAME_GREY = 0.5
-STEP = 2
 
 
 def camera_fault(erp0: np.ndarray, erp1: np.ndarray, in_view: np.ndarray) -> str | None:
@@ -39,13 +40,15 @@ def camera_fault(erp0: np.ndarray, erp1: np.ndarray, in_view: np.ndarray) -> str
         ``'cam0 blinded: ...'``, ``'cam1 blinded: ...'`` or ``'cam0 and cam1 send the same
         image: ...'``; None for a pair that can be matched.
     """
-    view = in_view[::STEP, ::STEP]
+    height, width = in_view.shape
+    size = (max(1, width // FACTOR), max(1, height // FACTOR))
+    view = cv2.resize(in_view.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
     if not view.any():
         return None
-    greys = [to_gray(np.ascontiguousarray(erp[::STEP, ::STEP])) for erp in (erp0, erp1)]
+    greys = [cv2.resize(to_gray(np.ascontiguousarray(erp)), size, interpolation=cv2.INTER_AREA)
+             for erp in (erp0, erp1)]
     for cam, grey in enumerate(greys):
-        energy = gradient_energy(grey, dx=1, dy=0) + gradient_energy(grey, dx=0, dy=1)
-        share = float((energy[view] > TEXTURE_ENERGY).mean())
+        share = float((texture_energy(grey, window=5)[view] > TEXTURE_ENERGY).mean())
         if share < BLIND_SHARE:
             return (f'cam{cam} blinded: {share:.1%} of what it sees has texture (a covered '
                     'or dark lens?)')

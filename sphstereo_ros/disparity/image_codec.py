@@ -11,8 +11,8 @@ being filled in, and no codec writes lines of its own to stderr (every problem i
 strict mode (simplejpeg), PNG through Pillow; where either is missing, OpenCV decodes
 (after the same header check, without the strict JPEG check).
 
-Nothing here imports ROS; the node (compressed input) and the command line (image
-files) use it alike.
+Nothing here imports ROS; the node (compressed input) and the command line (JPEG and
+PNG files) use it alike.
 """
 from __future__ import annotations
 
@@ -33,6 +33,9 @@ except ImportError:  # pragma: no cover - the pinned set-up has it
 
 #: The largest image side taken, pixels: the schema's largest camera image.
 MAX_SIDE_PX = 16384
+if _pil is not None:  # Pillow's own bomb check would refuse (or warn on stderr about)
+    _pil.MAX_IMAGE_PIXELS = MAX_SIDE_PX * MAX_SIDE_PX  # what the header check allows
+
 JPEG_START, JPEG_END = b'\xff\xd8', b'\xff\xd9'
 PNG_START, PNG_END = b'\x89PNG\r\n\x1a\n', b'IEND\xaeB`\x82'
 #: JPEG start-of-frame markers (SOF0 .. SOF15 but DHT, JPG and DAC): they hold the size.
@@ -120,10 +123,9 @@ def decode(data: bytes, codec: str) -> np.ndarray:
     data = bytes(data)
     try:
         if codec == 'jpeg' and simplejpeg is not None:
-            grey = simplejpeg.decode_jpeg_header(data)[2] == 'Gray'
-            image = simplejpeg.decode_jpeg(data, colorspace='GRAY' if grey else 'RGB',
-                                           strict=True)
-            return image[..., 0] if grey else image
+            space = simplejpeg.decode_jpeg_header(data)[2]
+            if space in ('YCbCr', 'Gray', 'RGB'):  # the others (CMYK, YCCK): OpenCV
+                return _strict_jpeg(data, 'GRAY' if space == 'Gray' else 'RGB')
         if codec == 'png' and _pil is not None and _png_depth(data) in _PIL_PNG:
             with _pil.open(io.BytesIO(data)) as picture:
                 picture.load()
@@ -134,6 +136,22 @@ def decode(data: bytes, codec: str) -> np.ndarray:
         raise CodecError('data', f'{codec} data the decoder refuses: '
                          f"{' '.join(str(exc).split()) or type(exc).__name__}") from None
     return _opencv(data, codec)
+
+
+#: libjpeg warnings that leave every pixel decoded (bytes between the data and a marker,
+#: as MJPEG cameras write them): those JPEGs are decoded all the same. Any other warning
+#: (data ending early, a bad Huffman code) refuses the image.
+_HARMLESS = ('extraneous bytes',)
+
+
+def _strict_jpeg(data: bytes, colorspace: str) -> np.ndarray:
+    try:
+        image = simplejpeg.decode_jpeg(data, colorspace=colorspace, strict=True)
+    except ValueError as exc:
+        if not any(words in str(exc).lower() for words in _HARMLESS):
+            raise
+        image = simplejpeg.decode_jpeg(data, colorspace=colorspace, strict=False)
+    return image[..., 0] if colorspace == 'GRAY' else image
 
 
 #: PNG (bit depth, colour type) that Pillow decodes as OpenCV would: 8-bit grey, RGB,

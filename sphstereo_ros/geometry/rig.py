@@ -123,9 +123,11 @@ def rect_quaternion(rig: 'Rig') -> tuple:
     return quaternion_from_matrix(rig.R_rect0.T)
 
 
-def static_transform_command(rig: 'Rig', parent: str, child: str) -> str:
-    """The ``static_transform_publisher`` line that publishes the rect frame on /tf_static."""
-    x, y, z, w = (round(v, 9) + 0.0 for v in rect_quaternion(rig))  # no '-0.000000000'
+def static_transform_command(rig: 'Rig', parent: str, child: str, cam: int = 0) -> str:
+    """The ``static_transform_publisher`` line that publishes the rect frame on /tf_static
+    (``cam`` 1: cam1's rect frame in cam1's frame, ``R_rect1``)."""
+    rotation = rig.R_rect0 if cam == 0 else rig.R_rect1
+    x, y, z, w = (round(v, 9) + 0.0 for v in quaternion_from_matrix(rotation.T))
     return ('ros2 run tf2_ros static_transform_publisher --x 0 --y 0 --z 0 '
             f'--qx {x:.9f} --qy {y:.9f} --qz {z:.9f} --qw {w:.9f} '
             f'--frame-id {parent} --child-frame-id {child}')

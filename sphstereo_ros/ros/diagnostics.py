@@ -32,6 +32,11 @@ class RateSnapshot:
     rate_hz: float
 
 
+#: Rejection reasons of images before they can pair (the others: pairs, CameraInfo, the
+#: pipeline).
+IMAGE_REASONS = ('encoding', 'size', 'data', 'format')
+
+
 class RateWindow:
     """Events in the sliding window ``(now - window_s, now]`` -> frequency in Hz."""
 
@@ -191,6 +196,7 @@ class PipelineMonitor:
         self._last_frame_s: float | None = None
         self._idle: str | None = None
         self._fault: str | None = None  # of the last frame: a blinded or duplicated camera
+        self._refused = Counter()  # images refused since the last pair, by reason
         self._lock = threading.Lock()
 
     def set_limits(self, limits: Limits, *, backend: str, device: str,
@@ -233,6 +239,7 @@ class PipelineMonitor:
         start again."""
         with self._lock:
             self._start_s, self._last_pair_s, self._last_frame_s = now_s, None, None
+            self._fault = None  # of a frame before the restart
             self._pairs_in.restart(now_s)  # 'Events since startup' go on counting
             self._frames_out.restart(now_s)
             self._stamp_delay = LatencyWindow(size=self._samples)
@@ -243,11 +250,20 @@ class PipelineMonitor:
         self._stamp_delay.add(now_s - stamp_s)
         with self._lock:
             self._last_pair_s = now_s
+            self._refused.clear()
 
     def rejected(self, reason: str) -> None:
         """An input message was refused (``reason`` e.g. ``'encoding'``, ``'size'``)."""
         with self._lock:
             self._rejected[reason] += 1
+            if reason in IMAGE_REASONS:
+                self._refused[reason] += 1
+
+    def seconds_since_pair(self, now_s: float) -> float:
+        """Seconds since the last pair was matched (since the start with none yet)."""
+        with self._lock:
+            last = self._start_s if self._last_pair_s is None else self._last_pair_s
+        return now_s - last
 
     def pair_replaced(self) -> None:
         """A newer pair replaced one the worker had not started on."""
@@ -308,13 +324,13 @@ class PipelineMonitor:
         return status
 
     def _refused_note(self) -> str:
-        """``'; images refused: encoding (82 so far)'`` when images have been rejected
-        before they could pair (the real reason of a silence), else ''."""
+        """``'; images refused: encoding (82 since the last pair)'`` when images have been
+        refused since the last pair was matched (the real reason of a silence), else ''."""
         with self._lock:
-            top = self._rejected.most_common(1)
+            top = self._refused.most_common(1)
         if not top:
             return ''
-        return f'; images refused: {top[0][0]} ({top[0][1]} so far; see the log)'
+        return f'; images refused: {top[0][0]} ({top[0][1]} since the last pair; see the log)'
 
     def _output_status(self, now_s: float) -> DiagnosticStatus:
         limits = self._limits

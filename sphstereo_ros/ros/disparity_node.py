@@ -49,6 +49,8 @@ LOG_EVERY_S = 5.0
 #: Stamps of the two cameras closer than this (s) but not equal: exact sync is the wrong
 #: choice, and the log and diagnostics say so.
 SYNC_HINT_S = 0.1
+#: ... said only after this long without a pair (seconds).
+SYNC_HINT_AFTER_S = 1.0
 #: Steady seconds without a diagnostics array (the ROS clock stands: simulated time with
 #: no /clock) after which one is sent all the same.
 DIAGNOSTICS_FALLBACK_S = 1.5
@@ -235,7 +237,7 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         self._worker = Worker(slot=self._slot, process=self._process,
                               on_error=self._on_worker_error, name='disparity_worker')
         self._image_subscriptions, self._taking, self._transform_sent = [], None, None
-        self._transform_logged = None
+        self._transform_logged = self._transform1_logged = None
         self._tracker = self._tracker_of(settings, self._config.rig, pipeline)
         self._make_publishers()
         self._make_info_subscriptions()
@@ -418,16 +420,19 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
             self._last_stamp_ns[cam] = stamp_ns
         if sum(after.dropped) > sum(before.dropped):
             self._log_throttled('unpaired', f'messages without a partner dropped so far: '
-                                f'cam0 {after.dropped[0]}, cam1 {after.dropped[1]}'
-                                + self._sync_hint())
+                                f'cam0 {after.dropped[0]}, cam1 {after.dropped[1]}')
+            hint = self._sync_hint()
+            if hint:
+                self._log_throttled('sync hint', f'no pair matched{hint}')
 
     def _sync_hint(self) -> str:
         """With exact sync: ``'; the cameras' stamps differ by 3.0 ms: approximate_sync
         true pairs them'`` when the latest stamps of the two cameras are that close but not
         equal (drivers that do not share a trigger), else ''."""
         last = self._last_stamp_ns
-        if self._settings.approximate_sync or None in last or last[0] == last[1]:
-            return ''
+        if self._settings.approximate_sync or None in last or last[0] == last[1] or \
+                self._monitor.seconds_since_pair(self._now_s()) < SYNC_HINT_AFTER_S:
+            return ''  # pairs form: exact sync works
         apart_s = abs(last[0] - last[1]) * 1e-9
         if apart_s > SYNC_HINT_S:
             return ''
@@ -559,19 +564,20 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         return parent, self._settings.rect_frame_id or parent + RECT_SUFFIX
 
     def _publish(self, state: State, header0: Header, result, cam1_frame: str = '') -> bool:
+        cam1_frame = cam1_frame or 'cam1'
         parent, child = self.frames(header0.frame_id)
         cam0_header = Header(stamp=header0.stamp, frame_id=parent)
         headers = {outputs.RECT: Header(stamp=header0.stamp, frame_id=child),
                    outputs.CAM0: cam0_header,
                    outputs.RECT1: Header(stamp=header0.stamp,
-                                         frame_id=(cam1_frame or 'cam1') + RECT_SUFFIX)}
+                                         frame_id=cam1_frame + RECT_SUFFIX)}
         messages = self._messages(state, headers, result)
         sent = (parent, child, state.rect_quaternion)
         if sent != self._transform_sent:
             messages.append((self._transform, conversions.rotation_to_transform(
                 state.rect_quaternion, parent=parent, child=child, header=cam0_header)))
             self._transform_sent = sent
-            self._log_transform(header0.frame_id)  # a launch file built from it goes stale
+        self._log_transform(header0.frame_id, cam1_frame)  # when it changed: launch files
         # destroy_node takes the same lock: no publish on a destroyed publisher.
         with self._publish_lock:
             if self._closed:
@@ -585,18 +591,26 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
                 return False  # Ctrl-C shut the context down under this publish
         return True
 
-    def _log_transform(self, cam0_frame: str) -> None:
+    def _log_transform(self, cam0_frame: str, cam1_frame: str = '') -> None:
         """Log the static_transform_publisher line of the rect frame, once for each set of
-        frames and rotation (at start-up with frame_id, then whenever they change)."""
+        frames and rotation (at start-up with frame_id, then whenever they change); with
+        publish_erp, cam1's rect frame's too (cam1/image_erp lies in it)."""
         parent, child = self.frames(cam0_frame)
-        logged = (parent, child, rect_quaternion(self._state.pipeline.rig))
-        if logged == self._transform_logged:
-            return
-        self._transform_logged = logged
-        command = static_transform_command(self._state.pipeline.rig, parent, child)
-        self.get_logger().info(f'the ERP outputs are in {child}, {parent} turned by R_rect0 '
-                               f'(on {self._topics("rect_transform")}); for /tf_static: '
-                               f'{command}')
+        rig = self._state.pipeline.rig
+        logged = (parent, child, rect_quaternion(rig))
+        if logged != self._transform_logged:
+            self._transform_logged = logged
+            command = static_transform_command(rig, parent, child)
+            self.get_logger().info(f'the ERP outputs are in {child}, {parent} turned by R_rect0 '
+                                   f'(on {self._topics("rect_transform")}); for /tf_static: '
+                                   f'{command}')
+        logged = (cam1_frame, tuple(rig.R_rect1.ravel())) if cam1_frame and \
+            self._settings.publish_erp else None
+        if logged is not None and logged != self._transform1_logged:
+            self._transform1_logged = logged
+            command = static_transform_command(rig, cam1_frame, cam1_frame + RECT_SUFFIX, cam=1)
+            self.get_logger().info(f'cam1/image_erp is in {cam1_frame}{RECT_SUFFIX}, '
+                                   f'{cam1_frame} turned by R_rect1; for /tf_static: {command}')
 
     # -- diagnostics (timer, 1 Hz) ---------------------------------------------------------
 

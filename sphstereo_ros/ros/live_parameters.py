@@ -23,6 +23,7 @@ Each swap is a new configuration generation, shown on /diagnostics.
 """
 from __future__ import annotations
 
+import dataclasses
 import threading
 from dataclasses import dataclass
 
@@ -42,7 +43,11 @@ from .diagnostics import Limits
 
 @dataclass(frozen=True)
 class Pending:
-    """A checked change, ready to be swapped in by the worker."""
+    """A checked change, ready to be swapped in between two frames (by the thread that
+    set it when no frame is computed, else by the worker as the frame ends).
+
+    ``kept``: the running pipeline the change keeps (None when it built one); ``original``:
+    the parameters' rig, which a learned correction is reported against."""
 
     values: dict
     settings: object
@@ -51,6 +56,8 @@ class Pending:
     outputs: dict
     tracker: object
     generation: int
+    kept: object = None
+    original: object = None
 
 
 class LiveParameters:
@@ -139,15 +146,21 @@ class LiveParameters:
             if isinstance(pipeline, PipelineProcess):
                 raise ConfigError('with worker_process the pipeline is set at start-up; '
                                   'restart the node to change it')
-            pipeline = make_pipeline(config, **self._needs(settings))
-            tracker = None
+            pipeline, kept, tracker = make_pipeline(config, **self._needs(settings)), None, None
+        else:
+            kept = pipeline
+        original = config.rig
+        if kept is not None and not isinstance(kept, PipelineProcess):
+            # the pipeline kept carries the rig in use (a learned correction, CameraInfo's
+            # intrinsics): a later rebuild from CameraInfo must start from it
+            config = config.replace(rig=kept.rig)
         if tracker is None or any(name.startswith('calibration.') for name in changes):
             # reported against the parameters' rig, whatever correction is in use
-            tracker = self._tracker_of(settings, config.rig, pipeline)
+            tracker = self._tracker_of(settings, original, pipeline)
         return Pending(values=values, settings=settings, config=config,
                        state=self._state_of(pipeline, settings),
                        outputs=self._outputs_for(settings, outputs), tracker=tracker,
-                       generation=generation + 1)
+                       generation=generation + 1, kept=kept, original=original)
 
     def pending_outputs(self) -> dict:
         """The publishers of a change not yet swapped in ({} if none)."""
@@ -159,8 +172,10 @@ class LiveParameters:
     def commit_if_free(self) -> None:
         """Swap in a pending change now unless a frame is being computed; the worker calls
         this too after each frame, so a change made meanwhile applies as that frame ends.
-        (It loops: a change stored while another thread held the lock is not left over.)"""
-        while self._pending is not None and self._frame_lock.acquire(blocking=False):
+        (It loops: a change stored while another thread held the lock is not left over.)
+        Nothing after destroy_node."""
+        while self._pending is not None and not self._closed and \
+                self._frame_lock.acquire(blocking=False):
             try:
                 self._commit_pending()
             finally:
@@ -173,6 +188,7 @@ class LiveParameters:
             pending, self._pending = self._pending, None
             if pending is None:
                 return False
+            pending = self._rebased(pending)
             rig = pending.state.pipeline.rig
             if pending.settings.use_camera_info and None not in self._info:
                 self._info_pending = True  # the intrinsics from CameraInfo apply again
@@ -195,6 +211,20 @@ class LiveParameters:
                                  hardware_id=self._hardware_id)
         self.get_logger().info(f'configuration {pending.generation} in use')
         return True
+
+    def _rebased(self, pending: Pending) -> Pending:
+        """``pending`` for the pipeline in use now, when the change kept the running
+        pipeline and the online calibration swapped a corrected one in since it was
+        prepared (else the correction would be undone)."""
+        running = self._state.pipeline
+        if pending.kept is None or running is pending.kept:
+            return pending
+        tracker = pending.tracker
+        if tracker is not self._tracker:  # made for the pipeline it kept: make it anew
+            tracker = self._tracker_of(pending.settings, pending.original, running)
+        return dataclasses.replace(
+            pending, config=pending.config.replace(rig=running.rig), kept=running,
+            state=self._state_of(running, pending.settings), tracker=tracker)
 
     def _drop_unused(self, old: dict, *keep: dict) -> None:
         """Destroy the publishers of ``old`` that none of ``keep`` has (the publish lock

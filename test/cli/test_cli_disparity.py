@@ -112,6 +112,11 @@ def test_a_jpeg_declaring_a_huge_size_is_refused_before_it_is_decoded(dataset, t
     bomb.write_bytes(declaring(data.tobytes(), 30000, 30000))
     assert main(_args(dataset, tmp_path / 'out', cam0=bomb)) == 2
     _one_error_line(capsys, f'--cam0 {bomb}: jpeg header declares 30000 x 30000 pixels')
+    ok, data = cv2.imencode('.jpg', cv2.imread(str(dataset / 'cam0' / '000000.png')))
+    cut = tmp_path / 'cut.jpg'  # cut in the middle, its end marker kept
+    cut.write_bytes(data.tobytes()[:data.size // 2] + b'\xff\xd9')
+    assert main(_args(dataset, tmp_path / 'out', cam0=cut)) == 2
+    _one_error_line(capsys, f'--cam0 {cut}: jpeg data the decoder refuses', 'premature end')
 
 
 def test_raft_without_weights_is_refused_not_run_with_random_weights(dataset, tmp_path,

@@ -53,3 +53,15 @@ def test_real_scenes_are_no_fault(pipeline, kind):
 def test_the_check_needs_what_both_cameras_see():
     erp = np.zeros((8, 8), np.uint8)
     assert camera_fault(erp, erp, np.zeros((8, 8), bool)) is None  # nothing seen: no verdict
+
+
+@pytest.mark.parametrize('sigma', [1.5, 3.0])
+def test_a_covered_lens_with_sensor_noise_on_the_grid_is_blinded(sigma):
+    """Noise of a few grey levels straight on the ERP image has strong pixel gradients;
+    averaged over 4 x 4 pixels it has none, texture keeps its own."""
+    rng = np.random.default_rng(1)
+    noisy = rng.normal(20, sigma, (96, 96)).clip(0, 255).astype(np.uint8)
+    erp = StereoPipeline(rig=RIG, backend=make_backend('dis')).rectify(*pair())[0]
+    seen = np.ones((96, 96), bool)
+    assert camera_fault(noisy, erp[..., 0], seen).startswith('cam0 blinded')
+    assert camera_fault(erp[..., 0], erp[..., 1], seen) is None

@@ -86,3 +86,12 @@ def test_headers_that_cannot_be_read():
             image_codec.header_size(data, codec)
         assert caught.value.reason == 'data'
     assert image_codec.codec_of(b'GIF89a') is None
+
+
+def test_harmless_warnings_still_decode_and_others_refuse():
+    """Bytes between the data and the end marker (MJPEG cameras write them) lose no pixel:
+    refusing them would drop every frame of such a camera."""
+    data = encoded(IMAGES['rgb8'], 'jpeg')
+    padded = data[:-2] + b'\x00\x00' + image_codec.JPEG_END
+    np.testing.assert_array_equal(image_codec.decode(padded, 'jpeg'),
+                                  image_codec.decode(data, 'jpeg'))

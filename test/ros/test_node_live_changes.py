@@ -257,7 +257,7 @@ def test_every_image_refused_names_the_reason_not_just_the_silence(harness_of):
     level, message, _ = status_of(harness, 'disparity_node: input pairs',
                                   lambda s: 'images refused' in s[1])
     assert level == 2 and message.startswith('No stereo pair for ')
-    assert 'images refused: encoding (' in message
+    assert 'images refused: encoding (' in message and 'since the last pair' in message
     level, message, _ = status_of(harness, 'disparity_node: disparity output',
                                   lambda s: 'refused' in s[1])
     assert 'no input; images refused: encoding' in message
@@ -267,7 +267,7 @@ def test_stamps_a_few_ms_apart_with_exact_sync_say_approximate_sync(harness_of, 
     rig = small_rig()
     harness = harness_of(rig, 'stale_s:=0.5')
     image0, image1 = render(rig)
-    for _ in range(6):
+    for _ in range(30):  # 1.5 s: the hint waits for a second without a pair
         stamp = harness.stamp()
         harness.send(0, harness.image_message(image0, stamp=stamp))
         harness.send(1, harness.image_message(image1, stamp=harness.stamp(0.003),
@@ -335,3 +335,21 @@ def test_a_blinded_camera_is_an_error_and_no_free_space(harness_of):
     level, message, _ = status_of(harness, 'disparity_node: disparity output',
                                   lambda s: 'blinded' not in s[1], after_ns=stamp)
     assert level == 0, message
+
+
+def test_cam1_s_rect_frame_gets_its_transform_line_with_the_erp_pair(harness_of, capfd):
+    """cam1/image_erp lies in cam1's rect frame, which rect_transform does not carry: the
+    node logs its static_transform_publisher line too, once."""
+    from sphstereo_ros.geometry.rig import static_transform_command
+    rig = small_rig(misalignment_deg=(0.5, -0.3, 0.2))
+    harness = harness_of(rig, 'publish_erp:=true')
+    images = render(rig)
+    for _ in range(2):
+        harness.output(harness.send_pair(*images))
+    lines = [line for line in capfd.readouterr().err.splitlines()
+             if 'static_transform_publisher' in line]
+    assert len(lines) == 2, lines
+    assert lines[1].endswith(static_transform_command(rig, 'cam1_optical', 'cam1_optical_rect',
+                                                      cam=1))
+    assert static_transform_command(rig, 'a', 'b', cam=1) != \
+        static_transform_command(rig, 'a', 'b')  # cam1 turned against cam0

@@ -21,7 +21,7 @@ from ...params import ConfigError
 
 __all__ = ['FlowBackend', 'available_backends', 'backend_class', 'backend_from_config',
            'backend_options', 'check_image_pair', 'check_option', 'gradient_energy',
-           'make_backend', 'to_gray']
+           'make_backend', 'texture_energy', 'to_gray']
 
 def check_image_pair(image0, image1) -> None:
     """Raise ValueError unless image0 and image1 are uint8 arrays of one shape (H, W) or (H, W, 3).
@@ -42,12 +42,23 @@ def check_image_pair(image0, image1) -> None:
                          f'got {image1.shape}')
 
 
+#: Where :func:`texture_energy` is above this, an image has texture enough to measure
+#: flow in both directions (a blinded camera, a blank wall have less).
+TEXTURE_ENERGY = 50.0
+
+
 def gradient_energy(grey: np.ndarray, *, dx: int, dy: int, window: int = 9) -> np.ndarray:
     """float32 (H, W) mean over ``window`` x ``window`` pixels of the squared Sobel
     derivative (``dx``, ``dy``: 1 along that axis, 0 not) of uint8 ``grey``, grey
     levels^2 per pixel^2: where it is small the image has no texture to match."""
     gradient = cv2.Sobel(grey, cv2.CV_32F, dx, dy, ksize=3)
     return cv2.boxFilter(gradient * gradient, -1, (window, window))
+
+
+def texture_energy(grey: np.ndarray, *, window: int = 9) -> np.ndarray:
+    """:func:`gradient_energy` along both axes, added (grey levels^2 per pixel^2)."""
+    return gradient_energy(grey, dx=1, dy=0, window=window) + \
+        gradient_energy(grey, dx=0, dy=1, window=window)
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
