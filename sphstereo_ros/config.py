@@ -38,7 +38,7 @@ import yaml
 
 from . import schema
 from .geometry.camera_models import CameraParams
-from .geometry.erp import ErpGrid
+from .geometry.erp import ErpGrid, load_mask
 from .geometry.rig import Rig
 from .params import NODE_NAME, ConfigError, flatten, load_params_file, nest, replace_text
 
@@ -449,9 +449,10 @@ def _rig_of(flat: Mapping) -> Rig:
 def rig_to_params(rig: Rig) -> dict:
     """The nested geometry parameters of ``rig`` (plain Python types)."""
     def cam(c: CameraParams) -> dict:
-        return {'model': c.model, 'width': int(c.width), 'height': int(c.height),
-                'intrinsics': [float(v) for v in c.intrinsics],
-                'distortion': [float(v) for v in c.distortion], 'fov_deg': float(c.fov_deg)}
+        out = {'model': c.model, 'width': int(c.width), 'height': int(c.height),
+               'intrinsics': [float(v) for v in c.intrinsics],
+               'distortion': [float(v) for v in c.distortion], 'fov_deg': float(c.fov_deg)}
+        return {**out, 'mask': c.mask} if c.mask else out
     rig_section = {'orientation': rig.orientation,
                    'rotation': [float(v) for v in rig.rotation.ravel()],
                    'translation': [float(v) for v in rig.translation]}
@@ -516,13 +517,17 @@ def _camera(flat: Mapping, name: str) -> CameraParams:
         if values[key] is None:
             raise ConfigError(f'{name}.{key}: missing (required parameter)')
     try:
-        return CameraParams(
+        camera = CameraParams(
             model=values['model'], width=values['width'], height=values['height'],
             intrinsics=_as_tuple(values['intrinsics']),
             distortion=_as_tuple(values['distortion']),
-            fov_deg=_d('cam0.fov_deg') if values['fov_deg'] is None else values['fov_deg'])
+            fov_deg=_d('cam0.fov_deg') if values['fov_deg'] is None else values['fov_deg'],
+            mask=values['mask'] or '')
+        if camera.mask:
+            load_mask(camera)  # a missing or wrong-sized file stops here, named
     except ValueError as exc:
         raise ConfigError(f'{name}.{exc}') from None
+    return camera
 
 
 def _as_tuple(value):

@@ -225,6 +225,9 @@ def _camera(cam: str) -> list[Spec]:
            REBUILD),
         _s(f'{cam}.fov_deg', 'float', 180.0, f'{cam} full field of view of the lens',
            REBUILD, 'deg', low=0.0, low_open=True, high=360.0),
+        _s(f'{cam}.mask', 'str', '', f'{cam} mask: a PNG of the image size, zero where a '
+           "pixel is not usable (the robot's body, the lens rim); masked pixels are never "
+           'matched nor published; empty: none', REBUILD),
     ]
 
 

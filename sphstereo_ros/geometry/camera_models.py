@@ -39,6 +39,9 @@ class CameraParams:
         distortion: model-specific terms, see the module docstring.
         fov_deg: full field of view of the lens in degrees (a cone about +z);
             ignored by ``equirectangular``.
+        mask: path of a PNG of the image's size, zero where a pixel is not usable (the
+            robot's body, the lens rim, a bracket); ``''``: none. Read where the maps are
+            built (:func:`~sphstereo_ros.geometry.erp.load_mask`).
     """
 
     model: str
@@ -47,6 +50,7 @@ class CameraParams:
     intrinsics: tuple = ()
     distortion: tuple = ()
     fov_deg: float = 180.0
+    mask: str = ''
 
     def __post_init__(self):
         check_params(self)
@@ -61,8 +65,9 @@ class CameraParams:
         and distortion terms within :data:`DISTORTION_TOLERANCE`. Maps of two such cameras
         differ by far less than 0.01 px, so a driver whose CameraInfo jitters in the last
         digits does not make the maps rebuilt."""
-        if not isinstance(other, CameraParams) or (self.model, self.width, self.height) != (
-                other.model, other.width, other.height) or \
+        if not isinstance(other, CameraParams) or (self.model, self.width, self.height,
+                                                   self.mask) != (
+                other.model, other.width, other.height, other.mask) or \
                 len(self.intrinsics) != len(other.intrinsics) or \
                 len(self.distortion) != len(other.distortion):
             return False
@@ -114,6 +119,8 @@ def check_params(params: CameraParams) -> None:
                 not (0.0 < float(params.fov_deg) <= 360.0):
             raise ValueError(f'fov_deg: got {params.fov_deg!r}, expected 0 < fov_deg <= 360')
     model.check(tuple(params.distortion))
+    if not isinstance(params.mask, str):
+        raise ValueError(f'mask: got {params.mask!r}, expected the path of a PNG, or empty')
 
 
 #: fx and fy, in multiples of half the image's shorter side, that a lens can have:

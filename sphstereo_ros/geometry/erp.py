@@ -9,6 +9,7 @@ over ``[a_min, a_max]`` is centred at ``a_min + (i + 0.5) * delta``.
 from __future__ import annotations
 
 import math
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -157,16 +158,50 @@ def check_overlap(maps: ErpMaps) -> None:
                          'of view and the extrinsics')
 
 
+def load_mask(camera) -> np.ndarray:
+    """bool ``(height, width)`` of ``camera.mask``: True where a pixel may be used (the
+    PNG's non-zero pixels; any channel count, 8 or 16 bit).
+
+    Raises:
+        ValueError: ``mask: ...`` naming the file: missing, not an image, or not of the
+            camera's size.
+    """
+    path = camera.mask
+    if not os.path.isfile(path):
+        raise ValueError(f'mask: {path}: no such file (a PNG of the image size; an '
+                         'absolute path, or relative to the working folder)')
+    image = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise ValueError(f'mask: {path}: not a readable image')
+    if image.shape[:2] != (camera.height, camera.width):
+        raise ValueError(f'mask: {path}: {image.shape[1]} x {image.shape[0]} pixels, the '
+                         f'camera is {camera.width} x {camera.height}')
+    usable = image != 0
+    return usable.any(axis=2) if usable.ndim == 3 else usable
+
+
+def _masked(pixels: np.ndarray, valid: np.ndarray, camera) -> np.ndarray:
+    """``valid`` less the ERP pixels whose camera pixel (nearest) the mask excludes."""
+    usable = load_mask(camera)
+    u = np.clip(np.rint(pixels[..., 0]), 0, camera.width - 1).astype(np.intp)
+    v = np.clip(np.rint(pixels[..., 1]), 0, camera.height - 1).astype(np.intp)
+    return valid & usable[v, u]
+
+
 def build_maps(rig) -> ErpMaps:
     """Precompute the float32 maps of both cameras of ``rig`` onto ``rig.erp``.
 
-    Built once per rig (about 1 s for 1600 x 1600, docs/benchmarks.md).
+    Built once per rig (about 1 s for 1600 x 1600, docs/benchmarks.md). A camera's mask
+    (``CameraParams.mask``) removes its pixels: their ERP pixels are invalid, and sampled
+    as 0.
     """
     rays = rig.erp.rays_in_rect()
 
     def one_camera(cam, r_rect):
         # rays_in_cam = R_rect^T @ rays_in_rect, written as a row-vector product.
         pixels, valid = project(rays @ r_rect, cam)
+        if cam.mask:  # masked pixels: never sampled (black), never valid
+            valid = _masked(pixels, valid, cam)
         if model_of(cam).panorama:
             # Within half a pixel of a pole: sample the polar row itself, since the
             # remap's column wrap must not wrap rows onto the other pole.

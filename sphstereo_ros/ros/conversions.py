@@ -372,9 +372,9 @@ def cloud_to_points(msg: PointCloud2) -> np.ndarray:
     return xyz.reshape(-1, 3).astype(np.float32, copy=False)  # native byte order
 
 
-def camera_from_info(msg: CameraInfo, *, fov_deg: float) -> CameraParams:
+def camera_from_info(msg: CameraInfo, *, fov_deg: float, mask: str = '') -> CameraParams:
     """The equidistant camera of a CameraInfo (K, D = k1..k4, width, height); the field of
-    view, which CameraInfo does not carry, is ``fov_deg``.
+    view and the mask, which CameraInfo does not carry, are ``fov_deg`` and ``mask``.
 
     Raises:
         ValueError: another distortion model, or values the camera model refuses.
@@ -384,7 +384,7 @@ def camera_from_info(msg: CameraInfo, *, fov_deg: float) -> CameraParams:
     k, d = [float(v) for v in msg.k], [float(v) for v in msg.d]
     return CameraParams(model='equidistant', width=int(msg.width), height=int(msg.height),
                         intrinsics=(k[0], k[4], k[2], k[5]), distortion=tuple(d),
-                        fov_deg=fov_deg)
+                        fov_deg=fov_deg, mask=mask)
 
 
 def camera_to_info(camera: CameraParams, *, header: Header | None = None,

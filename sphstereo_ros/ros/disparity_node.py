@@ -462,7 +462,8 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         self._info_received[cam] += 1
         yaml_camera = (self._state.pipeline.rig.cam0, self._state.pipeline.rig.cam1)[cam]
         try:
-            camera = conversions.camera_from_info(msg, fov_deg=yaml_camera.fov_deg)
+            camera = conversions.camera_from_info(msg, fov_deg=yaml_camera.fov_deg,
+                                                  mask=yaml_camera.mask)
         except ValueError as exc:
             self._reject('camera_info', f'cam{cam}/camera_info: {exc}')
             return

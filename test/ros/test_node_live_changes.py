@@ -353,3 +353,23 @@ def test_cam1_s_rect_frame_gets_its_transform_line_with_the_erp_pair(harness_of,
                                                       cam=1))
     assert static_transform_command(rig, 'a', 'b', cam=1) != \
         static_transform_command(rig, 'a', 'b')  # cam1 turned against cam0
+
+
+def test_masks_reach_the_node_and_a_wrong_one_stops_start_up(tmp_path, harness_of):
+    import cv2
+    from sphstereo_ros.params import ConfigError
+    from test_node_support import Harness
+    rig = small_rig()
+    mask = np.full((160, 160), 255, np.uint8)
+    mask[:, :80] = 0
+    cv2.imwrite(str(tmp_path / 'm.png'), mask)
+    harness = harness_of(rig, f'cam0.mask:={tmp_path / "m.png"}')
+    image0, image1 = render(rig)
+    msg = harness.output(harness.send_pair(image0, image1))
+    masked = pipeline_of(harness.params_file, **{'cam0.mask': str(tmp_path / 'm.png')})
+    np.testing.assert_array_equal(disparity_pixels(msg),
+                                  expected_image(masked(image0, image1)))
+    assert msg.valid_window.width < 96  # the bounding box of what is left
+    cv2.imwrite(str(tmp_path / 'small.png'), mask[:100, :100])
+    with pytest.raises(ConfigError, match=r'cam0\.mask: .*small\.png: 100 x 100 pixels'):
+        Harness(harness.params_file, f'cam0.mask:={tmp_path / "small.png"}')
