@@ -598,7 +598,7 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         publish_erp, cam1's rect frame's too (cam1/image_erp lies in it)."""
         parent, child = self.frames(cam0_frame)
         rig = self._state.pipeline.rig
-        logged = (parent, child, rect_quaternion(rig))
+        logged = (parent, child, self._state.rect_quaternion)  # made once per pipeline
         if logged != self._transform_logged:
             self._transform_logged = logged
             command = static_transform_command(rig, parent, child)
