@@ -57,11 +57,13 @@ def test_a_signal_while_the_node_imports_ends_it_quietly(tmp_path, delay_s, sign
 def test_a_signal_while_the_cli_imports_gives_its_one_line(tmp_path, delay_s, signum, code,
                                                            word):
     process = subprocess.Popen([str(console_script('sphstereo')), 'generate', '--out',
-                                str(tmp_path / 'data'), '--frames', '2', '--erp', '64', '64',
-                                '--fisheye', '80'], text=True, stdout=subprocess.PIPE,
+                                str(tmp_path / 'data'), '--frames', '1000', '--erp', '64',
+                                '64', '--fisheye', '80', '--quiet'], text=True, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
     wait_for_own_code(process)
-    time.sleep(delay_s)  # the modules (numpy, OpenCV, rclpy ...) take most of a second
+    # the modules (numpy, OpenCV ...) take most of a second on a loaded machine, less on an
+    # idle one: 1000 frames keep the job alive past the signal wherever it lands
+    time.sleep(delay_s)
     process.send_signal(signum)
     out, err = process.communicate(timeout=30)
     lines = _lines(err)
