@@ -13,7 +13,9 @@ object                 what it holds                                       param
 ``FAMILY_CONFIGS``     one class per flow backend family, generated from   ``flow.<family>.*``
 (``DisConfig`` ...)    the schema's rows
 :class:`FlowConfig`    the backend and every family's options              ``flow.*``
-:class:`EacsConfig`    channel selection and the consistency check         ``eacs.*``
+:class:`EacsConfig`    channel selection, the consistency and ambiguity    ``eacs.*``
+                       checks
+:class:`SearchConfig`  the full-range search on a reduced grid             ``search.*``
 :class:`DepthConfig`   range limits                                        ``depth.*``
 :class:`DeviceConfig`  the per-frame path and the device-path options      ``pipeline.path``,
                                                                            ``device.*``
@@ -149,6 +151,11 @@ class EacsConfig:
             disparity steps by at most ``speckle_range_px`` between neighbours are marked
             invalid (``eacs.remove_speckles``); 0 = off (host path only).
         speckle_range_px: the largest step inside such a region, pixels.
+        ambiguity_check: invalidate pixels with texture where the full-range search found
+            no unique match (``ambiguous``) and pixels whose disparity differs from the
+            search's by more than ``search_agreement_px`` and 5 % (``disagrees``); needs
+            the search (:class:`SearchConfig`).
+        search_agreement_px: that tolerance, pixels.
 
     Raises:
         ConfigError: a value that is not allowed, naming its ``eacs.*`` parameter.
@@ -159,10 +166,16 @@ class EacsConfig:
     negative_tolerance_px: float = _d('eacs.negative_tolerance_px')
     speckle_size: int = _d('eacs.speckle_size')
     speckle_range_px: float = _d('eacs.speckle_range_px')
+    ambiguity_check: bool = _d('eacs.ambiguity_check')
+    search_agreement_px: float = _d('eacs.search_agreement_px')
 
     def __post_init__(self):
-        for name in ('consistency_px', 'negative_tolerance_px', 'speckle_range_px'):
+        for name in ('consistency_px', 'negative_tolerance_px', 'speckle_range_px',
+                     'search_agreement_px'):
             _non_negative(f'eacs.{name}', getattr(self, name))
+        if not isinstance(self.ambiguity_check, (bool, np.bool_)):
+            raise ConfigError(f'eacs.ambiguity_check: expected true or false, got '
+                              f'{self.ambiguity_check!r}')
         if isinstance(self.speckle_size, (bool, np.bool_)) or \
                 not isinstance(self.speckle_size, (int, np.integer)) or self.speckle_size < 0:
             raise ConfigError(f'eacs.speckle_size: expected an integer >= 0, got '
@@ -170,6 +183,44 @@ class EacsConfig:
         if not isinstance(self.consistency_check, (bool, np.bool_)):
             raise ConfigError(f'eacs.consistency_check: expected true or false, got '
                               f'{self.consistency_check!r}')
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """``search.*``: the full-range search on a reduced grid
+    (:mod:`sphstereo_ros.disparity.search`).
+
+    Attributes:
+        enabled: run it (host path only).
+        scale: the largest reduction of the grid, 1, 2 or 4.
+        default_min_range_baselines: with ``depth.min_range_m`` 0, the nearest range it
+            reaches, baselines (> 1).
+        uniqueness_ratio: percent by which its best match must beat the others.
+        texture: least gradient energy along the axis for it to speak.
+
+    Raises:
+        ConfigError: a value that is not allowed, naming its ``search.*`` parameter.
+    """
+
+    enabled: bool = _d('search.enabled')
+    scale: int = _d('search.scale')
+    default_min_range_baselines: float = _d('search.default_min_range_baselines')
+    uniqueness_ratio: int = _d('search.uniqueness_ratio')
+    texture: float = _d('search.texture')
+
+    def __post_init__(self):
+        for name in ('enabled', 'scale', 'default_min_range_baselines', 'uniqueness_ratio',
+                     'texture'):
+            spec = schema.spec(f'search.{name}')
+            value = getattr(self, name)
+            if isinstance(value, np.generic):
+                value = value.item()
+            if value is None or (spec.kind == 'int' and isinstance(value, bool)):
+                raise ConfigError(f'parameter {spec.name}: got {value!r}, expected '
+                                  f'{spec.allowed}')
+            spec.check(value)
+        if self.scale not in (1, 2, 4):
+            raise ConfigError(f'parameter search.scale: got {self.scale!r}, expected 1, 2 or 4')
 
 
 @dataclass(frozen=True)
@@ -249,6 +300,7 @@ class PipelineConfig:
     eacs: EacsConfig = field(default_factory=EacsConfig)
     depth: DepthConfig = field(default_factory=DepthConfig)
     device: DeviceConfig = field(default_factory=DeviceConfig)
+    search: SearchConfig = field(default_factory=SearchConfig)
 
     def __post_init__(self):
         check_min_range(self.rig, self.depth.min_range_m)
@@ -331,7 +383,8 @@ def pipeline_config(params: Mapping, *, rig: Rig | None = None) -> PipelineConfi
     return PipelineConfig(rig=rig, flow=flow, eacs=EacsConfig(**_section(flat, 'eacs',
                                                                          EacsConfig)),
                           depth=DepthConfig(**_section(flat, 'depth', DepthConfig)),
-                          device=DeviceConfig(**device))
+                          device=DeviceConfig(**device),
+                          search=SearchConfig(**_section(flat, 'search', SearchConfig)))
 
 
 def _section(flat: Mapping, section: str, cls) -> dict:
@@ -348,12 +401,12 @@ def check_setting_keys(flat: Mapping) -> None:
     setting would otherwise be ignored without a word), or a section that is not a
     mapping."""
     check_geometry_keys(flat)
-    for section in ('flow', 'eacs', 'depth', 'device', 'pipeline'):
+    for section in ('flow', 'eacs', 'search', 'depth', 'device', 'pipeline'):
         if section in flat:
             raise ConfigError(f'{section}: got {flat[section]!r}, expected a mapping of '
                               f'{section}.* settings')
-    known = [s.name for s in schema.PIPELINE_SPECS if s.section in ('eacs', 'depth')]
-    unknown = sorted(k for k in flat if str(k).startswith(('eacs.', 'depth.'))
+    known = [s.name for s in schema.PIPELINE_SPECS if s.section in ('eacs', 'search', 'depth')]
+    unknown = sorted(k for k in flat if str(k).startswith(('eacs.', 'search.', 'depth.'))
                      and k not in known)
     if unknown:
         raise ConfigError(f"{unknown[0]}: unknown parameter; known are {', '.join(known)}")

@@ -135,7 +135,8 @@ def _answer(conn, config: PipelineConfig, needs: dict) -> None:
                         images.close()
                     images = shared_memory.SharedMemory(name=name)
                 result = _run(pipeline, images, layout)
-                left_out = (() if needs['with_erp'] else ('erp0', 'erp1')) + \
+                # the search's answer stays in the child: no output reads it
+                left_out = ('search',) + (() if needs['with_erp'] else ('erp0', 'erp1')) + \
                     (() if needs['with_range'] else ('range_m',))
                 arrays = {k: getattr(result, k) for k in _ARRAY_FIELDS
                           if k not in left_out and isinstance(getattr(result, k), np.ndarray)}

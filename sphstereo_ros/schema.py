@@ -271,6 +271,29 @@ PIPELINE_SPECS = (
     _s('eacs.speckle_range_px', 'float', 0.5,
        'largest disparity step between neighbours inside such a region', FRAME, 'px',
        low=0.0, high=1000.0),
+    _s('eacs.ambiguity_check', 'bool', True,
+       'reject pixels with texture along the epipolar line where the full-range search '
+       'found no unique match (ambiguous: a periodic texture), and pixels whose disparity '
+       'differs from the search\'s by more than eacs.search_agreement_px and 5 % '
+       '(disagrees); needs search.enabled', FRAME),
+    _s('eacs.search_agreement_px', 'float', 4.0,
+       'largest difference kept between the final disparity and the search\'s', FRAME,
+       'px', low=0.0, high=100000.0),
+    _s('search.enabled', 'bool', True,
+       'the full-range search on a reduced grid: seeds the flow (flow.dis.seed search) and '
+       'feeds eacs.ambiguity_check (host path only)', FRAME),
+    _s('search.scale', 'int', 4, 'largest reduction of the ERP grid for the search (a '
+       'smaller one where the grid is too short along the disparity axis): 1, 2 or 4',
+       FRAME, low=1, high=4),
+    _s('search.default_min_range_baselines', 'float', 1.5,
+       'with depth.min_range_m 0, the nearest range the search reaches, in baselines', FRAME,
+       low=1.0, low_open=True, high=1000.0),
+    _s('search.uniqueness_ratio', 'int', 20, 'percent by which the search\'s best match '
+       'must beat every other candidate (its neighbours aside)', FRAME, '%', low=0,
+       high=100),
+    _s('search.texture', 'float', 50.0, 'least mean squared grey-level gradient along the '
+       'disparity axis (reduced grid, 9 x 9 pixels) for the search to speak', FRAME,
+       low=0.0, high=1000000.0),
     _s('depth.min_range_m', 'float', 0.0,
        'range from cam0 below which a pixel is invalid (its disparity too), pixel by pixel; '
        'sets max_disparity; 0: no limit (max_disparity is then the ERP length along the '
@@ -352,15 +375,17 @@ FLOW_SPECS = (
        "DIS: map cam1's grey levels onto cam0's mean and spread first", FRAME),
     _s('flow.dis.blur_sigma', 'float', 0.0,
        'DIS: Gaussian pre-blur of both grey images, 0 = off', FRAME, 'px', low=0.0, high=5.0),
-    _s('flow.dis.seed', 'str', 'none', 'DIS: start from SGBM where textured (none: from '
-       'zero)', FRAME, choices=('none', 'sgbm')),
+    _s('flow.dis.seed', 'str', 'search', 'DIS: start from the full-range search (search), '
+       'from full-resolution SGBM where textured (sgbm), or from zero (none)', FRAME,
+       choices=('search', 'none', 'sgbm')),
     _s('flow.dis.seed_search_px', 'int', 96,
        'DIS seed: SGBM search range, a multiple of 16', FRAME, 'px', low=16, high=1024),
     _s('flow.dis.seed_texture', 'float', 50.0, 'DIS seed: no seed where the mean squared '
        'gradient along the disparity axis (9 x 9 pixels) is at most this', FRAME,
        low=0.0, high=1000000.0),
-    _s('flow.sgbm.num_disparities', 'int', 64, 'SGBM search range, a multiple of 16', FRAME,
-       'px', low=16, high=1024),
+    _s('flow.sgbm.num_disparities', 'int', 0, 'SGBM search range, a multiple of 16; 0: '
+       'auto, covering the nearest range the pipeline covers (depth.min_range_m, else '
+       'search.default_min_range_baselines)', FRAME, 'px', low=0, high=1024),
     _s('flow.sgbm.min_disparity', 'int', 0, 'SGBM smallest disparity searched', FRAME, 'px',
        low=-1024, high=1024),
     _s('flow.sgbm.block_size', 'int', 5, 'SGBM odd block side, 1 .. 255', FRAME, 'px',
@@ -499,8 +524,8 @@ NODE_SPECS = (
 SPECS = (*RIG_SPECS, *PIPELINE_SPECS, *DEVICE_SPECS, *FLOW_SPECS, *NODE_SPECS)
 BY_NAME = {spec.name: spec for spec in SPECS}
 #: The sections whose keys the pipelines read (a params file's other keys are the node's).
-PIPELINE_SECTIONS = ('rig', 'cam0', 'cam1', 'erp', 'flow', 'eacs', 'depth', 'pipeline',
-                     'device')
+PIPELINE_SECTIONS = ('rig', 'cam0', 'cam1', 'erp', 'flow', 'eacs', 'search', 'depth',
+                     'pipeline', 'device')
 GEOMETRY_SECTIONS = ('rig', 'cam0', 'cam1', 'erp')
 
 

@@ -16,7 +16,8 @@ from sphstereo_ros.params import ConfigError
 from sphstereo_ros.pipeline_process import PipelineProcess, PipelineProcessError
 from test_node_support import render, small_rig
 
-FIELDS = [f.name for f in dataclasses.fields(PipelineResult)]
+#: The search's answer stays in the child (PipelineResult.search is None there).
+FIELDS = [f.name for f in dataclasses.fields(PipelineResult) if f.name != 'search']
 
 
 def flat_of(rig, **extra):

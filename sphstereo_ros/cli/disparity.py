@@ -1,6 +1,8 @@
 """``sphstereo disparity``: the whole pipeline on one fisheye pair of image files."""
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from ..config import pipeline_config
@@ -43,9 +45,12 @@ def pipeline_from_args(params: dict, args, *, rig=None):
             raise CliError(f'--{arg} applies to the raft backends, not {name!r}')
         params[f'flow.raft.{option}'] = value
     try:
-        return make_pipeline(pipeline_config(params, rig=rig), with_range=True)
+        pipeline = make_pipeline(pipeline_config(params, rig=rig), with_range=True)
     except (ConfigError, ValueError, OSError) as exc:
         raise CliError(str(exc)) from None
+    for note in getattr(pipeline, 'notes', ()):
+        print(f'sphstereo: warning: {note}', file=sys.stderr)
+    return pipeline
 
 
 def add_parser(subparsers) -> None:

@@ -38,13 +38,61 @@ NOC_KEYS = ('MAE', 'D1_all', 'density')
 GEOMETRY_PREFIXES = tuple(f'{section}.' for section in GEOMETRY_SECTIONS)
 
 
-def score_frame(result, frame) -> dict:
+#: The range bands of the near-range figures, in baselines from cam0: (name, low, high).
+BANDS = (('under_2B', 0.0, 2.0), ('2B_to_4B', 2.0, 4.0), ('over_4B', 4.0, np.inf))
+
+
+def wrong_valid(result, frame) -> np.ndarray:
+    """``(H, W)`` bool: valid in ``result`` yet wrong, more than 3 px in disparity and
+    more than 5 % in range off (docs/conventions.md, "Metrics"): the pixels a robot
+    would drive into."""
+    with np.errstate(invalid='ignore', divide='ignore'):
+        error = np.abs(result.disparity - frame.disparity)
+        off = np.abs(result.range_m - frame.range) / frame.range
+        return np.isfinite(result.disparity) & (error > 3.0) & ~(off <= 0.05)
+
+
+def band_counts(result, frame, scored: np.ndarray, baseline: float) -> dict:
+    """Per range band (:data:`BANDS`, the true range in baselines): scored pixels,
+    valid ones and wrong-valid ones (:func:`wrong_valid`), counted."""
+    wrong = wrong_valid(result, frame)
+    valid = np.isfinite(result.disparity)
+    with np.errstate(invalid='ignore'):
+        ratio = frame.range / baseline
+    counts = {}
+    for name, low, high in BANDS:
+        inside = scored & (ratio >= low) & (ratio < high)
+        counts[name] = {'scored': int(inside.sum()), 'valid': int((inside & valid).sum()),
+                        'wrong_valid': int((inside & wrong).sum())}
+    return counts
+
+
+def pooled_bands(per_frame: list) -> dict:
+    """Density and wrong-valid share (percent of the scored pixels) per band, pooled
+    over the frames."""
+    out = {}
+    for name, _, _ in BANDS:
+        scored = sum(m['bands'][name]['scored'] for m in per_frame)
+        valid = sum(m['bands'][name]['valid'] for m in per_frame)
+        wrong = sum(m['bands'][name]['wrong_valid'] for m in per_frame)
+        out[name] = {'scored': scored,
+                     'density': 100.0 * valid / scored if scored else float('nan'),
+                     'wrong_valid': 100.0 * wrong / scored if scored else float('nan')}
+    return out
+
+
+def score_frame(result, frame, baseline: float | None = None) -> dict:
     """Metrics of one frame over ground-truth pixels that are not sky; plus the
-    non-occluded share (``noc``) and the orthogonal residual."""
+    non-occluded share (``noc``), the orthogonal residual, the pixels each EACS rule
+    rejected (``rejected``) and, with the rig's ``baseline`` and a range in the result,
+    the figures per range band (``bands``)."""
     scored = np.isfinite(frame.disparity)
     if frame.sky is not None:
         scored &= ~frame.sky
     metrics = disparity_metrics(result.disparity, frame.disparity, scored)
+    metrics['rejected'] = dict(getattr(result, 'rejected', {}) or {})
+    if baseline is not None and result.range_m is not None:
+        metrics['bands'] = band_counts(result, frame, scored, baseline)
     if frame.occluded is not None:
         noc = disparity_metrics(result.disparity, frame.disparity, scored & ~frame.occluded)
         metrics.update({f'{k}_noc': noc[k] for k in NOC_KEYS + ('count', 'gt_count')})
@@ -75,7 +123,7 @@ def run(args) -> int:
             start = time.perf_counter()
             result = pipeline(frame.image0, frame.image1)
             seconds += time.perf_counter() - start
-            metrics = score_frame(result, frame)
+            metrics = score_frame(result, frame, dataset.rig.baseline)
             metrics['frame'] = frame.name
             per_frame.append(metrics)
             if show:
@@ -94,6 +142,15 @@ def run(args) -> int:
     # have none).
     values = [m['orthogonal_median'] for m in per_frame if np.isfinite(m['orthogonal_median'])]
     mean['orthogonal_median'] = float(np.mean(values)) if values else float('nan')
+    reasons = {}
+    for m in per_frame:
+        for reason, count in m['rejected'].items():
+            reasons[reason] = reasons.get(reason, 0) + count
+    gt_count = mean['gt_count']
+    mean['rejected'] = {reason: 100.0 * count / gt_count if gt_count else float('nan')
+                        for reason, count in reasons.items()}
+    if per_frame and all('bands' in m for m in per_frame):
+        mean['bands'] = pooled_bands(per_frame)
     _print_table(per_frame, mean, pipeline.backend.name, dataset.path)
     if args.json:
         summary = {'dataset': str(dataset.path), 'backend': pipeline.backend.name,
@@ -137,4 +194,11 @@ def _print_table(per_frame, mean, backend, path) -> None:
         cells = [f'{m["frame"]:>9}'] + [f'{m[k]:9.3f}' for k in KEYS]
         cells.append(f'{m.get("orthogonal_median", float("nan")):9.3f}')
         print(' '.join(cells))
+    if mean.get('rejected'):
+        print('rejected by EACS, per cent of the number of scored pixels: ' + ', '.join(
+            f'{reason} {share:.2f}' for reason, share in mean['rejected'].items()))
+    for name, band in mean.get('bands', {}).items():
+        if band['scored']:
+            print(f'range {name.replace("_", " ")}: density {band["density"]:.1f} %, '
+                  f'wrong-valid {band["wrong_valid"]:.2f} % of {band["scored"]} pixels')
     print(f'fps {mean["fps"]:.2f} (whole path, rectification included)')

@@ -29,6 +29,13 @@ class EacsResult:
             it is off).
         orthogonal: ``(H, W)`` float32 flow across the disparity axis, pixels, NaN where
             invalid: the signal of the rig's rotation error (sphstereo_ros.calibration).
+        ambiguous: ``(H, W)`` bool, pixels rejected because the full-range search found
+            no unique match there although the image has texture (all False without the
+            ambiguity check).
+        disagrees: ``(H, W)`` bool, pixels rejected because their disparity is not the
+            search's (all False without the ambiguity check).
+        round_trip: ``(H, W)`` float32 forward-backward miss, pixels (None without the
+            consistency check): evidence for the confidence.
     """
 
     disparity: np.ndarray
@@ -38,12 +45,24 @@ class EacsResult:
     occluded: np.ndarray
     speckles: np.ndarray
     orthogonal: np.ndarray = None
+    ambiguous: np.ndarray = None
+    disagrees: np.ndarray = None
+    round_trip: np.ndarray = None
+
+    def rejected(self) -> dict:
+        """Pixels rejected by each rule, in the order the rules run: ``occluded``
+        (forward-backward check), ``ambiguous``, ``disagrees``, ``speckles``."""
+        masks = {'occluded': self.occluded, 'ambiguous': self.ambiguous,
+                 'disagrees': self.disagrees, 'speckles': self.speckles}
+        return {name: int(np.count_nonzero(mask)) for name, mask in masks.items()
+                if mask is not None}
 
 
 def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
                      negative_tolerance_px: float = 0.5, backward_flow: np.ndarray = None,
                      consistency_px: float = 1.0, max_disparity_px: float = np.inf,
-                     speckle_size: int = 0, speckle_range_px: float = 0.5) -> EacsResult:
+                     speckle_size: int = 0, speckle_range_px: float = 0.5,
+                     search=None, agreement_px: float = 4.0) -> EacsResult:
     """Disparity ``d = -flow[..., axis]`` with its validity.
 
     Args:
@@ -62,6 +81,11 @@ def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
         speckle_size, speckle_range_px: after the other rules, valid regions of at most
             ``speckle_size`` pixels that are connected by steps of at most
             ``speckle_range_px`` are marked invalid (:func:`remove_speckles`); 0 = off.
+        search: optional :class:`~sphstereo_ros.disparity.search.SearchResult` of the
+            pair, for the ambiguity check (after the consistency check): a pixel where cam0
+            has texture along the axis and the search has no unique answer is
+            ``ambiguous``; one whose disparity differs from the search's by more than
+            ``agreement_px`` and 5 % of the search's ``disagrees``. Both are invalid.
 
     Returns:
         An :class:`EacsResult`.
@@ -78,9 +102,21 @@ def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
     valid &= (disparity >= -negative_tolerance_px) & (disparity <= max_disparity_px)
     disparity = np.maximum(disparity, 0.0)
     occluded = np.zeros_like(valid)
+    miss = None
     if backward_flow is not None:
-        occluded = valid & ~consistent(flow, backward_flow, threshold_px=consistency_px)
+        miss = round_trip_px(flow, backward_flow)
+        occluded = valid & ~(miss <= consistency_px)
         valid &= ~occluded
+    ambiguous = disagrees = None
+    if search is not None:
+        with np.errstate(invalid='ignore'):
+            answered = np.isfinite(search.disparity)
+            ambiguous = valid & search.textured & ~answered
+            valid &= ~ambiguous
+            gap = np.abs(disparity - search.disparity)
+            disagrees = valid & answered & (gap > agreement_px) & \
+                (gap > np.float32(0.05) * search.disparity)
+            valid &= ~disagrees
     speckles = np.zeros_like(valid)
     if speckle_size > 0:
         speckles = valid & ~remove_speckles(disparity, valid, max_size=speckle_size,
@@ -91,7 +127,8 @@ def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
     across = np.where(valid, flow[..., 1 - axis], np.nan).astype(np.float32)
     return EacsResult(disparity=np.where(valid, disparity, np.nan).astype(np.float32),
                       valid=valid, orthogonal_median=float(median), orthogonal_p95=float(p95),
-                      occluded=occluded, speckles=speckles, orthogonal=across)
+                      occluded=occluded, speckles=speckles, orthogonal=across,
+                      ambiguous=ambiguous, disagrees=disagrees, round_trip=miss)
 
 
 def inside_image(flow: np.ndarray) -> np.ndarray:

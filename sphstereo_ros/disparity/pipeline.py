@@ -14,13 +14,14 @@ import cv2
 import numpy as np
 
 from .. import schema
-from ..config import DepthConfig, EacsConfig, PipelineConfig, check_min_range
+from ..config import DepthConfig, EacsConfig, PipelineConfig, SearchConfig, check_min_range
 from ..geometry.erp import build_maps, check_overlap, fixed_point_maps, remap
 from ..geometry.rig import Rig
 from ..geometry.triangulation import max_disparity_map, range_from_disparity
 from .camera_faults import camera_fault
 from .eacs import select_disparity
 from .flow.base import FlowBackend, backend_from_config
+from .search import EpipolarSearch, SearchResult, search_bound, search_min_range
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,9 @@ class PipelineResult:
         fault: why the frame could not be matched (a blinded or duplicated camera,
             :func:`~sphstereo_ros.disparity.camera_faults.camera_fault`): every pixel is
             then invalid; None for a frame matched as usual.
+        rejected: pixels each EACS rule rejected (``occluded``, ``ambiguous``,
+            ``disagrees``, ``speckles``), counted.
+        search: the full-range search's answer (None without the search).
     """
 
     disparity: np.ndarray
@@ -54,6 +58,8 @@ class PipelineResult:
     timings: dict = field(default_factory=dict)
     orthogonal: np.ndarray = None
     fault: str | None = None
+    rejected: dict = field(default_factory=dict)
+    search: SearchResult | None = None
 
 
 class StereoPipeline:
@@ -68,6 +74,11 @@ class StereoPipeline:
             pixel by pixel: a pixel closer than ``min_range_m`` is invalid (its disparity
             is above the limit at its baseline angle), one farther than ``max_range_m``
             has no range; 0 = no limit.
+        search: the full-range search (``search.*``,
+            :class:`~sphstereo_ros.config.SearchConfig`): it covers every disparity of a
+            range down to ``depth.min_range_m`` (``search.default_min_range_baselines``
+            baselines where that is 0), starts a backend that takes a start, and feeds
+            ``eacs.ambiguity_check``.
 
     Raises:
         ConfigError: ``depth.min_range_m`` within the baseline.
@@ -75,13 +86,23 @@ class StereoPipeline:
     """
 
     def __init__(self, *, rig: Rig, backend: FlowBackend, eacs: EacsConfig = EacsConfig(),
-                 depth: DepthConfig = DepthConfig()):
+                 depth: DepthConfig = DepthConfig(), search: SearchConfig = SearchConfig()):
         if not isinstance(backend, FlowBackend):
             raise ValueError(f'backend: expected a FlowBackend, got {type(backend).__name__}')
-        if not isinstance(eacs, EacsConfig) or not isinstance(depth, DepthConfig):
-            raise ValueError(f'eacs, depth: expected an EacsConfig and a DepthConfig, got '
-                             f'{type(eacs).__name__} and {type(depth).__name__}')
+        if not isinstance(eacs, EacsConfig) or not isinstance(depth, DepthConfig) or \
+                not isinstance(search, SearchConfig):
+            raise ValueError(f'eacs, depth, search: expected an EacsConfig, a DepthConfig and '
+                             f'a SearchConfig, got {type(eacs).__name__}, '
+                             f'{type(depth).__name__} and {type(search).__name__}')
         check_min_range(rig, depth.min_range_m)
+        #: Warnings for the log (an explicit SGBM range short of the nearest range).
+        self.notes = []
+        if hasattr(backend, 'cover_search'):  # SGBM: num_disparities 0 (auto) or a check
+            note = backend.cover_search(float(np.max(search_bound(
+                rig.erp, rig.baseline, float(depth.min_range_m),
+                search.default_min_range_baselines))))
+            if note:
+                self.notes.append(note)
         try:
             backend.check_size(rig.erp.height, rig.erp.width)
         except ValueError as exc:
@@ -89,10 +110,28 @@ class StereoPipeline:
                              f'too small for flow backend {backend.name!r} as set ({exc})'
                              ) from None
         self.rig, self.backend, self.eacs, self.depth = rig, backend, eacs, depth
+        self.search_config = search
         self.min_range_m = float(depth.min_range_m)
         self.max_range_m = float(depth.max_range_m)
         # Pixel by pixel: the range of a disparity depends on the baseline angle.
         self.max_disparity_px = max_disparity_map(rig.erp, rig.baseline, self.min_range_m)
+        #: The nearest range the search covers, metres, and the search itself (None when
+        #: ``search.enabled`` is false).
+        self.search_min_range_m = search_min_range(rig.baseline, self.min_range_m,
+                                                   search.default_min_range_baselines)
+        self.search = None
+        if search.enabled:
+            try:
+                self.search = EpipolarSearch(
+                    axis=rig.erp.disparity_axis, shape=(rig.erp.height, rig.erp.width),
+                    max_disparity_px=search_bound(rig.erp, rig.baseline, self.min_range_m,
+                                                  search.default_min_range_baselines),
+                    scale=search.scale, uniqueness_ratio=search.uniqueness_ratio,
+                    texture=search.texture)
+            except ValueError as exc:
+                raise ValueError(f'search: erp.width x erp.height {rig.erp.width} x '
+                                 f'{rig.erp.height}: {exc}; set search.enabled false or '
+                                 'choose a larger grid') from None
         self.maps = build_maps(rig)
         check_overlap(self.maps)
         self._fixed = [fixed_point_maps(self.maps, cam) for cam in (0, 1)]
@@ -113,13 +152,14 @@ class StereoPipeline:
         """
         backend = backend_from_config(config.flow, axis=config.rig.erp.disparity_axis,
                                       **backend_overrides)
-        return cls(rig=config.rig, backend=backend, eacs=config.eacs, depth=config.depth)
+        return cls(rig=config.rig, backend=backend, eacs=config.eacs, depth=config.depth,
+                   search=config.search)
 
     def with_rig(self, rig: Rig) -> 'StereoPipeline':
         """The same pipeline for another rig: same backend (no model reload), same
         settings, new maps."""
         pipeline = StereoPipeline(rig=rig, backend=self.backend, eacs=self.eacs,
-                                  depth=self.depth)
+                                  depth=self.depth, search=self.search_config)
         pipeline.compute_range = self.compute_range
         return pipeline
 
@@ -136,8 +176,8 @@ class StereoPipeline:
             range_m=_nan_like(shape) if self.compute_range else None,
             orthogonal_median=NAN, orthogonal_p95=NAN, erp0=erp0, erp1=erp1,
             occluded=np.zeros(shape, bool), orthogonal=None, fault=fault,
-            timings={'rectify': elapsed, 'flow': 0.0, 'eacs': 0.0, 'range': 0.0,
-                     'total': elapsed})
+            timings={'rectify': elapsed, 'search': 0.0, 'flow': 0.0, 'eacs': 0.0,
+                     'range': 0.0, 'total': elapsed})
 
     def rectify(self, image0: np.ndarray, image1: np.ndarray):
         """The ERP pair ``(erp0, erp1)`` of a fisheye pair (same dtype and channels)."""
@@ -154,8 +194,16 @@ class StereoPipeline:
             return self._faulted(erp0, erp1, fault, t0)
         t1 = time.perf_counter()
         settings = self.eacs
+        axis = self.rig.erp.disparity_axis
+        found = self.search(erp0, erp1) if self.search is not None else None
+        ts = time.perf_counter()
+        start = None
+        if found is not None and self.backend.takes_start:
+            start = (found.flow(axis=axis), found.flow(axis=axis, backward=True))
         if settings.consistency_check:
-            forward, backward = self.backend.forward_backward(erp0, erp1)
+            forward, backward = self.backend.forward_backward(erp0, erp1, start=start)
+        elif start is not None:
+            forward, backward = self.backend.forward_backward(erp0, erp1, start=start)[0], None
         else:
             forward, backward = self.backend(erp0, erp1), None
         t2 = time.perf_counter()
@@ -165,21 +213,24 @@ class StereoPipeline:
                                 negative_tolerance_px=settings.negative_tolerance_px,
                                 max_disparity_px=self.max_disparity_px,
                                 speckle_size=settings.speckle_size,
-                                speckle_range_px=settings.speckle_range_px)
+                                speckle_range_px=settings.speckle_range_px,
+                                search=found if settings.ambiguity_check else None,
+                                agreement_px=settings.search_agreement_px)
         t3 = time.perf_counter()
         rng = None
         if self.compute_range:
             rng = range_from_disparity(eacs.disparity, self.rig.erp, self.rig.baseline,
                                        min_range=self.min_range_m, max_range=self.max_range_m)
         t4 = time.perf_counter()
-        timings = {'rectify': t1 - t0, 'flow': t2 - t1, 'eacs': t3 - t2, 'range': t4 - t3,
-                   'total': t4 - t0}
+        timings = {'rectify': t1 - t0, 'search': ts - t1, 'flow': t2 - ts, 'eacs': t3 - t2,
+                   'range': t4 - t3, 'total': t4 - t0}
         measured = self.measures_orthogonal  # SGBM's 0 across the axis is no measurement
         return PipelineResult(disparity=eacs.disparity, valid=eacs.valid, range_m=rng,
                               orthogonal_median=eacs.orthogonal_median if measured else NAN,
                               orthogonal_p95=eacs.orthogonal_p95 if measured else NAN,
                               erp0=erp0, erp1=erp1, occluded=eacs.occluded, timings=timings,
-                              orthogonal=eacs.orthogonal if measured else None)
+                              orthogonal=eacs.orthogonal if measured else None,
+                              rejected=eacs.rejected(), search=found)
 
 
 NAN = float('nan')

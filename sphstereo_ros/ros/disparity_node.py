@@ -209,6 +209,8 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
 
     def _configure_with(self, pipeline) -> None:
         settings = self._settings
+        for note in getattr(pipeline, 'notes', ()):
+            self.get_logger().warning(note)
         self._init_live_state()
         self._state = self._state_of(pipeline)
         self._lock, self._publish_lock, self._closed = threading.Lock(), threading.Lock(), False

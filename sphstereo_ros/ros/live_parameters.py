@@ -147,6 +147,8 @@ class LiveParameters:
                 raise ConfigError('with worker_process the pipeline is set at start-up; '
                                   'restart the node to change it')
             pipeline, kept, tracker = make_pipeline(config, **self._needs(settings)), None, None
+            for note in getattr(pipeline, 'notes', ()):
+                self.get_logger().warning(note)
         else:
             kept = pipeline
         original = config.rig

@@ -30,6 +30,14 @@ BENCHMARKS = {
                            'erp_size': (1600, 1600), 'fisheye_size': 1600},
     'std1600_top_bottom': {**_COMMON, 'orientation': 'top_bottom', 'seed': 1601,
                            'erp_size': (1600, 1600), 'fisheye_size': 1600},
+    # The near-range benchmark: a rig of half the baseline, objects 1.2 to 4 baselines
+    # away (0.15 to 0.5 m), most of them periodic (scenes.near_scene).
+    'near512_left_right': {**_COMMON, 'frames': 6, 'scene': 'near', 'baseline': 0.125,
+                           'orientation': 'left_right', 'seed': 1512,
+                           'erp_size': (512, 512), 'fisheye_size': 640},
+    'near512_top_bottom': {**_COMMON, 'frames': 6, 'scene': 'near', 'baseline': 0.125,
+                           'orientation': 'top_bottom', 'seed': 1513,
+                           'erp_size': (512, 512), 'fisheye_size': 640},
 }
 
 

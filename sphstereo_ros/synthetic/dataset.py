@@ -23,7 +23,7 @@ from ..geometry.rig import make_rig
 from .groundtruth import compute_ground_truth
 from .reader import ARRAY_FOLDERS, IMAGE_FOLDERS, MASK_FOLDERS
 from .render import Photometric, render_pair, sample_offsets
-from .scenes import SCENE_KINDS, make_scene
+from .scenes import MIXED_KINDS, SCENE_KINDS, make_scene
 
 PHOTOMETRIC_PRESETS = ('none', 'mild', 'strong')
 # (gain spread, offset spread in grey levels, noise sigma in grey levels)
@@ -42,8 +42,8 @@ def generator_stamp() -> str:
 
 
 def scene_kinds(scene) -> tuple[str, ...]:
-    """'mixed' -> every kind in turn; a kind -> (kind,); a sequence -> its kinds."""
-    kinds = SCENE_KINDS if scene == 'mixed' else (scene,) if isinstance(scene, str) \
+    """'mixed' -> the kinds of MIXED_KINDS in turn; a kind -> (kind,); a sequence -> its kinds."""
+    kinds = MIXED_KINDS if scene == 'mixed' else (scene,) if isinstance(scene, str) \
         else tuple(scene)
     if not kinds or any(kind not in SCENE_KINDS for kind in kinds):
         raise ValueError(f"scene: expected 'mixed', one of {SCENE_KINDS} or a sequence of "

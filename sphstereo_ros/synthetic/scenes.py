@@ -8,9 +8,13 @@ origin. Kinds:
 - 'outdoor': a ground disc, open sky (range inf, disparity 0), buildings,
   trees, poles and objects from 0.5 m to 20 m;
 - 'lowtex': a room with nearly uniform surfaces and few, weakly textured
-  objects (a hard case for optical flow).
+  objects (a hard case for optical flow);
+- 'near': a textured room with boards, boxes and balls 1.2 to 4 baselines from cam0,
+  most of them covered in periodic patterns (checkerboards, tiles, stripes, shelves):
+  large disparities and matches one period off (the near-range benchmark).
 
-No surface comes within `objects.CLEARANCE` metres of either camera centre.
+No surface comes within `objects.CLEARANCE` metres of either camera centre, except in
+'near', whose objects keep 1.2 baselines from cam0 and one baseline from cam1.
 """
 from __future__ import annotations
 
@@ -18,12 +22,16 @@ import math
 
 import numpy as np
 
-from .objects import (CLEARANCE, clear_of_cameras, flat_material, log_uniform, random_material,
-                      scatter_objects)
-from .primitives import Box, Cylinder, Plane, Sky, Sphere, rotation_from_euler
+from .objects import (CLEARANCE, clear_of_cameras, flat_material, log_uniform, random_colour,
+                      random_material, scatter_objects)
+from .primitives import Box, Cylinder, Material, Plane, Sky, Sphere, rotation_from_euler
 from .tracer import Scene, nearest_hits
 
-SCENE_KINDS = ('room', 'outdoor', 'lowtex')
+SCENE_KINDS = ('room', 'outdoor', 'lowtex', 'near')
+#: The kinds of a 'mixed' dataset, in turn (the standard benchmark's; 'near' has its own).
+MIXED_KINDS = ('room', 'outdoor', 'lowtex')
+#: Nearest and farthest surface range from cam0 of the 'near' scene's objects, baselines.
+NEAR_RANGE_BASELINES = (1.2, 4.0)
 #: Weak-texture level of the 'lowtex' room: its walls get broad noise of contrast
 #: 0.04 * level (floor 0.05, ceiling 0.02 times the level): weak but matchable.
 LOWTEX_LEVEL = 6.0
@@ -175,7 +183,83 @@ def outdoor_scene(rng, camera_centres) -> list:
     return [ground, *items, *poles, *objects]
 
 
-_BUILDERS = {'room': room_scene, 'outdoor': outdoor_scene, 'lowtex': lowtex_scene}
+def periodic_material(rng, *, period: float) -> Material:
+    """A strongly periodic material of cell or stripe width ``period`` metres:
+    checkerboard, tiles (checker with a fine grout-like noise), stripes or shelves
+    (stripes along one axis); a third of them with almost no other texture, so that a
+    match one period off is as good as the right one."""
+    kind = rng.choice(['checker', 'tiles', 'stripes', 'shelves'])
+    pure = rng.uniform() < 1.0 / 3.0
+    noise = rng.uniform(0.02, 0.06) if pure else rng.uniform(0.25, 0.6)
+    axis = {'shelves': (0.0, 1.0, 0.0)}.get(str(kind), tuple(rng.normal(size=3)))
+    return Material(colour_a=random_colour(rng, 0.05, 0.35),
+                    colour_b=random_colour(rng, 0.6, 0.95),
+                    noise_scale=log_uniform(rng, 0.02, 0.3) if kind == 'tiles'
+                    else log_uniform(rng, 0.1, 1.0),
+                    noise_octaves=int(rng.integers(4, 8)), noise_contrast=float(noise),
+                    pattern='checker' if kind in ('checker', 'tiles') else 'stripes',
+                    pattern_period=float(period), pattern_axis=axis,
+                    pattern_contrast=float(rng.uniform(0.5, 0.85)))
+
+
+def _near_objects(rng, camera_centres, count: int, fits) -> list:
+    """Up to ``count`` boards, boxes and balls whose surfaces lie 1.2 to 4 baselines
+    from cam0 (:data:`NEAR_RANGE_BASELINES`) and more than a baseline from cam1, in the
+    front 60 degrees; their patterns repeat every 2 to 12 degrees seen from cam0."""
+    baseline = float(np.linalg.norm(camera_centres[1] - camera_centres[0]))
+    low, high = NEAR_RANGE_BASELINES
+    items = []
+    for _ in range(count):
+        yaw, pitch = rng.uniform(-1.0, 1.0), rng.uniform(-0.8, 0.8)
+        direction = np.array([math.sin(yaw) * math.cos(pitch), math.sin(pitch),
+                              math.cos(yaw) * math.cos(pitch)])
+        surface = log_uniform(rng, low * baseline * 1.02, high * baseline)
+        size = surface * rng.uniform(0.3, 0.8)
+        period = surface * math.radians(rng.uniform(2.0, 12.0))
+        material = (periodic_material(rng, period=period) if rng.uniform() < 0.8
+                    else random_material(rng))
+        shape = rng.choice(['board', 'board', 'box', 'ball'])
+        angles = rng.uniform(-0.5, 0.5, size=3)
+        if shape == 'board':  # a thin panel roughly facing the rig
+            half = (size, size * rng.uniform(0.5, 1.0), 0.01)
+            turn = np.asarray(rotation_from_euler(pitch * -1.0 + angles[0], yaw + angles[1],
+                                                  angles[2]))
+            item = Box(centre=tuple(direction * (surface + 0.01)), half_size=half,
+                       rotation=tuple(map(tuple, turn)), material=material)
+        elif shape == 'box':
+            half = tuple(size * rng.uniform(0.3, 0.6, size=3))
+            item = Box(centre=tuple(direction * (surface + float(np.linalg.norm(half)))),
+                       half_size=half, rotation=rotation_from_euler(*angles),
+                       material=material)
+        else:
+            radius = size * 0.6
+            item = Sphere(centre=tuple(direction * (surface + radius)), radius=radius,
+                          material=material)
+        gaps = [_distance(item, centre) for centre in camera_centres]
+        if gaps[0] >= low * baseline and gaps[1] >= baseline and fits(item):
+            items.append(item)
+    return items
+
+
+def _distance(item, point: np.ndarray) -> float:
+    """Metres from ``point`` to the nearest point of a Box or Sphere ``item``."""
+    offset = np.asarray(point, float) - np.asarray(item.centre)
+    if isinstance(item, Sphere):
+        return float(np.linalg.norm(offset) - item.radius)
+    local = np.abs(offset @ np.asarray(item.rotation)) - np.asarray(item.half_size)
+    return float(np.linalg.norm(np.maximum(local, 0.0)))
+
+
+def near_scene(rng, camera_centres) -> list:
+    """Primitives of a textured room with periodic objects close to the rig."""
+    room, shell = _room_shell(rng, camera_centres, weak=None)
+    panels = _panels(rng, room, int(rng.integers(2, 5)), weak=None)
+    near = _near_objects(rng, camera_centres, int(rng.integers(14, 22)), _inside_box(room, 0.0))
+    return [room, *shell, *panels, *near]
+
+
+_BUILDERS = {'room': room_scene, 'outdoor': outdoor_scene, 'lowtex': lowtex_scene,
+             'near': near_scene}
 
 
 def make_scene(kind: str, seed: int, *, camera_centres) -> Scene:

@@ -122,7 +122,7 @@ def test_blur_smooths_both_images_before_matching():
     ({'use_mean_normalization': 1}, 'use_mean_normalization must be a bool, got 1'),
     ({'match_brightness': 'yes'}, "match_brightness must be a bool, got 'yes'"),
     ({'blur_sigma': -1.0}, 'blur_sigma must be finite and >= 0.0, got -1.0'),
-    ({'seed': 'no_such_seed'}, r"seed must be one of \('none', 'sgbm'\), got 'no_such_seed'"),
+    ({'seed': 'no_such_seed'}, r"seed must be one of \('search', 'none', 'sgbm'\), got 'no_such_seed'"),
     ({'seed': 'sgbm', 'seed_search_px': 20}, 'seed_search_px must be a multiple of 16'),
     ({'seed_search_px': 0}, 'seed_search_px must be finite and >= 16, got 0'),
     ({'seed_texture': -1.0}, 'seed_texture must be finite and >= 0.0'),

@@ -158,11 +158,14 @@ def test_reader_refuses_frames_of_another_run_but_takes_a_subset(small_dataset, 
 
 
 def test_standard_benchmarks_cover_both_orientations_and_sizes():
-    specs = BENCHMARKS.values()
+    specs = [s for s in BENCHMARKS.values() if s['scene'] == 'mixed']
     for orientation in ('left_right', 'top_bottom'):
         sizes = {s['erp_size'] for s in specs if s['orientation'] == orientation}
         assert sizes == {(512, 512), (1600, 1600)}
     assert all(s['frames'] >= 8 for s in specs)
+    near = [s for s in BENCHMARKS.values() if s['scene'] == 'near']
+    assert sorted(s['orientation'] for s in near) == ['left_right', 'top_bottom']
+    assert all(s['frames'] >= 6 and s['erp_size'] == (512, 512) for s in near)
 
 
 def test_benchmark_is_generated_once_and_again_when_the_generator_changes(

@@ -37,9 +37,11 @@ def test_every_surface_keeps_clear_of_both_cameras(orientation, baseline):
     for kind in SCENE_KINDS:
         for seed in range(4):
             scene = make_scene(kind, seed, camera_centres=centres(rig))
-            for centre in centres(rig):
+            # 'near' keeps 1.2 baselines from cam0 and one from cam1, the rest 0.4 m
+            for centre, clear in zip(centres(rig), (1.2 * baseline, baseline)):
+                clear = clear if kind == 'near' else 0.4
                 nearest = trace(scene, centre, directions).distance.min()
-                assert nearest > 0.4, (kind, seed, centre, nearest)
+                assert nearest > clear, (kind, seed, centre, nearest)
 
 
 def test_rooms_are_closed_outdoor_has_sky_above():

@@ -75,11 +75,14 @@ class FlowBackend(abc.ABC):
         name: the registry name of the backend ('dis', 'raft_small', ...).
         device: where it computes: 'cpu' or 'cuda:N'.
         uses_axis: True if the backend needs the disparity axis hint (see `make_backend`).
+        takes_start: True if `forward_backward` can start from a given flow (DIS with
+            ``seed: search``).
     """
 
     name: str = ''
     device: str = 'cpu'
     uses_axis: bool = False
+    takes_start: bool = False
 
     def __call__(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
         """Flow from image0 to image1.
@@ -103,14 +106,34 @@ class FlowBackend(abc.ABC):
         check_image_pair(image0, image1)
         return self._backward(image0, image1)
 
-    def forward_backward(self, image0: np.ndarray,
-                         image1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def forward_backward(self, image0: np.ndarray, image1: np.ndarray, *,
+                         start=None) -> tuple[np.ndarray, np.ndarray]:
         """Both `__call__(image0, image1)` and `backward(image0, image1)`, as a tuple.
+
+        Args:
+            start: optional pair of ``(H, W, 2)`` float32 flows, forward and backward,
+                to start from (the full-range search's answer,
+                :class:`~sphstereo_ros.disparity.search.SearchResult`); a backend that
+                takes a start (``takes_start``) begins its own search there, the others
+                ignore it.
 
         Backends that can do both in one pass (a batch of two on a GPU) override this.
         """
         check_image_pair(image0, image1)
+        if start is not None and self.takes_start:
+            return self._flow_from(image0, image1, start[0]), \
+                self._backward_from(image0, image1, start[1])
         return self._flow(image0, image1), self._backward(image0, image1)
+
+    def _flow_from(self, image0: np.ndarray, image1: np.ndarray,
+                   start: np.ndarray) -> np.ndarray:
+        """The forward flow started from ``start`` (backends with ``takes_start``)."""
+        raise NotImplementedError(f'{type(self).__name__} takes no start')
+
+    def _backward_from(self, image0: np.ndarray, image1: np.ndarray,
+                       start: np.ndarray) -> np.ndarray:
+        """The backward flow started from ``start`` (backends with ``takes_start``)."""
+        raise NotImplementedError(f'{type(self).__name__} takes no start')
 
     def check_size(self, height: int, width: int) -> None:
         """Raise ValueError if the backend cannot compute flow on images of this size.

@@ -89,9 +89,13 @@ class DisFlow(FlowBackend):
             which only the forward-backward check uses; None = the same as
             ``finest_scale``. A coarser backward flow (a larger number) makes the check
             cheaper: one level up costs about a quarter of the time.
-        seed: 'none' (default) | 'sgbm': start DIS from OpenCV semi-global matching along
-            the epipolar lines (the ``sgbm`` backend with its defaults) where the image has
-            texture, and from zero elsewhere. SGBM's search finds the large disparities of
+        seed: 'search' (default) | 'none' | 'sgbm'. 'search': start DIS from the
+            pipeline's full-range search (:mod:`sphstereo_ros.disparity.search`) where it
+            has an answer, from zero elsewhere; without a search (``search.enabled``
+            false, or DIS called on its own) DIS starts from zero, as with 'none'.
+            'sgbm': start DIS from OpenCV semi-global matching along
+            the epipolar lines (the ``sgbm`` backend with its defaults) at full resolution
+            where the image has texture, and from zero elsewhere. SGBM's search finds the large disparities of
             near objects that DIS's coarse-to-fine search loses; on weak texture its
             matches are wrong, hence the texture rule. Costs SGBM's forward and backward
             matching per frame (docs/accuracy.md, "What DIS can reach").
@@ -142,6 +146,8 @@ class DisFlow(FlowBackend):
         if axis not in (0, 1):
             raise ValueError(f'axis must be 0 or 1, got {axis!r}')
         self.seed, self.axis = seed, axis
+        #: True with ``seed: search``: `forward_backward` takes the search's start.
+        self.takes_start = seed == 'search'
         self.seed_texture = check_option('seed_texture', seed_texture, float, 0.0)
         seed_search_px = check_option('seed_search_px', seed_search_px, int, 16)
         if seed_search_px % 16:
@@ -182,6 +188,14 @@ class DisFlow(FlowBackend):
         return self._calc(self._dis_backward, image1, image0,
                           self._seed_flow(image0, image1, backward=True))
 
+    def _flow_from(self, image0, image1, start):
+        self.check_size(*image0.shape[:2])
+        return self._calc(self._dis, image0, image1, start=start)
+
+    def _backward_from(self, image0, image1, start):
+        self.check_size(*image0.shape[:2])
+        return self._calc(self._dis_backward, image1, image0, start=start)
+
     def _seed_flow(self, image0: np.ndarray, image1: np.ndarray, *, backward: bool = False):
         """SGBM's flow of the pair (from image1 back to image0 with ``backward``), or None
         without a seed."""
@@ -216,9 +230,15 @@ class DisFlow(FlowBackend):
                              f'the disparity axis {self.axis}, got {height}x{width}')
 
     def _calc(self, dis, image0: np.ndarray, image1: np.ndarray,
-              seed_flow: np.ndarray | None = None) -> np.ndarray:
+              seed_flow: np.ndarray | None = None, *,
+              start: np.ndarray | None = None) -> np.ndarray:
+        """DIS's flow from image0 to image1, started from SGBM's ``seed_flow`` (where
+        textured) or from ``start`` as it is, else from zero."""
         grey0, grey1 = self.prepare(image0, image1)
-        start = None if seed_flow is None else self.start_flow(seed_flow, grey0)
+        if seed_flow is not None:
+            start = self.start_flow(seed_flow, grey0)
+        elif start is not None:
+            start = np.array(start, np.float32, order='C')  # DIS writes into it
         return np.asarray(dis.calc(grey0, grey1, start), dtype=np.float32)
 
     def start_flow(self, sgbm_flow: np.ndarray, grey: np.ndarray) -> np.ndarray:

@@ -174,9 +174,11 @@ class RaftFlow(FlowBackend):
         flows = self._run(self._to_tensor(image0), self._to_tensor(image1))
         return _to_numpy(flows[0])
 
-    def forward_backward(self, image0: np.ndarray,
-                         image1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Flow image0 -> image1 and image1 -> image0 in one batched pass of the network."""
+    def forward_backward(self, image0: np.ndarray, image1: np.ndarray, *,
+                         start=None) -> tuple[np.ndarray, np.ndarray]:
+        """Flow image0 -> image1 and image1 -> image0 in one batched pass of the network.
+        ``start`` is ignored: torchvision's RAFT takes no initial flow (docs/accuracy.md,
+        "Near range")."""
         check_image_pair(image0, image1)
         tensor0, tensor1 = self._to_tensor(image0), self._to_tensor(image1)
         flows = self._run(torch.cat([tensor0, tensor1]), torch.cat([tensor1, tensor0]))

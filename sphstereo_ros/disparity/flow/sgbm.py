@@ -11,6 +11,8 @@ Matching runs on the grey images (RGB is converted inside).
 """
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -23,6 +25,8 @@ _D = defaults('flow.sgbm')
 MODES = {name: getattr(cv2, f'STEREO_SGBM_MODE_{name.upper()}')
          for name in spec('flow.sgbm.mode').choices}
 
+#: The search range of ``num_disparities`` 0 (auto) outside a pipeline.
+AUTO_ALONE = 64
 # OpenCV returns fixed-point disparities with 4 fractional bits.
 _DISPARITY_SCALE = 16.0
 
@@ -32,7 +36,10 @@ class SgbmFlow(FlowBackend):
 
     Keyword options:
         axis: 0 = match along u (rows), 1 = along v (columns). Default 0.
-        num_disparities: size of the search range in pixels, a positive multiple of 16.
+        num_disparities: size of the search range in pixels, a positive multiple of 16, or
+            0 (auto, the default): 64 on its own, and in a pipeline the smallest multiple
+            of 16 that covers every disparity of a range down to the pipeline's nearest
+            (:meth:`cover_search`).
         min_disparity: smallest disparity searched, pixels (default 0: nothing beyond infinity).
         block_size: odd matched block side, 1 .. 255 pixels (default 5).
         p1, p2: smoothness penalties for disparity changes of 1 and of more than 1 pixel
@@ -60,7 +67,10 @@ class SgbmFlow(FlowBackend):
                  pre_filter_cap: int = _D['pre_filter_cap'], mode: str = _D['mode']):
         if axis not in (0, 1):
             raise ValueError(f'axis must be 0 or 1, got {axis!r}')
-        num_disparities = check_option('num_disparities', num_disparities, int, 16)
+        num_disparities = check_option('num_disparities', num_disparities, int, 0)
+        #: True for num_disparities 0: the pipeline sets the search range.
+        self.auto = num_disparities == 0
+        num_disparities = num_disparities or AUTO_ALONE
         if num_disparities % 16:
             raise ValueError(f'num_disparities must be a multiple of 16, got {num_disparities}')
         block_size = check_option('block_size', block_size, int, 1)
@@ -89,6 +99,28 @@ class SgbmFlow(FlowBackend):
             speckleWindowSize=check_option('speckle_window_size', speckle_window_size, int, 0),
             speckleRange=check_option('speckle_range', speckle_range, int, 0),
             mode=MODES[mode])
+
+    def cover_search(self, max_disparity_px: float) -> str | None:
+        """Make the search reach ``max_disparity_px`` (the pipeline's largest disparity).
+
+        With ``num_disparities`` 0 (auto) the range becomes the smallest multiple of 16
+        that covers it. An explicit range wins; it returns a warning when that range
+        stops short, else None.
+        """
+        needed = 16 * max(1, math.ceil((math.floor(max_disparity_px) + 1 -
+                                        self.min_disparity) / 16))
+        if self.auto:
+            self._matcher.setNumDisparities(needed)
+            self.min_length += needed - self.num_disparities
+            self.num_disparities = needed
+            return None
+        reach = self.min_disparity + self.num_disparities - 1
+        if reach < max_disparity_px:
+            return (f'flow.sgbm.num_disparities {self.num_disparities} searches up to {reach} '
+                    f'px, short of the {max_disparity_px:.0f} px of the nearest range the '
+                    f'pipeline covers: nearer points will be wrong or invalid; set it to '
+                    f'{needed}, or 0 (auto)')
+        return None
 
     def _flow(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
         left, right = self._along_rows(image0), self._along_rows(image1)
