@@ -156,6 +156,8 @@ class EacsConfig:
             search's by more than ``search_agreement_px`` and 5 % (``disagrees``); needs
             the search (:class:`SearchConfig`).
         search_agreement_px: that tolerance, pixels.
+        confidence_threshold: pixels of a lower confidence
+            (:mod:`sphstereo_ros.disparity.confidence`) are invalid; 0 = off.
 
     Raises:
         ConfigError: a value that is not allowed, naming its ``eacs.*`` parameter.
@@ -168,11 +170,16 @@ class EacsConfig:
     speckle_range_px: float = _d('eacs.speckle_range_px')
     ambiguity_check: bool = _d('eacs.ambiguity_check')
     search_agreement_px: float = _d('eacs.search_agreement_px')
+    confidence_threshold: float = _d('eacs.confidence_threshold')
 
     def __post_init__(self):
         for name in ('consistency_px', 'negative_tolerance_px', 'speckle_range_px',
                      'search_agreement_px'):
             _non_negative(f'eacs.{name}', getattr(self, name))
+        _non_negative('eacs.confidence_threshold', self.confidence_threshold)
+        if self.confidence_threshold > 1:
+            raise ConfigError(f'eacs.confidence_threshold: expected 0 .. 1, got '
+                              f'{self.confidence_threshold!r}')
         if not isinstance(self.ambiguity_check, (bool, np.bool_)):
             raise ConfigError(f'eacs.ambiguity_check: expected true or false, got '
                               f'{self.ambiguity_check!r}')

@@ -279,6 +279,9 @@ PIPELINE_SPECS = (
     _s('eacs.search_agreement_px', 'float', 4.0,
        'largest difference kept between the final disparity and the search\'s', FRAME,
        'px', low=0.0, high=100000.0),
+    _s('eacs.confidence_threshold', 'float', 0.3,
+       'invalidate pixels whose confidence (the confidence output, 0 .. 1) is below this, '
+       'in disparity, range and points; 0: off (host path only)', FRAME, low=0.0, high=1.0),
     _s('search.enabled', 'bool', True,
        'the full-range search on a reduced grid: seeds the flow (flow.dis.seed search) and '
        'feeds eacs.ambiguity_check (host path only)', FRAME),
@@ -477,6 +480,8 @@ NODE_SPECS = (
     _s('publish_depth', 'bool', False, 'deprecated: publish the range image on depth too '
        '(not a REP-118 depth image: use publish_range)', FRAME),
     _s('publish_points', 'bool', False, 'publish points (PointCloud2, cam0 frame)', FRAME),
+    _s('publish_confidence', 'bool', False, 'publish the confidence on confidence (32FC1, '
+       '0 .. 1 per valid pixel, NaN invalid; rect frame, the header of disparity)', FRAME),
     _s('publish_erp', 'bool', False, 'publish the rectified pair on camN/image_erp', FRAME),
     _s('publish_disparity_image', 'bool', False, 'publish the disparity as a plain 32FC1 '
        'Image on disparity/image (the DisparityImage pixels, -1 invalid)', FRAME),
@@ -510,6 +515,7 @@ NODE_SPECS = (
           ('cam1_info', 'cam1/camera_info', 'the cam1 CameraInfo'),
           ('disparity', 'disparity', 'the DisparityImage'),
           ('range', 'range', 'the range image'),
+          ('confidence', 'confidence', 'the confidence image'),
           ('depth', 'depth', 'the range image under its deprecated name'),
           ('rect_transform', 'rect_transform', 'the rect frame in the cam0 frame '
            '(geometry_msgs/TransformStamped, transient local)'),

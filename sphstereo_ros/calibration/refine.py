@@ -61,18 +61,22 @@ def frame_matches(result, grid, *, step: int) -> Correspondences:
         raise Degenerate('no parallax' if 'same image' in fault else 'no texture', fault)
     if result.orthogonal is None:
         raise Degenerate('no texture', 'no flow across the baseline in the result')
-    valid = np.isfinite(result.disparity) & np.isfinite(result.orthogonal)
+    # the matches EACS kept, before the confidence threshold: that says how sure a
+    # range is, and would keep only the textured pixels of a weakly textured view
+    matched = getattr(result, 'matched_disparity', None)
+    matched = result.disparity if matched is None else matched
+    valid = np.isfinite(matched) & np.isfinite(result.orthogonal)
     grey = to_gray(np.ascontiguousarray(result.erp0))
     textured = valid & (texture_energy(grey) > TEXTURE_ENERGY)
     if textured.sum() < MIN_TEXTURED_SHARE * max(1, valid.sum()) or not textured.any():
         raise Degenerate('no texture', f'{int(textured.sum())} of {int(valid.sum())} valid '
                          'pixels have texture: too little to measure a rotation (a blinded '
                          'camera, a blank view)')
-    if np.percentile(np.abs(result.disparity[textured]), 95) < NO_PARALLAX_PX:
+    if np.percentile(np.abs(matched[textured]), 95) < NO_PARALLAX_PX:
         raise Degenerate('no parallax', 'no parallax between the cameras (every textured '
                          f'match within {NO_PARALLAX_PX} px of zero disparity): cam1 shows '
                          "cam0's view (a frozen or duplicated camera)")
-    disparity = np.where(textured, result.disparity, np.nan)
+    disparity = np.where(textured, matched, np.nan)
     return matches_of(disparity, result.orthogonal, grid, step=step)
 
 

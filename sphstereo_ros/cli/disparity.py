@@ -77,6 +77,10 @@ def run(args) -> int:
                'range.npy': result.range_m.astype(np.float32),
                'erp0.png': erps[0], 'erp1.png': erps[1],
                'disparity.png': colour_disparity(result.disparity)}
+    confidence = getattr(result, 'confidence', None)
+    if confidence is not None:  # the host path's: 0 .. 1, NaN invalid
+        outputs['confidence.npy'] = confidence.astype(np.float32)
+        outputs['confidence.png'] = colour_disparity(confidence, max_px=1.0)
     folder = out_dir(args.out)
     write_outputs(folder, outputs)  # all or none
     print(f'{pipeline.backend.name}: {100 * result.valid.mean():.1f} % valid, median disparity '

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from ..disparity.metrics import KEYS, disparity_metrics, mean_metrics
+from ..disparity.metrics import KEYS, ause, disparity_metrics, mean_metrics
 from ..params import load_params_file
 from ..schema import GEOMETRY_SECTIONS
 from ..synthetic.reader import Dataset, DatasetError
@@ -113,6 +113,7 @@ def run(args) -> int:
     pipeline = pipeline_from_args(_settings(args), args, rig=dataset.rig)
     count = len(dataset) if args.frames is None else min(args.frames, len(dataset))
     per_frame, seconds = [], 0.0
+    errors, confidences = [], []  # of the valid scored pixels, for the sparsification
     show = not args.quiet and (args.progress or sys.stderr.isatty())
     try:
         for index in range(count):
@@ -124,6 +125,12 @@ def run(args) -> int:
             result = pipeline(frame.image0, frame.image1)
             seconds += time.perf_counter() - start
             metrics = score_frame(result, frame, dataset.rig.baseline)
+            if getattr(result, 'confidence', None) is not None:
+                kept = np.isfinite(result.disparity) & np.isfinite(frame.disparity)
+                if frame.sky is not None:
+                    kept &= ~frame.sky
+                errors.append(np.abs(result.disparity - frame.disparity)[kept])
+                confidences.append(result.confidence[kept])
             metrics['frame'] = frame.name
             per_frame.append(metrics)
             if show:
@@ -151,6 +158,8 @@ def run(args) -> int:
                         for reason, count in reasons.items()}
     if per_frame and all('bands' in m for m in per_frame):
         mean['bands'] = pooled_bands(per_frame)
+    if errors and sum(e.size for e in errors):
+        mean['sparsification'] = ause(np.concatenate(errors), np.concatenate(confidences))
     _print_table(per_frame, mean, pipeline.backend.name, dataset.path)
     if args.json:
         summary = {'dataset': str(dataset.path), 'backend': pipeline.backend.name,
@@ -201,4 +210,11 @@ def _print_table(per_frame, mean, backend, path) -> None:
         if band['scored']:
             print(f'range {name.replace("_", " ")}: density {band["density"]:.1f} %, '
                   f'wrong-valid {band["wrong_valid"]:.2f} % of {band["scored"]} pixels')
+    if 'sparsification' in mean:
+        curve = mean['sparsification']
+        print(f'confidence: AUSE {curve["ause"]:.4f} px (MAE of the kept pixels with the '
+              f'least confident 0 / 25 / 50 / 75 % removed: ' + ' / '.join(
+                  f'{curve["by_confidence"][i]:.3f}' for i in (0, 5, 10, 15)) +
+              '; oracle ' + ' / '.join(f'{curve["oracle"][i]:.3f}' for i in (0, 5, 10, 15))
+              + ')')
     print(f'fps {mean["fps"]:.2f} (whole path, rectification included)')

@@ -67,3 +67,55 @@ def mean_metrics(per_frame: list) -> dict:
     if per_frame:
         out['RMSE'] = float(np.sqrt(out['MSE']))
     return out
+
+
+#: The shares of pixels removed along a sparsification curve, 0 .. 0.95 by 0.05.
+SPARSIFICATION_STEPS = tuple(i / 20.0 for i in range(20))
+
+
+def sparsification(errors: np.ndarray, order: np.ndarray,
+                   steps=SPARSIFICATION_STEPS) -> np.ndarray:
+    """Mean error of the pixels kept when the first ``step`` share of ``order`` is
+    removed, for each step: the sparsification curve (Ilg et al. 2018).
+
+    Args:
+        errors: ``(N,)`` absolute errors of the valid pixels.
+        order: ``(N,)`` indices into ``errors``, the pixel to remove first first (the
+            least confident; the largest error for the oracle's curve).
+        steps: shares removed, each in [0, 1).
+
+    Returns:
+        ``(len(steps),)`` float64 (NaN for no pixels).
+    """
+    errors = np.asarray(errors, np.float64)
+    if errors.size == 0:
+        return np.full(len(steps), np.nan)
+    ordered = errors[np.asarray(order)]
+    tail = np.cumsum(ordered[::-1])[::-1]  # sum of the errors from position i on
+    out = []
+    for step in steps:
+        if not 0.0 <= step < 1.0:
+            raise ValueError(f'steps: expected shares in [0, 1), got {step!r}')
+        start = min(int(round(step * errors.size)), errors.size - 1)
+        out.append(tail[start] / (errors.size - start))
+    return np.asarray(out)
+
+
+def ause(errors: np.ndarray, confidence: np.ndarray, steps=SPARSIFICATION_STEPS) -> dict:
+    """Sparsification by ``confidence`` against the oracle's (by the error itself):
+    both curves and the area between them (AUSE, trapezoids over the steps; 0 = the
+    confidence ranks pixels as the errors do).
+
+    Returns:
+        ``{'steps', 'by_confidence', 'oracle', 'ause'}`` (lists of floats, and a float).
+    """
+    errors = np.asarray(errors, np.float64)
+    confidence = np.asarray(confidence, np.float64)
+    if errors.shape != confidence.shape:
+        raise ValueError(f'confidence: expected shape {errors.shape}, got {confidence.shape}')
+    by_confidence = sparsification(errors, np.argsort(confidence, kind='stable'), steps)
+    oracle = sparsification(errors, np.argsort(-errors, kind='stable'), steps)
+    gap = by_confidence - oracle
+    area = float(np.trapezoid(gap, steps)) if errors.size else float('nan')
+    return {'steps': list(steps), 'by_confidence': by_confidence.tolist(),
+            'oracle': oracle.tolist(), 'ause': area}

@@ -19,6 +19,7 @@ from ..geometry.erp import build_maps, check_overlap, fixed_point_maps, remap
 from ..geometry.rig import Rig
 from ..geometry.triangulation import max_disparity_map, range_from_disparity
 from .camera_faults import camera_fault
+from .confidence import confidence_map
 from .eacs import select_disparity
 from .flow.base import FlowBackend, backend_from_config
 from .search import EpipolarSearch, SearchResult, search_bound, search_min_range
@@ -43,8 +44,14 @@ class PipelineResult:
             :func:`~sphstereo_ros.disparity.camera_faults.camera_fault`): every pixel is
             then invalid; None for a frame matched as usual.
         rejected: pixels each EACS rule rejected (``occluded``, ``ambiguous``,
-            ``disagrees``, ``speckles``), counted.
+            ``disagrees``, ``speckles``, then ``low_confidence``), counted.
+        confidence: ``(H, W)`` float32 0 .. 1 of every valid pixel, NaN elsewhere
+            (:func:`~sphstereo_ros.disparity.confidence.confidence_map`); None from a
+            path that does not compute it.
         search: the full-range search's answer (None without the search).
+        matched_disparity: EACS's disparity before the confidence threshold (``disparity``
+            itself when the threshold is off): the matches the rig's calibration reads,
+            whose evidence is the flow across the axis, not how sure a range is.
     """
 
     disparity: np.ndarray
@@ -60,6 +67,8 @@ class PipelineResult:
     fault: str | None = None
     rejected: dict = field(default_factory=dict)
     search: SearchResult | None = None
+    confidence: np.ndarray = None
+    matched_disparity: np.ndarray = None
 
 
 class StereoPipeline:
@@ -176,6 +185,7 @@ class StereoPipeline:
             range_m=_nan_like(shape) if self.compute_range else None,
             orthogonal_median=NAN, orthogonal_p95=NAN, erp0=erp0, erp1=erp1,
             occluded=np.zeros(shape, bool), orthogonal=None, fault=fault,
+            confidence=_nan_like(shape),
             timings={'rectify': elapsed, 'search': 0.0, 'flow': 0.0, 'eacs': 0.0,
                      'range': 0.0, 'total': elapsed})
 
@@ -216,21 +226,33 @@ class StereoPipeline:
                                 speckle_range_px=settings.speckle_range_px,
                                 search=found if settings.ambiguity_check else None,
                                 agreement_px=settings.search_agreement_px)
+        measured = self.measures_orthogonal  # SGBM's 0 across the axis is no measurement
+        confidence = confidence_map(disparity=eacs.disparity, valid=eacs.valid, erp0=erp0,
+                                    axis=axis, round_trip=eacs.round_trip, search=found,
+                                    orthogonal=eacs.orthogonal if measured else None)
+        disparity, valid, rejected = eacs.disparity, eacs.valid, eacs.rejected()
+        if settings.confidence_threshold > 0:
+            with np.errstate(invalid='ignore'):
+                low = valid & (confidence < np.float32(settings.confidence_threshold))
+            valid = valid & ~low
+            disparity = np.where(low, np.float32(np.nan), disparity)
+            confidence = np.where(low, np.float32(np.nan), confidence)
+            rejected['low_confidence'] = int(np.count_nonzero(low))
         t3 = time.perf_counter()
         rng = None
         if self.compute_range:
-            rng = range_from_disparity(eacs.disparity, self.rig.erp, self.rig.baseline,
+            rng = range_from_disparity(disparity, self.rig.erp, self.rig.baseline,
                                        min_range=self.min_range_m, max_range=self.max_range_m)
         t4 = time.perf_counter()
         timings = {'rectify': t1 - t0, 'search': ts - t1, 'flow': t2 - ts, 'eacs': t3 - t2,
                    'range': t4 - t3, 'total': t4 - t0}
-        measured = self.measures_orthogonal  # SGBM's 0 across the axis is no measurement
-        return PipelineResult(disparity=eacs.disparity, valid=eacs.valid, range_m=rng,
+        return PipelineResult(disparity=disparity, valid=valid, range_m=rng,
                               orthogonal_median=eacs.orthogonal_median if measured else NAN,
                               orthogonal_p95=eacs.orthogonal_p95 if measured else NAN,
                               erp0=erp0, erp1=erp1, occluded=eacs.occluded, timings=timings,
                               orthogonal=eacs.orthogonal if measured else None,
-                              rejected=eacs.rejected(), search=found)
+                              rejected=rejected, search=found, confidence=confidence,
+                              matched_disparity=eacs.disparity)
 
 
 NAN = float('nan')

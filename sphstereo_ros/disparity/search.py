@@ -51,12 +51,15 @@ class SearchResult:
         textured: ``(H, W)`` bool: cam0's image has texture along the epipolar line
             there (``search.texture``); where it has none the search says nothing.
         textured_backward: the same for cam1's image.
+        scale: the reduction the search ran at: its answers are whole steps of this many
+            full-grid pixels (sub-step from the matcher's interpolation).
     """
 
     disparity: np.ndarray
     backward: np.ndarray
     textured: np.ndarray
     textured_backward: np.ndarray
+    scale: int = 1
 
     def flow(self, *, axis: int, backward: bool = False) -> np.ndarray:
         """The answer as an ``(H, W, 2)`` float32 flow to start a backend from (cam0 ->
@@ -138,7 +141,8 @@ class EpipolarSearch:
             fwd, bwd = (np.where(d <= self._bound + self.scale, d, np.nan) for d in grown)
         return SearchResult(disparity=fwd, backward=bwd,
                             textured=self._grow(textured[0].view(np.uint8)) > 0,
-                            textured_backward=self._grow(textured[1].view(np.uint8)) > 0)
+                            textured_backward=self._grow(textured[1].view(np.uint8)) > 0,
+                            scale=self.scale)
 
     def _reduce(self, image: np.ndarray) -> np.ndarray:
         grey = to_gray(image)

@@ -191,6 +191,8 @@ class PipelineMonitor:
         self._latency = LatencyWindow(size=samples)
         self._orthogonal = LatencyWindow(size=samples)
         self._stages: dict[str, LatencyWindow] = {}
+        #: The last frame's pixels, per cent of the ERP grid: valid, and per EACS rule.
+        self._pixels: dict[str, float] = {}
         self._rejected, self._replaced = Counter(), 0
         self._last_pair_s: float | None = None
         self._last_frame_s: float | None = None
@@ -273,16 +275,22 @@ class PipelineMonitor:
     def frame_published(self, *, now_s: float, stamp_s: float,
                         stage_times_s: Mapping[str, float],
                         orthogonal_median_px: float | None = None,
-                        fault: str | None = None) -> None:
+                        fault: str | None = None,
+                        pixels: Mapping[str, float] | None = None) -> None:
         """A disparity stamped ``stamp_s`` went out at ``now_s``; stage times in seconds;
         ``fault``: why every pixel of it is invalid (a blinded or duplicated camera), an
-        ERROR of the output status until a frame without one."""
+        ERROR of the output status until a frame without one; ``pixels``: the frame's
+        shares of the ERP grid, per cent, ``valid`` and one per EACS rule that rejected
+        pixels (``occluded``, ``ambiguous``, ``disagrees``, ``speckles``,
+        ``low_confidence``)."""
         self._frames_out.tick(now_s)
         self._latency.add(now_s - stamp_s)
         if orthogonal_median_px is not None:
             self._orthogonal.add(orthogonal_median_px)
         with self._lock:
             self._last_frame_s, self._fault = now_s, fault
+            if pixels is not None:
+                self._pixels = dict(pixels)
             for name, seconds in stage_times_s.items():
                 self._stages.setdefault(name, LatencyWindow(size=self._samples)).add(seconds)
 
@@ -338,6 +346,7 @@ class PipelineMonitor:
         latency, orthogonal = self._latency.snapshot(), self._orthogonal.snapshot()
         with self._lock:
             stages, replaced = dict(self._stages), self._replaced
+            pixels = dict(self._pixels)
             last, last_pair = self._last_frame_s, self._last_pair_s
             rejected, fault = self._rejected.most_common(1), self._fault
         silent_s = now_s - (self._start_s if last is None else last)
@@ -347,6 +356,9 @@ class PipelineMonitor:
         for name, window in stages.items():
             values += _window_values(f'Stage {name}', window.snapshot(), 's', ('mean', 'p95'))
         values += _window_values('Orthogonal residual', orthogonal, 'px', ('last', 'p50'))
+        values += [_kv('Pixels valid (%)' if name == 'valid' else
+                       f'Pixels rejected: {name} (%)', float(share))
+                   for name, share in pixels.items()]
         values += [_kv('Pairs replaced unprocessed', replaced), _kv('Device', self._device),
                    _kv('Backend', self._backend)]
         warnings = []

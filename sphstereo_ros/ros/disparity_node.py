@@ -60,6 +60,17 @@ _GREY = ('mono8', '8UC1')
 _GREY16 = ('mono16', '16UC1')
 
 
+def pixel_shares(result) -> dict:
+    """The shares of the ERP grid, per cent, that a result marks valid and that each EACS
+    rule rejected (``PipelineResult.rejected``; a path that counts none has only
+    ``valid``)."""
+    size = max(1, result.valid.size)
+    shares = {'valid': 100.0 * float(np.count_nonzero(result.valid)) / size}
+    for reason, count in (getattr(result, 'rejected', None) or {}).items():
+        shares[reason] = 100.0 * count / size
+    return shares
+
+
 class Rejected(ValueError):
     """An input message or pair that is dropped; ``reason`` is its diagnostics key."""
 
@@ -543,7 +554,8 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         self._monitor.frame_published(
             now_s=self._now_s(), stamp_s=stamp_to_ns(frame0.header.stamp) * 1e-9,
             stage_times_s=stages,
-            orthogonal_median_px=residual if math.isfinite(residual) else None, fault=fault)
+            orthogonal_median_px=residual if math.isfinite(residual) else None, fault=fault,
+            pixels=pixel_shares(result))
         if self._tracker is not None:
             self._tracker.observe(state.pipeline, self._config, result)
 

@@ -150,6 +150,13 @@ def _range(frame: FrameOutputs, header) -> Image:
         frame.result.range_m, '32FC1', header=header))
 
 
+def _confidence(frame: FrameOutputs, header) -> Image:
+    confidence = getattr(frame.result, 'confidence', None)
+    if confidence is None:  # a path that does not compute it: no pixel is vouched for
+        confidence = np.full(frame.result.disparity.shape, np.nan, np.float32)
+    return conversions.numpy_to_image(confidence, '32FC1', header=header)
+
+
 def _points(frame: FrameOutputs, header) -> PointCloud2:
     rig = frame.rig
     points = triangulation.points_in_cam0(frame.result.range_m, rig.erp, rig.R_rect0,
@@ -189,6 +196,9 @@ OUTPUTS = _records(
     Output('depth', Image, 'publish_depth', RECT, _range,
            'deprecated: the same image as `range` (not a REP-118 depth image)',
            frozenset({'range'})),
+    Output('confidence', Image, 'publish_confidence', RECT, _confidence,
+           '32FC1, 0 .. 1 per valid pixel (docs/accuracy.md, "Confidence"), NaN invalid; '
+           'the header of `disparity`'),
     Output('points', PointCloud2, 'publish_points', CAM0, _points,
            "x y z float32 in cam0's frame, organised H x W, NaN invalid",
            frozenset({'range'}),

@@ -149,6 +149,7 @@ def test_the_device_path_writes_the_range_even_when_told_not_to_compute_it(
     disparity, range_m = np.load(out / 'disparity.npy'), np.load(out / 'range.npy')
     assert range_m.shape == disparity.shape == (96, 96)
     assert np.isfinite(range_m).any()
+    # the device path computes no confidence: no confidence files
     assert sorted(p.name for p in out.iterdir()) == [
         'disparity.npy', 'disparity.png', 'erp0.png', 'erp1.png', 'range.npy']
 
@@ -193,4 +194,5 @@ def test_an_output_that_cannot_be_written_leaves_none_of_them(dataset, tmp_path,
     (out / '.range.partial.npy').rmdir()
     assert main(_args(dataset, out)) == 0
     assert sorted(p.name for p in out.iterdir()) == [
-        'disparity.npy', 'disparity.png', 'erp0.png', 'erp1.png', 'range.npy']
+        'confidence.npy', 'confidence.png', 'disparity.npy', 'disparity.png', 'erp0.png',
+        'erp1.png', 'range.npy']

@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from sphstereo_ros.config import (DeviceConfig, EacsConfig, pipeline_config,
+from sphstereo_ros.config import (DeviceConfig, EacsConfig, SearchConfig, pipeline_config,
                                   rig_to_params)
 from sphstereo_ros.device.pipeline import DevicePipeline
 from sphstereo_ros.disparity.flow.base import make_backend
@@ -71,8 +71,11 @@ def test_remap_is_within_one_grey_level(rig, random_raft):
 @pytest.mark.parametrize('kind', ['room', 'outdoor'])
 def test_disparity_agrees_with_stereo_pipeline(rig, raft, kind):
     image0, image1 = scene_pair(rig, kind)
-    eacs = EacsConfig(consistency_px=1.0, negative_tolerance_px=0.5)  # what was measured
-    expected = StereoPipeline(rig=rig, backend=raft, eacs=eacs)(image0, image1)
+    eacs = EacsConfig(consistency_px=1.0, negative_tolerance_px=0.5,  # what was measured
+                      confidence_threshold=0.0)  # the device path has no confidence
+    # nor the full-range search and its ambiguity check
+    expected = StereoPipeline(rig=rig, backend=raft, eacs=eacs,
+                              search=SearchConfig(enabled=False))(image0, image1)
     result = DevicePipeline(rig=rig, raft=raft, eacs=eacs)(image0, image1)
     assert result.disparity.shape == (64, 64) and result.disparity.dtype == np.float32
     assert (result.valid != expected.valid).mean() < 0.03  # measured: 1.6 %, 1.1 %

@@ -52,10 +52,11 @@ BOUNDS = {'dis': (0.6, 6.0, 90.0, 0.1), 'sgbm': (0.4, 2.0, 90.0, 0.1),
 
 
 def _pipeline(params, backend, raft_weights=None):
-    overrides = {'flow.backend': backend}
+    # the matchers' bounds: no confidence threshold (its own tests: test_confidence.py)
+    overrides = {'flow.backend': backend, 'eacs.confidence_threshold': 0.0}
     if backend == 'dis_seeded':  # DIS started from SGBM where textured
         overrides = {'flow.backend': 'dis', 'flow.dis.seed': 'sgbm',
-                     'flow.dis.seed_search_px': 32}
+                     'flow.dis.seed_search_px': 32, 'eacs.confidence_threshold': 0.0}
     if backend == 'raft_small':
         overrides.update({'flow.raft.checkpoint': str(raft_weights),
                           'flow.raft.iterations': 12, 'flow.raft.device': 'cpu'})
@@ -102,8 +103,11 @@ def test_result_contract(room):
 
 def test_consistency_check_trades_density_for_accuracy(room):
     params, frame = room
+    # without the check the confidence lacks the round trip's evidence: the threshold,
+    # off here, would then remove other pixels
     checked, unchecked = (StereoPipeline.from_config(pipeline_config(
-        {**params, 'eacs.consistency_check': check})) for check in (True, False))
+        {**params, 'eacs.consistency_check': check, 'eacs.confidence_threshold': 0.0}))
+        for check in (True, False))
     on, off = checked(frame.image0, frame.image1), unchecked(frame.image0, frame.image1)
     assert not (on.valid & ~off.valid).any(), 'the check only removes pixels'
     assert not off.occluded.any() and on.occluded.any()

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sphstereo_ros.config import DepthConfig
+from sphstereo_ros.config import DepthConfig, EacsConfig, SearchConfig
 from sphstereo_ros.disparity.flow.base import make_backend
 from sphstereo_ros.disparity.pipeline import StereoPipeline
 from sphstereo_ros.geometry.rig import make_rig
@@ -48,7 +48,12 @@ def room(request, tmp_path_factory):
 
 
 def _run(rig, frame, **limits):
-    pipeline = StereoPipeline(rig=rig, backend=make_backend('dis'), depth=DepthConfig(**limits))
+    # the full-range search reaches down to the minimum range by design, and the
+    # confidence weighs a pixel against its valid neighbours, so both would answer
+    # differently with and without a limit: off, the limits alone are compared
+    pipeline = StereoPipeline(rig=rig, backend=make_backend('dis', seed='none'),
+                              depth=DepthConfig(**limits), search=SearchConfig(enabled=False),
+                              eacs=EacsConfig(confidence_threshold=0.0))
     return pipeline(frame.image0, frame.image1)
 
 

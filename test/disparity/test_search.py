@@ -100,10 +100,16 @@ def test_a_near_board_dis_alone_puts_too_far_is_right_from_the_search(orientatio
         wrong = valid & (np.abs(result.disparity - truth.disparity) > 3.0)
         return valid.sum(), wrong.sum(), result
 
-    valid, wrong, _ = scored({'flow.dis.seed': 'none', 'search.enabled': False})
-    assert valid > 0.1 * board.sum() and wrong > 0.9 * valid  # valid, and too far
-    valid, wrong, result = scored({})
+    # before the search and the confidence: valid, and too far
+    valid, wrong, _ = scored({'flow.dis.seed': 'none', 'search.enabled': False,
+                              'eacs.confidence_threshold': 0.0})
+    assert valid > 0.1 * board.sum() and wrong > 0.9 * valid
+    # the search alone gets it right
+    valid, wrong, result = scored({'eacs.confidence_threshold': 0.0})
     assert valid > 0.5 * board.sum() and wrong < 0.02 * valid, (valid, wrong)
+    # and the default threshold keeps it so, with fewer pixels
+    valid, wrong, result = scored({})
+    assert valid > 0.25 * board.sum() and wrong < 0.02 * valid, (valid, wrong)
     assert result.search is not None and result.timings['search'] > 0
 
 

@@ -148,7 +148,8 @@ def test_a_signal_as_the_cli_finishes_is_its_line_or_nothing(tmp_path, signum, c
         assert _lines(err)[-1] in (f'sphstereo: {word}', f'sphstereo disparity: {word}'), err
     assert 'Traceback' not in err
     assert sorted(p.name for p in out.iterdir()) == [
-        'disparity.npy', 'disparity.png', 'erp0.png', 'erp1.png', 'range.npy']
+        'confidence.npy', 'confidence.png', 'disparity.npy', 'disparity.png', 'erp0.png',
+        'erp1.png', 'range.npy']
 
 
 @pytest.mark.parametrize('entry', ['sphstereo_ros.cli', 'sphstereo_ros.ros.entry'])

@@ -344,8 +344,15 @@ def test_diagnostics_and_warn_on_a_rotated_camera(harness_of, misalignment, leve
     values = output[2]
     residual = float(values['Orthogonal residual p50 (px)'])
     assert residual > 0.8 if level else residual < 0.3
-    for stage in ('convert', 'rectify', 'flow', 'eacs', 'range', 'publish'):
+    for stage in ('convert', 'rectify', 'search', 'flow', 'eacs', 'range', 'publish'):
         assert 0.0 <= float(values[f'Stage {stage} mean (s)']) < 1.0
+    # the last frame's pixels: valid, and what each rule rejected, shares of the grid
+    shares = {k: float(v) for k, v in values.items() if k.startswith('Pixels')}
+    assert 0 < shares['Pixels valid (%)'] < 100
+    for rule in ('occluded', 'ambiguous', 'disagrees', 'speckles', 'low_confidence'):
+        assert 0 <= shares[f'Pixels rejected: {rule} (%)'] < 100
+    assert shares['Pixels rejected: occluded (%)'] > 0
+    assert sum(shares.values()) <= 100 + 1e-6
     assert 0.0 < float(values['Latency p95 (s)']) < 2.0
     assert float(values['Actual frequency (Hz)']) > 0.5
     assert (values['Device'], values['Backend'], values['Pairs replaced unprocessed']) == \

@@ -115,6 +115,21 @@ def test_healthy_pipeline_reports_ok_with_frequency_and_timestamp_keys():
     assert (got['Pairs replaced unprocessed'], got['Device'], got['Backend']) == ('1', 'cpu', 'dis')
 
 
+def test_the_last_frames_pixel_shares_are_reported_per_rule():
+    monitor = running_monitor()
+    _, output = diagnose(monitor)
+    assert not any(key.startswith('Pixels') for key in values_of(output))  # none given yet
+    monitor.frame_published(now_s=START + 5.0, stamp_s=START + 4.9, stage_times_s={},
+                            pixels={'valid': 61.25, 'occluded': 20.5, 'ambiguous': 3.0,
+                                    'low_confidence': 10.0})
+    monitor.frame_published(now_s=START + 5.0, stamp_s=START + 4.95, stage_times_s={},
+                            pixels={'valid': 50.0, 'occluded': 25.0})
+    got = values_of(diagnose(monitor)[1])
+    pixels = {k: v for k, v in got.items() if k.startswith('Pixels')}
+    assert pixels == {'Pixels valid (%)': '50.000000',
+                      'Pixels rejected: occluded (%)': '25.000000'}  # the last frame's
+
+
 def test_low_output_rate_warns():
     _, output = diagnose(running_monitor(frame_every=2, expected_rate_hz=6.0))
     assert output.level == DiagnosticStatus.WARN
