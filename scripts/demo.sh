@@ -6,7 +6,7 @@
 #
 # Usage: scripts/demo.sh [left_right|top_bottom] [DEMO OPTIONS...]
 #   DEMO OPTIONS: --duration S (20), --rate HZ (15), --scene room|outdoor|lowtex,
-#                 --backend auto|dis|raft_small, --weights FILE, --out DIR
+#                 --backend auto|dis|raft_small, --weights FILE, --params FILE, --out DIR
 #   or SPHSTEREO_DEMO_ORIENTATION=top_bottom scripts/demo.sh
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

@@ -44,21 +44,30 @@ TREND_WINDOW = 63
 NO_EVIDENCE = 0.5
 
 
-def _falloff(value: np.ndarray, scale: float) -> np.ndarray:
-    ratio = value * np.float32(1.0 / scale)
-    return np.float32(1.0) / (np.float32(1.0) + ratio * ratio)
+def _penalise(denominator: np.ndarray, value: np.ndarray, scale: float) -> None:
+    """``denominator *= 1 + (value / scale)^2`` in place (``value`` is overwritten): one
+    factor ``1 / (1 + (value / scale)^2)`` of the confidence, as a divisor. NaN in
+    ``value`` becomes the divisor of missing evidence."""
+    np.multiply(value, np.float32(1.0 / scale), out=value)
+    np.multiply(value, value, out=value)
+    value += np.float32(1.0)
+    cv2.patchNaNs(value, 1.0 / NO_EVIDENCE)  # in place, as nan_to_num but faster
+    denominator *= value
 
 
 def _departure(orthogonal: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """``|o - trend|``: the flow across the axis less its mean over the valid pixels of
-    a :data:`TREND_WINDOW` window around each pixel (0 where there is none)."""
+    a :data:`TREND_WINDOW` window around each pixel (only meaningful where valid)."""
     weight = valid.astype(np.float32)
-    values = np.where(valid, orthogonal, np.float32(0.0)).astype(np.float32)
+    values = np.array(orthogonal, np.float32, order='C')
+    cv2.patchNaNs(values, 0.0)
     size = (TREND_WINDOW, TREND_WINDOW)
     total = cv2.boxFilter(values, -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
     count = cv2.boxFilter(weight, -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    trend = total / np.maximum(count, np.float32(1.0))
-    return np.abs(values - trend) * weight
+    np.maximum(count, np.float32(1.0), out=count)
+    np.divide(total, count, out=total)
+    np.subtract(values, total, out=total)
+    return np.abs(total, out=total)
 
 
 def confidence_map(*, disparity: np.ndarray, valid: np.ndarray, erp0: np.ndarray, axis: int,
@@ -76,21 +85,23 @@ def confidence_map(*, disparity: np.ndarray, valid: np.ndarray, erp0: np.ndarray
         orthogonal: ``(H, W)`` flow across the axis, pixels, NaN where invalid, or None
             (not measured).
     """
-    one = np.float32(NO_EVIDENCE)
     grey = to_gray(erp0)
     energy = gradient_energy(grey, dx=int(axis == 0), dy=int(axis == 1))
-    confidence = energy / (energy + np.float32(TEXTURE_ENERGY))
+    denominator = energy + np.float32(TEXTURE_ENERGY)  # texture: energy / (energy + 50)
+    missing = 0
     if round_trip is not None:
-        confidence *= _falloff(np.minimum(round_trip, np.float32(1e6)), ROUND_TRIP_PX)
+        _penalise(denominator, np.minimum(round_trip, np.float32(1e3)), ROUND_TRIP_PX)
     else:
-        confidence *= one
+        missing += 1
     if search is not None:
         with np.errstate(invalid='ignore'):
-            agree = _falloff(np.abs(disparity - search.disparity),
-                             max(AGREEMENT_PX, float(search.scale)))
-        confidence *= np.where(np.isfinite(search.disparity), agree, one)
+            gap = np.abs(disparity - search.disparity)  # NaN where the search is silent
+        _penalise(denominator, gap, max(AGREEMENT_PX, float(search.scale)))
     else:
-        confidence *= one
+        missing += 1
     if orthogonal is not None:
-        confidence *= _falloff(_departure(orthogonal, valid), ORTHOGONAL_PX)
+        _penalise(denominator, _departure(orthogonal, valid), ORTHOGONAL_PX)
+    confidence = np.divide(energy, denominator, out=energy)
+    if missing:
+        confidence *= np.float32(NO_EVIDENCE ** missing)
     return np.where(valid, confidence, np.float32(np.nan)).astype(np.float32, copy=False)

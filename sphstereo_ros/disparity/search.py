@@ -62,13 +62,16 @@ class SearchResult:
     scale: int = 1
 
     def flow(self, *, axis: int, backward: bool = False) -> np.ndarray:
-        """The answer as an ``(H, W, 2)`` float32 flow to start a backend from (cam0 ->
+        """The answer as a new ``(H, W, 2)`` float32 flow to start a backend from (cam0 ->
         cam1, or back with ``backward``): ``-d`` (``+d`` back) along ``axis``, 0 across
-        it and where there is no answer."""
+        it and where there is no answer. The caller owns it (DIS writes into it)."""
         along = self.backward if backward else self.disparity
         flow = np.zeros(along.shape + (2,), np.float32)
-        flow[..., axis] = np.where(np.isfinite(along), along if backward else -along, 0.0)
-        return flow
+        if backward:
+            flow[..., axis] = along
+        else:
+            np.negative(along, out=flow[..., axis])
+        return cv2.patchNaNs(flow, 0.0)  # in place: no answer, no motion
 
 
 def search_min_range(baseline: float, min_range_m: float,
@@ -113,7 +116,6 @@ class EpipolarSearch:
                            np.float32(length))
         self.axis, self.shape, self.texture = axis, (height, width), float(texture)
         self.max_disparity_px = float(bound.max())
-        self._bound = np.ascontiguousarray(bound)
         for candidate in sorted((s for s in SCALES if s <= scale), reverse=True):
             steps = _num_disparities(self.max_disparity_px / candidate)
             matcher = SgbmFlow(axis=axis, num_disparities=steps, block_size=5,
@@ -127,6 +129,9 @@ class EpipolarSearch:
         #: The reduction in use and the matcher's search range on the reduced grid.
         self.scale, self.steps = candidate, steps
         self._matcher = matcher
+        # the bound on the reduced grid (the largest of each cell), in reduced steps, one
+        # step of slack: an answer above it is none
+        self._small_bound = self._shrink_max(bound) / candidate + 1.0
 
     def __call__(self, erp0: np.ndarray, erp1: np.ndarray) -> SearchResult:
         """Search the uint8 ERP pair (grey or RGB, the full grid)."""
@@ -135,10 +140,11 @@ class EpipolarSearch:
         backward = self._matcher.backward(*small)[..., self.axis]
         textured = [gradient_energy(image, dx=int(self.axis == 0), dy=int(self.axis == 1))
                     > self.texture for image in small]
-        grown = [self._grow(np.where(t, d * self.scale, np.nan).astype(np.float32))
-                 for d, t in ((forward, textured[0]), (backward, textured[1]))]
-        with np.errstate(invalid='ignore'):
-            fwd, bwd = (np.where(d <= self._bound + self.scale, d, np.nan) for d in grown)
+        with np.errstate(invalid='ignore'):  # on the reduced grid, then grown
+            fwd, bwd = (self._grow(np.where(t & (d <= self._small_bound),
+                                            d * np.float32(self.scale),
+                                            np.float32(np.nan)).astype(np.float32))
+                        for d, t in ((forward, textured[0]), (backward, textured[1])))
         return SearchResult(disparity=fwd, backward=bwd,
                             textured=self._grow(textured[0].view(np.uint8)) > 0,
                             textured_backward=self._grow(textured[1].view(np.uint8)) > 0,
@@ -150,6 +156,16 @@ class EpipolarSearch:
             return grey
         size = tuple(math.ceil(n / self.scale) for n in grey.shape[::-1])
         return cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
+
+    def _shrink_max(self, array: np.ndarray) -> np.ndarray:
+        """The largest value of each reduced cell of a full-grid float array."""
+        if self.scale == 1:
+            return np.ascontiguousarray(array, np.float32)
+        height, width = self.shape
+        cells = (math.ceil(height / self.scale), math.ceil(width / self.scale))
+        padded = np.full((cells[0] * self.scale, cells[1] * self.scale), -np.inf, np.float32)
+        padded[:height, :width] = array
+        return padded.reshape(cells[0], self.scale, cells[1], self.scale).max(axis=(1, 3))
 
     def _grow(self, array: np.ndarray) -> np.ndarray:
         """A reduced-grid array on the full grid (nearest neighbour)."""

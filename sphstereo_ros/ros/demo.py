@@ -347,6 +347,9 @@ def parse_args(argv):
     parser.add_argument('--backend', choices=('auto', 'dis', 'raft_small'), default='auto')
     parser.add_argument('--weights', help='RAFT-small weights file (original or torchvision '
                         'format)')
+    parser.add_argument('--params', action='append', default=[], metavar='FILE',
+                        help="a params file for disparity_node after the rig's (its keys "
+                        'win; repeatable): to try settings in the demo')
     parser.add_argument('--out', default='out/demo', help='folder for the picture and logs')
     parser.add_argument('--startup-timeout', type=float, default=120.0,
                         help='seconds to wait for the first disparity (default 120)')
@@ -368,6 +371,11 @@ def main(argv=None) -> int:
     print(f'[demo] {args.orientation} rig ({params_file}), flow backend {choice.name}: '
           f'{choice.reason}')
     node_args = ['--ros-args', '--params-file', str(params_file)]
+    for extra in args.params:
+        if not Path(extra).is_file():
+            print(f'demo: error: --params {extra}: no such file', file=sys.stderr)
+            return 2
+        node_args += ['--params-file', str(Path(extra).resolve())]
     for item in choice.overrides:
         node_args += ['-p', item]
     sim_args = ['--ros-args', '-p', f'rig_params_file:={params_file}', '-p',

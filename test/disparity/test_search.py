@@ -194,3 +194,36 @@ def test_search_settings_are_checked_and_the_search_can_be_switched_off():
     on = StereoPipeline.from_config(pipeline_config({}, rig=rig))
     assert on.search is not None and on.search.scale == 2  # 64 px: too short for 4
     assert on.search_min_range_m == pytest.approx(1.5 * rig.baseline)
+
+
+def _periodic_board_pair(orientation: str):
+    """The rig of :func:`_near_board_pair` and a board 1.36 baselines away covered in a
+    pure checkerboard (cells of 15 mm, almost no other texture)."""
+    rig = make_rig(orientation=orientation, baseline=BASELINE, fisheye_size=200,
+                   fov_deg=195.0, erp_size=(160, 160))
+    room = Box(centre=(0.0, 0.0, 0.0), half_size=(2.0, 1.5, 2.0),
+               material=Material(colour_a=(0.1, 0.1, 0.1), colour_b=(0.9, 0.9, 0.9),
+                                 noise_scale=0.3, noise_octaves=6, noise_contrast=0.9))
+    board = Box(centre=tuple(np.array([0.0, 0.0, 0.17]) + rig.cam1_centre / 2 *
+                             np.array([1.0, 1.0, 0.0])), half_size=(0.12, 0.12, 0.005),
+                material=Material(colour_a=(0.1, 0.1, 0.1), colour_b=(0.9, 0.9, 0.9),
+                                  noise_scale=0.05, noise_octaves=4, noise_contrast=0.03,
+                                  pattern='checker', pattern_period=0.015,
+                                  pattern_axis=(1.0, 0.0, 0.0), pattern_contrast=0.85))
+    scene = Scene(primitives=(room, board))
+    image0, image1 = render_pair(scene, rig, supersampling=1)
+    return rig, image0, image1, compute_ground_truth(scene, rig)
+
+
+@pytest.mark.xfail(strict=True, reason='the open near-range failure (docs/accuracy.md, '
+                   '"Near range"): on a pure checkerboard close by, the search and DIS agree '
+                   'on a match one period off, and part of it passes every check')
+@pytest.mark.parametrize('orientation', ORIENTATIONS)
+def test_a_near_pure_checkerboard_is_right_or_invalid(orientation):
+    rig, image0, image1, truth = _periodic_board_pair(orientation)
+    board = np.isfinite(truth.disparity) & (truth.range < 0.3)
+    result = StereoPipeline.from_config(pipeline_config({'depth.min_range_m': 0.15},
+                                                        rig=rig))(image0, image1)
+    valid = board & np.isfinite(result.disparity)
+    wrong = valid & (np.abs(result.disparity - truth.disparity) > 3.0)
+    assert wrong.sum() <= 0.01 * board.sum(), (int(valid.sum()), int(wrong.sum()))

@@ -47,16 +47,25 @@ def test_a_short_demo_run_streams_scores_and_draws(repo_root, tmp_path):
     profile = str(repo_root / 'config' / 'fastdds_large_images.xml')
     env.update(FASTRTPS_DEFAULT_PROFILES_FILE=profile, FASTDDS_DEFAULT_PROFILES_FILE=profile,
                RMW_IMPLEMENTATION='rmw_fastrtps_cpp', ROS_LOG_DIR=str(tmp_path / 'log'))
+    # a params file after the rig's: here the confidence threshold off, which shows in
+    # the density (measured 91 % without it, 64 % with the default 0.3)
+    dense = tmp_path / 'dense.yaml'
+    dense.write_text('/**/disparity_node:\n  ros__parameters:\n'
+                     '    eacs: {confidence_threshold: 0.0}\n')
     run = subprocess.run(
         [sys.executable, '-m', 'sphstereo_ros.ros.demo', '--backend', 'dis', '--duration', '3',
-         '--rate', '5', '--orientation', 'top_bottom', '--out', str(tmp_path / 'out')],
+         '--rate', '5', '--orientation', 'top_bottom', '--out', str(tmp_path / 'out'),
+         '--params', str(dense)],
         cwd=repo_root, env=env, capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stdout + run.stderr
     assert 'flow backend dis: asked for with --backend dis' in run.stdout
     lines = [line for line in run.stdout.splitlines() if line.startswith('t ')]
     assert len(lines) >= 2 and all('disparity out' in line and 'MAE' in line for line in lines)
     mae = float(re.search(r'\| MAE \(px\), mean over frames +\| ([0-9.]+) \|', run.stdout)[1])
-    assert 0.0 < mae < 0.5  # measured 0.18 on this rig and scene with the default DIS
+    assert 0.0 < mae < 0.5  # measured 0.31 on this rig and scene without the threshold
+    density = float(re.search(r'\| density \(%\), mean over frames +\| ([0-9.]+) \|',
+                              run.stdout)[1])
+    assert density > 80
     published = int(re.search(r'\| pairs published by sim_node +\| (\d+) \|', run.stdout)[1])
     received = re.search(r'\| images received by disparity_node, cam0 / cam1 +\| (\d+) / (\d+)',
                          run.stdout)
@@ -77,3 +86,12 @@ def test_more_images_received_than_published_is_a_crosstalk_warning():
     warning = crosstalk_warning('205', {'cam0': '207', 'cam1': '205'}, '7')
     assert 'cam0: 2 more' in warning and 'cam1' not in warning
     assert 'ROS_DOMAIN_ID 7' in warning
+
+
+def test_a_missing_params_file_is_one_error_line(repo_root, tmp_path):
+    run = subprocess.run([sys.executable, '-m', 'sphstereo_ros.ros.demo', '--params',
+                          str(tmp_path / 'none.yaml'), '--out', str(tmp_path / 'out')],
+                         cwd=repo_root, capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines()[-1] == \
+        f'demo: error: --params {tmp_path / "none.yaml"}: no such file'

@@ -233,12 +233,14 @@ class DisFlow(FlowBackend):
               seed_flow: np.ndarray | None = None, *,
               start: np.ndarray | None = None) -> np.ndarray:
         """DIS's flow from image0 to image1, started from SGBM's ``seed_flow`` (where
-        textured) or from ``start`` as it is, else from zero."""
+        textured) or from ``start`` as it is (DIS writes its answer into a C-contiguous
+        float32 ``start``: pass one of your own), else from zero."""
         grey0, grey1 = self.prepare(image0, image1)
         if seed_flow is not None:
             start = self.start_flow(seed_flow, grey0)
-        elif start is not None:
-            start = np.array(start, np.float32, order='C')  # DIS writes into it
+        elif start is not None and not (start.dtype == np.float32 and
+                                        start.flags.c_contiguous and start.flags.writeable):
+            start = np.array(start, np.float32, order='C')
         return np.asarray(dis.calc(grey0, grey1, start), dtype=np.float32)
 
     def start_flow(self, sgbm_flow: np.ndarray, grey: np.ndarray) -> np.ndarray:
