@@ -215,3 +215,43 @@ def test_a_library_warning_during_a_command_is_one_line_once(dataset, capsys, mo
                      'recommended to use sourceTensor.detach().clone() or '
                      'sourceTensor.detach().clone().requires_grad_(True), rather than '
                      'torch.tensor(sourceTensor).'], lines
+
+
+def test_json_has_the_rejections_the_range_bands_and_the_sparsification(dataset, tmp_path):
+    out = tmp_path / 'eval.json'
+    assert main(['eval', '--dataset', str(dataset), '--json', str(out), '--quiet']) == 0
+    summary = json.loads(out.read_text())
+    mean, frames = summary['mean'], summary['frames']
+    assert set(mean['rejected']) == {'occluded', 'ambiguous', 'disagrees', 'speckles',
+                                     'low_confidence'}
+    assert all(set(f['rejected']) == set(mean['rejected']) for f in frames)
+    # pooled: the per-frame counts over the pooled count of scored pixels
+    total = sum(f['rejected']['occluded'] for f in frames)
+    assert mean['rejected']['occluded'] == pytest.approx(100.0 * total / mean['gt_count'])
+    bands = mean['bands']
+    assert list(bands) == ['under_2B', '2B_to_4B', 'over_4B']
+    assert sum(b['scored'] for b in bands.values()) == mean['gt_count']
+    for name, band in bands.items():
+        counted = [f['bands'][name] for f in frames]
+        assert band['scored'] == sum(c['scored'] for c in counted)
+        if band['scored']:
+            assert band['density'] == pytest.approx(
+                100.0 * sum(c['valid'] for c in counted) / band['scored'])
+            assert 0 <= band['wrong_valid'] <= band['density']
+    curve = mean['sparsification']
+    assert curve['by_confidence'][0] == pytest.approx(mean['MAE'], rel=1e-6)
+    assert curve['oracle'][0] == pytest.approx(mean['MAE'], rel=1e-6)
+    assert all(a >= b - 1e-9 for a, b in zip(curve['by_confidence'], curve['oracle']))
+    assert curve['ause'] > 0
+
+
+def test_wrong_valid_needs_both_3_px_and_5_percent_in_range():
+    from types import SimpleNamespace
+    from sphstereo_ros.cli.evaluate import wrong_valid
+    truth = SimpleNamespace(disparity=np.array([[10.0, 10.0, 10.0, 1.0, 10.0]]),
+                            range=np.array([[1.0, 1.0, 1.0, 10.0, 1.0]]))
+    # 4 px off and 20 % in range; 4 px off but 4 % in range; 2 px off and 20 %;
+    # 0.2 px off and 20 % (far: a fraction of a pixel); invalid
+    result = SimpleNamespace(disparity=np.array([[14.0, 14.0, 12.0, 1.2, np.nan]]),
+                             range_m=np.array([[0.8, 0.96, 0.8, 8.0, np.nan]]))
+    assert wrong_valid(result, truth).tolist() == [[True, False, False, False, False]]

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 from numpy import float32
+from rclpy.parameter import Parameter
 
 from sphstereo_ros.geometry.rig import make_rig, static_transform_command
 from sphstereo_ros.ros import conversions
@@ -14,7 +15,7 @@ from sphstereo_ros.synthetic.groundtruth import compute_ground_truth
 from sphstereo_ros.synthetic.scenes import make_scene
 from test_image_codec import declaring
 from test_node_support import (Harness, disparity_pixels, expected_image, pipeline_of,
-                               render, wait_until, write_small_params)
+                               render, small_rig, wait_until, write_small_params)
 
 ANY_NAMESPACE = '/**/disparity_node'
 
@@ -290,3 +291,34 @@ def test_online_calibration_corrects_a_turned_rig_without_losing_a_frame(harness
     reference_error = float(np.abs(pixels[both] - gt[both]).mean())
     assert errors[0] > 1.5 * reference_error, (errors, reference_error)
     assert errors[-1] < 1.15 * reference_error, (errors, reference_error)
+
+
+def test_the_confidence_output_and_a_live_threshold(harness_of):
+    """``confidence`` carries the pipeline's confidence bit for bit with the header of
+    ``disparity`` (NaN where it is invalid); ``eacs.confidence_threshold`` set live
+    changes which pixels ``disparity`` keeps from the next frame on, as the pipeline
+    with that threshold does."""
+    rig = small_rig()
+    harness = harness_of(rig, 'publish_confidence:=true', outputs=('disparity', 'confidence'))
+    image0, image1 = render(rig)
+    stamp = harness.send_pair(image0, image1)
+    disparity, confidence = (harness.output(stamp, topic) for topic in ('disparity',
+                                                                         'confidence'))
+    assert confidence.header == disparity.header and confidence.encoding == '32FC1'
+    result = pipeline_of(harness.params_file)(image0, image1)
+    got = conversions.image_to_numpy(confidence)
+    np.testing.assert_array_equal(got, result.confidence)
+    pixels = disparity_pixels(disparity)
+    assert np.array_equal(np.isfinite(got), pixels >= 0) and (pixels >= 0).any()
+    assert np.nanmin(got) >= 0.3  # the default threshold
+    result = harness.node.set_parameters([Parameter('eacs.confidence_threshold',
+                                                    Parameter.Type.DOUBLE, 0.0)])[0]
+    assert result.successful, result.reason
+    wait_until(lambda: harness.node._state.pipeline.eacs.confidence_threshold == 0.0,
+               what='the new threshold in use')
+    stamp = harness.send_pair(image0, image1)
+    dense = disparity_pixels(harness.output(stamp))
+    expected = pipeline_of(harness.params_file, **{'eacs.confidence_threshold': 0.0})(
+        image0, image1)
+    np.testing.assert_array_equal(dense, expected_image(expected))
+    assert (dense >= 0).sum() > (pixels >= 0).sum()
