@@ -30,8 +30,8 @@ class CliError(Exception):
 
 def subcommands() -> tuple:
     """The subcommand modules, in the order of ``sphstereo --help``."""
-    from . import bench, calibrate, disparity, evaluate, generate, mask, rectify
-    return (rectify, generate, disparity, evaluate, calibrate, mask, bench)
+    from . import bag, bench, calibrate, disparity, evaluate, generate, mask, rectify
+    return (rectify, generate, disparity, evaluate, bag, calibrate, mask, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,8 +1,11 @@
 """Helpers shared by the ``sphstereo`` subcommands: reading images and rigs."""
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
+import signal
+import threading
 from pathlib import Path
 
 import cv2
@@ -117,14 +120,38 @@ def _write_image(partial: Path, final: Path, array: np.ndarray) -> None:
         raise CliError(f'{final}: cannot write it ({_reason(exc)})') from None
 
 
+@contextlib.contextmanager
+def uninterrupted():
+    """Hold SIGINT and SIGTERM back until the block ends, then deliver them to the
+    handlers in place before it (in the main thread; elsewhere a plain block): a
+    set of renames that must all happen is not cut in the middle."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending = []
+    signals = (signal.SIGINT, signal.SIGTERM)
+    previous = {signum: signal.getsignal(signum) for signum in signals}
+    for signum in signals:
+        signal.signal(signum, lambda number, frame: pending.append(number))
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+        for signum in dict.fromkeys(pending):
+            signal.raise_signal(signum)
+
+
 def _publish(folder: Path, written: list) -> None:
     """Rename every ``(partial, final)`` pair into place while holding an exclusive lock
-    on ``folder``: another writer's renames come wholly before or after these."""
+    on ``folder``: another writer's renames come wholly before or after these, and a
+    signal waits until the last is done (:func:`uninterrupted`)."""
     descriptor = os.open(folder, os.O_RDONLY)
     try:
         fcntl.flock(descriptor, fcntl.LOCK_EX)
-        for partial, final in written:
-            partial.replace(final)
+        with uninterrupted():
+            for partial, final in written:
+                partial.replace(final)
     finally:
         os.close(descriptor)  # releases the lock
 

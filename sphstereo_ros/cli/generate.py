@@ -49,6 +49,11 @@ def add_parser(subparsers) -> None:
     parser.add_argument('--cache', help='with --benchmark: the cache folder (default '
                         '$SPHSTEREO_CACHE/bench, else $XDG_CACHE_HOME or ~/.cache, then '
                         'sphstereo_ros/bench)')
+    parser.add_argument('--bag', metavar='OUT', help='write the frames as a rosbag2 folder '
+                        'instead: cam0/cam1 image_raw (rgb8) and camera_info, and the ground '
+                        'truth on gt/disparity (docs/node.md, "Recordings")')
+    parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
+                        help="with --bag: the bag's storage format (default mcap)")
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
     parser.set_defaults(func=run)
 
@@ -74,8 +79,12 @@ def run(args) -> int:
             print(f'benchmark {args.benchmark}: generating if not cached ...', file=sys.stderr)
         print(benchmark_dataset(args.benchmark, cache_dir=args.cache))
         return 0
+    if args.bag:
+        if args.out:
+            raise CliError('give --out FOLDER or --bag OUT, not both')
+        return _bag(args)
     if not args.out:
-        raise CliError('give --out FOLDER (or --benchmark NAME)')
+        raise CliError('give --out FOLDER (or --benchmark NAME, or --bag OUT)')
     out = Path(args.out)
     if out.is_symlink():  # the final rename would replace the link, or fail on it
         raise CliError(f'--out {out}: is a symbolic link; give the folder it should be')
@@ -94,4 +103,35 @@ def run(args) -> int:
                                   fov_deg=args.fov_deg,
                                   misalignment_deg=tuple(args.misalignment_deg), **common)
     print(f'wrote {args.frames} frame(s) to {folder}')
+    return 0
+
+
+def _folder(args, out: Path) -> Path:
+    """The dataset of ``args`` rendered into the folder ``out``."""
+    common = {'frames': args.frames, 'seed': args.seed, 'scene': args.scene,
+              'photometric': args.photometric, 'supersampling': args.supersampling,
+              'progress': _progress(args.quiet)}
+    if args.params:
+        return write_dataset(out, rig_from_args(args.params), **common)
+    return generate_dataset(out, orientation=args.orientation, erp_size=tuple(args.erp),
+                            fisheye_size=args.fisheye, baseline=args.baseline,
+                            fov_deg=args.fov_deg,
+                            misalignment_deg=tuple(args.misalignment_deg), **common)
+
+
+def _bag(args) -> int:
+    """``--bag OUT``: render into a temporary folder, then write the bag."""
+    import tempfile
+    from ..ros.recording import BagError, write_dataset_bag
+    from ..synthetic.reader import Dataset
+    out = Path(args.bag)
+    if out.exists() or out.is_symlink():
+        raise CliError(f'--bag {out}: exists; give a new folder')
+    with tempfile.TemporaryDirectory(prefix='sphstereo-generate-') as scratch:
+        folder = _folder(args, Path(scratch) / 'data')
+        try:
+            bag = write_dataset_bag(Dataset(folder), out, storage=args.storage)
+        except BagError as exc:
+            raise CliError(str(exc)) from None
+    print(f'wrote {args.frames} frame(s) to the rosbag2 {bag} ({args.storage})')
     return 0

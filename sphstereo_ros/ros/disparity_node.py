@@ -39,7 +39,7 @@ from . import conversions, node_params, outputs
 from .diagnostics import Limits, PipelineMonitor
 from .live_parameters import LiveParameters
 from .online_calibration import CalibrationTracker
-from .outputs import OUTPUT_QOS, OUTPUTS, FrameOutputs
+from .outputs import OUTPUT_QOS
 from .spin import spin_node
 from .sync import StereoSync, stamp_to_ns
 from .worker import LatestSlot, Worker
@@ -565,33 +565,24 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         else:
             self._reject('pipeline error', f'{type(exc).__name__}: {exc}', error=True)
 
-    def _messages(self, state: State, headers: dict, result) -> list:
-        """``(publisher, message)`` of every output switched on, in the order of
-        ``OUTPUTS``; ``headers``: the header of each frame an output can lie in."""
-        frame = FrameOutputs(state, result, self._settings)
-        return [(publisher, OUTPUTS[key].build(frame, headers[OUTPUTS[key].frame]))
-                for key, publisher in self._outputs.items()]
-
     def frames(self, cam0_frame: str) -> tuple[str, str]:
         """``(cam0 frame, rect frame)`` ids for images whose cam0 frame id is
         ``cam0_frame``: ``frame_id`` and ``rect_frame_id`` where set."""
-        parent = self._settings.frame_id or cam0_frame
-        return parent, self._settings.rect_frame_id or parent + RECT_SUFFIX
+        return outputs.frame_ids(self._settings, cam0_frame)
 
     def _publish(self, state: State, header0: Header, result, cam1_frame: str = '') -> bool:
-        cam1_frame = cam1_frame or 'cam1'
+        built, transform = outputs.frame_messages(state, self._settings, result, header0,
+                                                  cam1_frame)
+        # the publishers of the outputs switched on (swapped with the settings, between
+        # two frames)
+        messages = [(self._outputs[key], message) for key, message in built
+                    if key in self._outputs]
         parent, child = self.frames(header0.frame_id)
-        cam0_header = Header(stamp=header0.stamp, frame_id=parent)
-        headers = {outputs.RECT: Header(stamp=header0.stamp, frame_id=child),
-                   outputs.CAM0: cam0_header,
-                   outputs.RECT1: Header(stamp=header0.stamp,
-                                         frame_id=cam1_frame + RECT_SUFFIX)}
-        messages = self._messages(state, headers, result)
         sent = (parent, child, state.rect_quaternion)
         if sent != self._transform_sent:
-            messages.append((self._transform, conversions.rotation_to_transform(
-                state.rect_quaternion, parent=parent, child=child, header=cam0_header)))
+            messages.append((self._transform, transform))
             self._transform_sent = sent
+        cam1_frame = cam1_frame or 'cam1'
         self._log_transform(header0.frame_id, cam1_frame)  # when it changed: launch files
         # destroy_node takes the same lock: no publish on a destroyed publisher.
         with self._publish_lock:

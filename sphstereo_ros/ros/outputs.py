@@ -217,6 +217,32 @@ OUTPUTS = _records(
 
 # -- what follows from the records -------------------------------------------------------------
 
+def frame_ids(settings, cam0_frame: str) -> tuple[str, str]:
+    """``(cam0 frame, rect frame)`` ids for images whose cam0 frame id is
+    ``cam0_frame``: ``frame_id`` and ``rect_frame_id`` where set."""
+    parent = settings.frame_id or cam0_frame
+    return parent, settings.rect_frame_id or parent + schema.RECT_SUFFIX
+
+
+def frame_messages(state, settings, result, header0, cam1_frame: str = '') -> tuple:
+    """``([(key, message)], rect_transform)`` of one result: the message of every output
+    ``settings`` switch on, in publishing order, each with the stamp of ``header0`` (cam0's
+    image header) and the frame id of its record, and the rect frame's transform
+    (``geometry_msgs/TransformStamped``, cam0's frame its parent). The node publishes them;
+    ``sphstereo bag`` writes them."""
+    from std_msgs.msg import Header  # with rclpy's messages, as the builders
+    cam1_frame = cam1_frame or 'cam1'
+    parent, child = frame_ids(settings, header0.frame_id)
+    cam0_header = Header(stamp=header0.stamp, frame_id=parent)
+    headers = {RECT: Header(stamp=header0.stamp, frame_id=child), CAM0: cam0_header,
+               RECT1: Header(stamp=header0.stamp, frame_id=cam1_frame + schema.RECT_SUFFIX)}
+    frame = FrameOutputs(state, result, settings)
+    messages = [(o.key, o.build(frame, headers[o.frame])) for o in switched_on(settings)]
+    transform = conversions.rotation_to_transform(state.rect_quaternion, parent=parent,
+                                                  child=child, header=cam0_header)
+    return messages, transform
+
+
 def switched_on(settings) -> tuple[Output, ...]:
     """The outputs ``settings`` switch on, in publishing order."""
     return tuple(o for o in OUTPUTS.values() if o.on(settings))

@@ -196,3 +196,17 @@ def test_an_output_that_cannot_be_written_leaves_none_of_them(dataset, tmp_path,
     assert sorted(p.name for p in out.iterdir()) == [
         'confidence.npy', 'confidence.png', 'disparity.npy', 'disparity.png', 'erp0.png',
         'erp1.png', 'range.npy']
+
+
+def test_a_signal_during_the_renames_waits_for_the_last(tmp_path):
+    """``uninterrupted``: SIGINT raised inside the block is delivered after it, so every
+    rename of a set happens; the handler in place before the block gets it."""
+    import signal
+    from sphstereo_ros.cli.common import uninterrupted
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with uninterrupted():
+            signal.raise_signal(signal.SIGINT)
+            done.append('after the signal')  # still inside: not cut here
+    assert done == ['after the signal']
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

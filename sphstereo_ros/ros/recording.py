@@ -1,0 +1,370 @@
+"""Recordings: the pipeline over a rosbag2, and the node's outputs into one
+(``sphstereo bag``; docs/node.md, "Recordings").
+
+The storage is read and written by ``rosbags`` (pure Python, both of rosbag2's storage
+formats, MCAP and sqlite3); the messages are turned to and from CDR by
+``rclpy.serialization`` with the real message classes the node publishes. The pairing
+(:class:`~sphstereo_ros.ros.sync.StereoSync`), the image conversions, the pipeline and
+every output message are the node's own code, so a bag gives what the node fed by a
+player publishes. Unlike the live node, nothing is dropped for being late: every pair
+is computed, at the pipeline's own rate.
+
+Messages are streamed one at a time in the bag's time order; memory does not grow with
+the length of the recording. The output is written into a hidden folder beside OUT and
+renamed to OUT when complete: an error or an interruption leaves no partial OUT.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+from sensor_msgs.msg import CompressedImage, Image
+
+from ..config import node_config, pipeline_config
+from ..geometry.rig import rect_quaternion
+from ..pipelines import make_pipeline
+from . import outputs
+from .disparity_node import Rejected, State, compressed_for_pipeline, image_for_pipeline
+from .sync import StereoSync, stamp_to_ns
+
+#: The storage formats OUT can have (``--storage``), rosbag2's names.
+STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+#: The camera message types a bag may hold, rosbag2's type names.
+CAMERA_TYPES = {'sensor_msgs/msg/Image': Image,
+                'sensor_msgs/msg/CompressedImage': CompressedImage}
+_TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+class BagError(ValueError):
+    """A recording that cannot be read, or an OUT that cannot be written: one line."""
+
+
+def type_name(cls: type) -> str:
+    """rosbag2's name of a ROS message class: ``sensor_msgs/msg/Image``."""
+    return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+
+
+def bag_topic(name: str) -> str:
+    """The absolute topic name a node in the root namespace has for ``name``."""
+    return '/' + name.lstrip('/')
+
+
+def open_reader(path) -> Reader:
+    """The opened rosbag2 at ``path``.
+
+    Raises:
+        BagError: not a folder, no rosbag2 metadata, a storage that cannot be read.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise BagError(f'{path}: not a rosbag2 folder (a folder with metadata.yaml)')
+    if not (path / 'metadata.yaml').is_file():
+        raise BagError(f'{path}: not a rosbag2 folder (no metadata.yaml)')
+    try:
+        reader = Reader(path)
+        reader.open()
+    except Exception as exc:  # rosbags' own errors, and what a corrupt file raises
+        raise BagError(f'{path}: cannot read it ({type(exc).__name__}: {_first_line(exc)})'
+                       ) from None
+    return reader
+
+
+def _first_line(exc: BaseException) -> str:
+    """The first line of an exception's text (a YAML error's next lines draw a caret)."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return lines[0] if lines else type(exc).__name__
+
+
+def topic_table(reader: Reader) -> str:
+    """``'/a' (type), '/b' (type)``: what a bag holds, for an error message."""
+    topics = sorted({(c.topic, c.msgtype) for c in reader.connections})
+    return ', '.join(f'{topic} ({kind})' for topic, kind in topics) or 'no topics'
+
+
+def camera_connection(reader: Reader, topic: str, what: str):
+    """The connection of camera topic ``topic`` (``what``: its option, for the error).
+
+    Raises:
+        BagError: the topic is missing or not an Image or CompressedImage topic.
+    """
+    found = [c for c in reader.connections if c.topic == topic]
+    if not found:
+        raise BagError(f'{what} {topic}: not in the bag; it has {topic_table(reader)}')
+    wrong = [c.msgtype for c in found if c.msgtype not in CAMERA_TYPES]
+    if wrong:
+        raise BagError(f'{what} {topic}: a {wrong[0]} topic; expected '
+                       f"{' or '.join(CAMERA_TYPES)}")
+    return found
+
+
+class BagOut:
+    """A rosbag2 written into a hidden folder beside ``out`` and renamed to it by
+    :meth:`commit`; :meth:`abort` removes it.
+
+    Raises:
+        BagError: ``out`` exists, or its folder cannot be written.
+    """
+
+    def __init__(self, out, storage: str = 'mcap'):
+        self.out = Path(out)
+        if storage not in STORAGES:
+            raise BagError(f'--storage {storage}: expected one of {", ".join(STORAGES)}')
+        if self.out.exists() or self.out.is_symlink():
+            raise BagError(f'--out {self.out}: exists; give a new folder')
+        # the bag is made as a folder of OUT's name (rosbag2 names its storage file after
+        # it) inside a hidden folder beside OUT
+        self._staging = self.out.parent / f'.{self.out.name}.{os.getpid()}.' \
+                                          f'{uuid.uuid4().hex[:8]}.partial'
+        try:
+            self._staging.mkdir(parents=True)
+            self._writer = Writer(self._staging / self.out.name, version=9,
+                                  storage_plugin=STORAGES[storage])
+            self._writer.open()
+        except Exception as exc:  # OSError, and rosbags' own
+            shutil.rmtree(self._staging, ignore_errors=True)
+            raise BagError(f'--out {self.out}: cannot write it ({exc})') from None
+        self._connections = {}
+        self.written = 0
+
+    def write(self, topic: str, message, stamp_ns: int) -> None:
+        """Write ``message`` on ``topic`` at bag time ``stamp_ns``."""
+        self.write_raw(topic, type_name(type(message)), serialize_message(message), stamp_ns)
+
+    def write_raw(self, topic: str, msgtype: str, data: bytes, stamp_ns: int) -> None:
+        """Write CDR ``data`` of type ``msgtype`` on ``topic`` (a copied input)."""
+        key = (topic, msgtype)
+        if key not in self._connections:
+            self._connections[key] = self._writer.add_connection(topic, msgtype,
+                                                                 typestore=_TYPESTORE)
+        self._writer.write(self._connections[key], int(stamp_ns), data)
+        self.written += 1
+
+    def commit(self) -> Path:
+        """Close the bag and rename it to ``out``."""
+        self._writer.close()
+        os.rename(self._staging / self.out.name, self.out)
+        os.rmdir(self._staging)
+        return self.out
+
+    def abort(self) -> None:
+        """Close and remove what was written."""
+        try:
+            self._writer.close()
+        except Exception:  # a half-written bag: it goes anyway
+            pass
+        shutil.rmtree(self._staging, ignore_errors=True)
+
+
+@dataclass
+class BagSummary:
+    """What :func:`process_bag` did."""
+
+    pairs: int = 0
+    dropped: dict = field(default_factory=dict)  # reason -> messages or pairs dropped
+    outputs_written: int = 0
+    seconds: float = 0.0
+    out: Path | None = None
+
+
+def settings_of(params: dict):
+    """``(pipeline config, node settings)`` of flat parameters, as the node reads them."""
+    return pipeline_config(params), node_config(params)
+
+
+def process_bag(inp, out, params: dict, *, storage: str = 'mcap', copy_inputs: bool = False,
+                cam_topics=(None, None), progress=None,
+                summary: BagSummary | None = None) -> BagSummary:
+    """Run the pipeline of ``params`` (flat parameters, a params file's) over the camera
+    topics of the rosbag2 ``inp`` and write the node's outputs into the rosbag2 ``out``.
+
+    Args:
+        cam_topics: the camera topics, overriding ``topics.cam0_image`` /
+            ``topics.cam1_image`` (None: theirs).
+        progress: optional ``callable(done_ns, total_ns, pairs)``, after each pair.
+        summary: a :class:`BagSummary` to fill as it goes (how far it got, if it is
+            interrupted); a new one by default.
+
+    Raises:
+        BagError: a recording that cannot be read, a camera topic that is missing or of
+            the wrong type, no pair within the tolerance, an OUT that cannot be written.
+        ConfigError: parameters the node would refuse (sphstereo_ros.params).
+    """
+    config, settings = settings_of(params)
+    topics = [bag_topic(given or settings.topics[f'cam{cam}_image'])
+              for cam, given in enumerate(cam_topics)]
+    reader = open_reader(inp)
+    summary = BagSummary() if summary is None else summary
+    start = time.perf_counter()
+    try:
+        connections = [camera_connection(reader, topic, f'--cam{cam}-topic')
+                       for cam, topic in enumerate(topics)]
+        by_id = {c.id: cam for cam, found in enumerate(connections) for c in found}
+        pipeline = make_pipeline(config, **outputs.pipeline_needs(settings))
+        state = State(pipeline=pipeline, prepared=outputs.prepare(pipeline, settings),
+                      rect_quaternion=rect_quaternion(pipeline.rig))
+        sizes = [(c.width, c.height) for c in (pipeline.rig.cam0, pipeline.rig.cam1)]
+        sync = StereoSync(approximate=settings.approximate_sync,
+                          tolerance_s=settings.sync_tolerance_s, queue_size=settings.queue_size)
+        writer = BagOut(out, storage)
+        try:
+            _stream(reader, connections, by_id, sync, state, settings, sizes, writer,
+                    summary, copy_inputs, progress)
+            stats = sync.stats
+            for cam in (0, 1):
+                if stats.dropped[cam]:
+                    summary.dropped[f'unpaired cam{cam}'] = stats.dropped[cam] + \
+                        stats.queued[cam]
+            if summary.pairs == 0:
+                raise BagError(f'{inp}: no pair found on {topics[0]} and {topics[1]} '
+                               f'{_tolerance_text(settings)}{_gap_text(reader, by_id)}')
+            summary.outputs_written = writer.written
+            summary.out = writer.commit()
+        except BaseException:
+            writer.abort()
+            raise
+    finally:
+        reader.close()
+        summary.seconds = time.perf_counter() - start
+    return summary
+
+
+def _stream(reader, connections, by_id, sync, state, settings, sizes, writer, summary,
+            copy_inputs, progress) -> None:
+    """Feed every camera message to ``sync``; compute and write each pair's outputs."""
+    wanted = [c for found in connections for c in found]
+    first, total = reader.start_time, max(1, reader.duration)
+    transform_sent = None
+    for connection, timestamp, data in _messages(reader, wanted):
+        cam = by_id[connection.id]
+        message = deserialize_message(data, CAMERA_TYPES[connection.msgtype])
+        if copy_inputs:
+            writer.write_raw(connection.topic, connection.msgtype, data, timestamp)
+        for pair in sync.add(cam, stamp_to_ns(message.header.stamp), message):
+            images = []
+            try:
+                for index, msg in enumerate((pair.payload0, pair.payload1)):
+                    convert = compressed_for_pipeline if isinstance(msg, CompressedImage) \
+                        else image_for_pipeline
+                    images.append(convert(msg, sizes[index], settings.image_bit_depth))
+            except Rejected as exc:
+                key = f'bad image ({exc.reason})'
+                summary.dropped[key] = summary.dropped.get(key, 0) + 1
+                continue
+            result = state.pipeline(*images)
+            header0 = pair.payload0.header
+            built, transform = outputs.frame_messages(state, settings, result, header0,
+                                                      pair.payload1.header.frame_id)
+            stamp_ns = stamp_to_ns(header0.stamp)
+            for key, message_out in built:
+                writer.write(bag_topic(settings.topics[key]), message_out, stamp_ns)
+            sent = (transform.header.frame_id, transform.child_frame_id,
+                    state.rect_quaternion)
+            if sent != transform_sent:
+                writer.write(bag_topic(settings.topics['rect_transform']), transform,
+                             stamp_ns)
+                transform_sent = sent
+            summary.pairs += 1
+            if progress is not None:
+                progress(timestamp - first, total, summary.pairs)
+
+
+#: The frame ids and rate of a synthetic recording (sim_node's defaults).
+SYNTHETIC_FRAMES = ('cam0_optical_frame', 'cam1_optical_frame')
+SYNTHETIC_RATE_HZ = 10.0
+SYNTHETIC_START_NS = 1_000_000_000_000
+
+
+def write_dataset_bag(dataset, out, *, storage: str = 'mcap') -> Path:
+    """A rosbag2 of a dataset folder (:class:`~sphstereo_ros.synthetic.reader.Dataset`):
+    ``/cam0/image_raw`` and ``/cam1/image_raw`` (rgb8), ``/cam0/camera_info`` and
+    ``/cam1/camera_info`` where CameraInfo can describe the cameras, and the ground truth
+    on ``/gt/disparity`` (32FC1 on the ERP grid, NaN undefined, cam0's rect frame), one
+    pair every 0.1 s from 1000 s on, with sim_node's frame ids."""
+    from std_msgs.msg import Header
+    from ..schema import RECT_SUFFIX
+    from . import conversions
+    writer = BagOut(out, storage)
+    try:
+        rig = dataset.rig
+        infos = []
+        for camera, frame in zip((rig.cam0, rig.cam1), SYNTHETIC_FRAMES):
+            try:
+                infos.append(conversions.camera_to_info(camera, frame_id=frame))
+            except ValueError:  # a model CameraInfo cannot describe
+                infos.append(None)
+        for index in range(len(dataset)):
+            item = dataset.read_frame(index)
+            stamp_ns = SYNTHETIC_START_NS + round(index * 1e9 / SYNTHETIC_RATE_HZ)
+            stamp = Header().stamp  # a builtin_interfaces/Time
+            stamp.sec, stamp.nanosec = stamp_ns // 10**9, stamp_ns % 10**9
+            for cam, (image, frame) in enumerate(zip((item.image0, item.image1),
+                                                     SYNTHETIC_FRAMES)):
+                writer.write(f'/cam{cam}/image_raw', conversions.numpy_to_image(
+                    image, 'rgb8', header=Header(stamp=stamp, frame_id=frame)), stamp_ns)
+                if infos[cam] is not None:
+                    infos[cam].header = Header(stamp=stamp, frame_id=frame)
+                    writer.write(f'/cam{cam}/camera_info', infos[cam], stamp_ns)
+            writer.write('/gt/disparity', conversions.numpy_to_image(
+                np.asarray(item.disparity, np.float32), '32FC1',
+                header=Header(stamp=stamp, frame_id=SYNTHETIC_FRAMES[0] + RECT_SUFFIX)),
+                stamp_ns)
+        return writer.commit()
+    except BaseException:
+        writer.abort()
+        raise
+
+
+def _messages(reader, connections):
+    """``reader.messages(connections=...)``, a storage that fails on the way a
+    :class:`BagError`."""
+    messages = reader.messages(connections=connections)
+    count = 0
+    while True:
+        try:
+            item = next(messages)
+        except StopIteration:
+            return
+        except Exception as exc:  # rosbags' errors and what a corrupt file raises
+            raise BagError(f'{reader.path}: cannot read it after {count} messages '
+                           f'({type(exc).__name__}: {_first_line(exc)})') from None
+        count += 1
+        yield item
+
+
+def _tolerance_text(settings) -> str:
+    if settings.approximate_sync:
+        return f'within sync_tolerance_s {settings.sync_tolerance_s:g} s'
+    return 'with equal stamps (approximate_sync is false)'
+
+
+def _gap_text(reader, by_id) -> str:
+    """``'; the nearest stamps of the two cameras are 66.7 ms apart'`` (a second pass
+    over the camera stamps, only for the error)."""
+    stamps = ([], [])
+    wanted = [c for c in reader.connections if c.id in by_id]
+    for connection, _, data in _messages(reader, wanted):
+        message = deserialize_message(data, CAMERA_TYPES[connection.msgtype])
+        stamps[by_id[connection.id]].append(stamp_to_ns(message.header.stamp))
+    if not stamps[0] or not stamps[1]:
+        missing = 0 if not stamps[0] else 1
+        return f'; cam{missing} has no message'
+    one, other = np.sort(np.array(stamps[0])), np.sort(np.array(stamps[1]))
+    at = np.clip(np.searchsorted(other, one), 1, len(other) - 1) if len(other) > 1 else \
+        np.zeros(len(one), int)
+    gaps = np.abs(one - other[at])
+    if len(other) > 1:
+        gaps = np.minimum(gaps, np.abs(one - other[at - 1]))
+    return f'; the nearest stamps of the two cameras are {gaps.min() / 1e6:.1f} ms apart'
+
+
+__all__ = ['BagError', 'BagOut', 'BagSummary', 'CAMERA_TYPES', 'STORAGES',
+           'bag_topic', 'camera_connection', 'open_reader', 'process_bag', 'topic_table',
+           'type_name']

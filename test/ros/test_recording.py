@@ -1,0 +1,244 @@
+"""Recordings (sphstereo_ros.ros.recording, ``sphstereo bag``, ``sphstereo generate
+--bag``): real rosbag2 files in both storage formats, read back; the outputs are the
+pipeline's bit for bit with the inputs' stamps and frame ids; bad recordings are one
+line and leave no OUT."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from stereo_msgs.msg import DisparityImage
+
+from sphstereo_ros.cli import main
+from sphstereo_ros.params import load_params_file
+from sphstereo_ros.ros import conversions
+from sphstereo_ros.ros.recording import BagOut, open_reader
+from sphstereo_ros.ros.sync import stamp_to_ns
+from test_node_support import disparity_pixels, expected_image, pipeline_of
+
+STORAGES = ('mcap', 'sqlite3')
+
+
+def read_bag(path) -> dict:
+    """``{topic: [(bag time, message)]}`` of a rosbag2, deserialised with rclpy."""
+    types = {'sensor_msgs/msg/Image': Image, 'sensor_msgs/msg/CompressedImage':
+             CompressedImage, 'sensor_msgs/msg/CameraInfo': CameraInfo,
+             'stereo_msgs/msg/DisparityImage': DisparityImage}
+    from geometry_msgs.msg import TransformStamped
+    types['geometry_msgs/msg/TransformStamped'] = TransformStamped
+    reader = open_reader(path)
+    try:
+        out = {}
+        for connection, timestamp, data in reader.messages():
+            message = deserialize_message(data, types[connection.msgtype])
+            out.setdefault(connection.topic, []).append((timestamp, message))
+        return out
+    finally:
+        reader.close()
+
+
+def raw_messages(path, topic) -> list:
+    """``[(bag time, CDR bytes)]`` of ``topic`` as stored."""
+    reader = open_reader(path)
+    try:
+        wanted = [c for c in reader.connections if c.topic == topic]
+        return [(t, bytes(data)) for _, t, data in reader.messages(connections=wanted)]
+    finally:
+        reader.close()
+
+
+@pytest.fixture(scope='module')
+def recorded(tmp_path_factory):
+    """A synthetic recording in each storage format, and the params file of its rig."""
+    root = tmp_path_factory.mktemp('bags')
+    assert main(['generate', '--out', str(root / 'data'), '--frames', '3', '--erp', '96', '96',
+                 '--fisheye', '128', '--quiet']) == 0
+    bags = {}
+    for storage in STORAGES:
+        bags[storage] = root / f'in_{storage}'
+        assert main(['generate', '--bag', str(bags[storage]), '--storage', storage,
+                     '--frames', '3', '--erp', '96', '96', '--fisheye', '128', '--quiet']) == 0
+    return root / 'data' / 'rig.yaml', bags
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_a_bag_gives_the_pipelines_disparity_with_the_inputs_stamps(recorded, tmp_path,
+                                                                     storage):
+    params, bags = recorded
+    inputs = read_bag(bags[storage])
+    assert sorted(inputs) == ['/cam0/camera_info', '/cam0/image_raw', '/cam1/camera_info',
+                              '/cam1/image_raw', '/gt/disparity']
+    out = tmp_path / 'out'
+    assert main(['bag', str(bags[storage]), '--params', str(params), '--out', str(out),
+                 '--storage', storage, '--quiet']) == 0
+    assert (out / 'metadata.yaml').is_file()
+    assert [p.name for p in tmp_path.iterdir()] == ['out']  # no staging folder left
+    got = read_bag(out)
+    assert sorted(got) == ['/disparity', '/rect_transform']
+    pipeline = pipeline_of(params)
+    cams = [inputs['/cam0/image_raw'], inputs['/cam1/image_raw']]
+    assert len(got['/disparity']) == len(cams[0]) == 3
+    for (time, message), (_, image0), (_, image1) in zip(got['/disparity'], *cams):
+        assert message.header.stamp == image0.header.stamp
+        assert time == stamp_to_ns(image0.header.stamp)
+        assert message.header.frame_id == image0.header.frame_id + '_rect'
+        result = pipeline(conversions.image_to_numpy(image0), conversions.image_to_numpy(image1))
+        np.testing.assert_array_equal(disparity_pixels(message), expected_image(result))
+    (_, transform), = got['/rect_transform']
+    assert (transform.header.frame_id, transform.child_frame_id) == (
+        'cam0_optical_frame', 'cam0_optical_frame_rect')
+
+
+def test_the_disparity_is_sphstereo_disparitys_on_the_same_images(recorded, tmp_path):
+    params, bags = recorded
+    assert main(['bag', str(bags['mcap']), '--params', str(params), '--out',
+                 str(tmp_path / 'out'), '--quiet']) == 0
+    (_, message), *_ = read_bag(tmp_path / 'out')['/disparity']
+    (_, image0), *_ = read_bag(bags['mcap'])['/cam0/image_raw']
+    (_, image1), *_ = read_bag(bags['mcap'])['/cam1/image_raw']
+    import cv2
+    for cam, image in enumerate((image0, image1)):
+        cv2.imwrite(str(tmp_path / f'cam{cam}.png'),
+                    cv2.cvtColor(conversions.image_to_numpy(image), cv2.COLOR_RGB2BGR))
+    assert main(['disparity', '--params', str(params), '--cam0', str(tmp_path / 'cam0.png'),
+                 '--cam1', str(tmp_path / 'cam1.png'), '--out', str(tmp_path / 'cli')]) == 0
+    expected = np.load(tmp_path / 'cli' / 'disparity.npy')
+    pixels = disparity_pixels(message)
+    np.testing.assert_array_equal(np.where(np.isfinite(expected), expected, -1.0), pixels)
+
+
+def test_outputs_the_params_switch_on_and_copied_inputs(recorded, tmp_path):
+    params, bags = recorded
+    more = tmp_path / 'more.yaml'
+    more.write_text(Path(params).read_text().rstrip('\n') +
+                    '\n    publish_range: true\n    publish_confidence: true\n')
+    assert main(['bag', str(bags['sqlite3']), '--params', str(more), '--out',
+                 str(tmp_path / 'out'), '--copy-inputs', '--quiet']) == 0
+    got = read_bag(tmp_path / 'out')
+    assert sorted(got) == ['/cam0/image_raw', '/cam1/image_raw', '/confidence', '/disparity',
+                           '/range', '/rect_transform']
+    for topic in ('/cam0/image_raw', '/cam1/image_raw'):  # the same bytes, the same times
+        assert raw_messages(tmp_path / 'out', topic) == raw_messages(bags['sqlite3'], topic)
+    for topic in ('/range', '/confidence'):
+        assert [m.header for _, m in got[topic]] == [m.header for _, m in got['/disparity']]
+
+
+def test_a_compressed_png_recording_gives_the_raw_ones_disparity(recorded, tmp_path):
+    params, bags = recorded
+    inputs = read_bag(bags['mcap'])
+    compressed = tmp_path / 'png'
+    writer = BagOut(compressed, 'mcap')
+    for cam in (0, 1):
+        for time, image in inputs[f'/cam{cam}/image_raw']:
+            message = conversions.numpy_to_compressed(conversions.image_to_numpy(image),
+                                                      'png', header=image.header)
+            writer.write(f'/cam{cam}/image_raw/compressed', message, time)
+    writer.commit()
+    for name, bag, topics in (('raw', bags['mcap'], []),
+                              ('png', compressed, ['--cam0-topic', '/cam0/image_raw/compressed',
+                                                   '--cam1-topic', '/cam1/image_raw/compressed'])):
+        assert main(['bag', str(bag), '--params', str(params), '--out',
+                     str(tmp_path / f'out_{name}'), '--quiet', *topics]) == 0
+    raw, png = (read_bag(tmp_path / f'out_{name}')['/disparity'] for name in ('raw', 'png'))
+    assert len(raw) == len(png) == 3
+    for (t0, a), (t1, b) in zip(raw, png):
+        assert t0 == t1 and a.header == b.header
+        np.testing.assert_array_equal(disparity_pixels(a), disparity_pixels(b))  # lossless
+
+
+def _one_error(capsys, code, expected):
+    assert code == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith('sphstereo bag: error: '), lines
+    assert expected in lines[0], lines[0]
+
+
+def test_bad_recordings_are_one_line_and_no_out(recorded, tmp_path, capsys):
+    params, bags = recorded
+    out = tmp_path / 'out'
+
+    def run(bag, *more):
+        return main(['bag', str(bag), '--params', str(params), '--out', str(out), '--quiet',
+                     *more])
+
+    _one_error(capsys, run(tmp_path / 'nothing'), 'not a rosbag2 folder')
+    (tmp_path / 'empty').mkdir()
+    _one_error(capsys, run(tmp_path / 'empty'), 'not a rosbag2 folder (no metadata.yaml)')
+    _one_error(capsys, run(bags['mcap'], '--cam0-topic', '/left'),
+               '--cam0-topic /left: not in the bag; it has /cam0/camera_info '
+               '(sensor_msgs/msg/CameraInfo), /cam0/image_raw (sensor_msgs/msg/Image)')
+    _one_error(capsys, run(bags['mcap'], '--cam0-topic', '/cam0/camera_info'),
+               '--cam0-topic /cam0/camera_info: a sensor_msgs/msg/CameraInfo topic; expected '
+               'sensor_msgs/msg/Image or sensor_msgs/msg/CompressedImage')
+    # a storage file cut short
+    import shutil
+    cut = tmp_path / 'cut'
+    shutil.copytree(bags['mcap'], cut)
+    storage = next(cut.glob('*.mcap'))
+    storage.write_bytes(storage.read_bytes()[:len(storage.read_bytes()) // 3])
+    code = run(cut)
+    _one_error(capsys, code, f'{cut}: ')
+    # metadata that is not a rosbag2's
+    spoilt = tmp_path / 'spoilt'
+    shutil.copytree(bags['mcap'], spoilt)
+    (spoilt / 'metadata.yaml').write_text('rosbag2_bagfile_information: [1, 2\n')
+    _one_error(capsys, run(spoilt), f'{spoilt}: cannot read it')
+    # no pair: cam1's stamps 30 ms after cam0's
+    shifted = tmp_path / 'shifted'
+    writer = BagOut(shifted, 'mcap')
+    inputs = read_bag(bags['mcap'])
+    for cam in (0, 1):
+        for time, image in inputs[f'/cam{cam}/image_raw']:
+            if cam:
+                image.header.stamp.nanosec += 30_000_000
+            writer.write(f'/cam{cam}/image_raw', image, time)
+    writer.commit()
+    _one_error(capsys, run(shifted), 'no pair found on /cam0/image_raw and /cam1/image_raw '
+               'with equal stamps (approximate_sync is false); the nearest stamps of the two '
+               'cameras are 30.0 ms apart')
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['cut', 'empty', 'shifted', 'spoilt']
+    # and an OUT that exists is refused before any work
+    out.mkdir()
+    _one_error(capsys, run(bags['mcap']), f'--out {out}: exists; give a new folder')
+
+
+def test_the_params_file_is_checked_as_the_node_checks_it(recorded, tmp_path, capsys):
+    params, bags = recorded
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(Path(params).read_text().rstrip('\n') +
+                   '\n    eacs: {confidence_threshold: 3.0}\n')
+    code = main(['bag', str(bags['mcap']), '--params', str(bad), '--out',
+                 str(tmp_path / 'out'), '--quiet'])
+    _one_error(capsys, code, 'eacs.confidence_threshold')
+    assert not (tmp_path / 'out').exists()
+    assert load_params_file(bad)['eacs.confidence_threshold'] == 3.0
+
+
+def test_the_node_fed_by_a_player_publishes_what_the_bag_gets(recorded, tmp_path):
+    """A small player: the bag's camera messages, as recorded, published to a running
+    disparity_node; its disparities equal those ``sphstereo bag`` writes, header and
+    pixels."""
+    from sphstereo_ros.config import rig_from_params
+    from test_node_support import Harness, write_small_params
+    rig_file, bags = recorded
+    params = write_small_params(tmp_path / 'params.yaml', rig_from_params(
+        load_params_file(rig_file)))
+    assert main(['bag', str(bags['mcap']), '--params', str(params), '--out',
+                 str(tmp_path / 'out'), '--quiet']) == 0
+    written = read_bag(tmp_path / 'out')['/disparity']
+    inputs = read_bag(bags['mcap'])
+    harness = Harness(params)
+    try:
+        for (_, image0), (_, image1), (_, expected) in zip(
+                inputs['/cam0/image_raw'], inputs['/cam1/image_raw'], written):
+            harness.send(0, image0)
+            harness.send(1, image1)
+            got = harness.output(stamp_to_ns(image0.header.stamp))
+            assert got.header == expected.header
+            np.testing.assert_array_equal(disparity_pixels(got), disparity_pixels(expected))
+            assert (got.min_disparity, got.max_disparity, got.delta_d) == (
+                expected.min_disparity, expected.max_disparity, expected.delta_d)
+    finally:
+        harness.close()
