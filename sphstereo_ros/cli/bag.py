@@ -22,7 +22,9 @@ def add_parser(subparsers) -> None:
     parser.add_argument('--cam0-topic', help='cam0 topic (default: topics.cam0_image)')
     parser.add_argument('--cam1-topic', help='cam1 topic (default: topics.cam1_image)')
     parser.add_argument('--copy-inputs', action='store_true',
-                        help='copy the camera topics into OUT too, so that it replays alone')
+                        help="copy every topic of IN into OUT too, as it is (the cameras, "
+                        "their CameraInfo, a synthetic recording's gt/disparity), so that OUT "
+                        'replays alone and sphstereo eval --bag can score it')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     parser.set_defaults(func=run)
 

@@ -19,7 +19,11 @@ HELP = 'evaluate the pipeline on a dataset folder with ground truth (MAE, D1-all
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser('eval', help=HELP, description=HELP + '.')
-    parser.add_argument('--dataset', required=True, help='dataset folder (sphstereo generate)')
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument('--dataset', help='dataset folder (sphstereo generate)')
+    source.add_argument('--bag', help="a rosbag2 of outputs with the ground truth: score its "
+                        '/disparity against /gt/disparity of the same stamp (sphstereo '
+                        'generate --bag, then sphstereo bag ... --copy-inputs)')
     parser.add_argument('--params', help="parameter YAML for the pipeline settings (flow.*, "
                         "eacs.*); the rig always comes from the dataset's rig.yaml")
     parser.add_argument('--json', help='write per-frame and mean figures to this JSON file')
@@ -106,6 +110,8 @@ def run(args) -> int:
         raise CliError(f'--frames: expected a positive number of frames, got {args.frames}')
     if args.json:
         check_output_file(args.json, '--json')  # before every frame is computed
+    if args.bag:
+        return _run_bag(args)
     try:
         dataset = Dataset(args.dataset)
     except DatasetError as exc:
@@ -218,3 +224,36 @@ def _print_table(per_frame, mean, backend, path) -> None:
               '; oracle ' + ' / '.join(f'{curve["oracle"][i]:.3f}' for i in (0, 5, 10, 15))
               + ')')
     print(f'fps {mean["fps"]:.2f} (whole path, rectification included)')
+
+
+def _run_bag(args) -> int:
+    """``--bag``: the figures of every ``/disparity`` of a bag against its ``/gt/disparity``
+    of the same stamp (what the two images alone give: no range bands, no non-occluded
+    share, no sparsification)."""
+    from ..ros.recording import BagError, bag_disparities  # rclpy, rosbags: only here
+    if args.params or args.backend or args.weights or args.device or args.iterations:
+        raise CliError('--bag scores what the bag holds: --params and the backend options '
+                       'apply to --dataset only')
+    try:
+        pairs = bag_disparities(args.bag)
+    except BagError as exc:
+        raise CliError(str(exc)) from None
+    if args.frames is not None:
+        pairs = pairs[:args.frames]
+    per_frame = []
+    for stamp_ns, estimate, truth in pairs:
+        metrics = disparity_metrics(estimate, truth)
+        metrics['frame'] = str(stamp_ns)
+        per_frame.append(metrics)
+    mean = mean_metrics(per_frame)
+    print(f'bag {args.bag}: {len(per_frame)} disparities with ground truth (frames by '
+          'stamp, ns)')
+    header = ['frame'] + list(KEYS)
+    print(' '.join(f'{h:>20}' if h == 'frame' else f'{h:>9}' for h in header))
+    for m in per_frame + [dict(mean, frame='mean')]:
+        print(' '.join([f'{m["frame"]:>20}'] + [f'{m[k]:9.3f}' for k in KEYS]))
+    if args.json:
+        write_text(args.json, json.dumps(_finite_or_null(
+            {'bag': str(args.bag), 'frames': per_frame, 'mean': mean}), indent=2,
+            allow_nan=False), '--json')
+    return 0

@@ -207,16 +207,15 @@ def process_bag(inp, out, params: dict, *, storage: str = 'mcap', copy_inputs: b
         connections = [camera_connection(reader, topic, f'--cam{cam}-topic')
                        for cam, topic in enumerate(topics)]
         by_id = {c.id: cam for cam, found in enumerate(connections) for c in found}
-        pipeline = make_pipeline(config, **outputs.pipeline_needs(settings))
-        state = State(pipeline=pipeline, prepared=outputs.prepare(pipeline, settings),
-                      rect_quaternion=rect_quaternion(pipeline.rig))
-        sizes = [(c.width, c.height) for c in (pipeline.rig.cam0, pipeline.rig.cam1)]
+        info_ids = _info_connections(reader, settings) if settings.use_camera_info else {}
+        replay = _Replay(config, settings, make_pipeline(config,
+                                                         **outputs.pipeline_needs(settings)))
         sync = StereoSync(approximate=settings.approximate_sync,
                           tolerance_s=settings.sync_tolerance_s, queue_size=settings.queue_size)
         writer = BagOut(out, storage)
         try:
-            _stream(reader, connections, by_id, sync, state, settings, sizes, writer,
-                    summary, copy_inputs, progress)
+            _stream(reader, connections, by_id, info_ids, sync, replay, writer, summary,
+                    copy_inputs, progress)
             stats = sync.stats
             for cam in (0, 1):
                 if stats.dropped[cam]:
@@ -236,28 +235,116 @@ def process_bag(inp, out, params: dict, *, storage: str = 'mcap', copy_inputs: b
     return summary
 
 
-def _stream(reader, connections, by_id, sync, state, settings, sizes, writer, summary,
+def _info_connections(reader, settings) -> dict:
+    """``{connection id: cam}`` of the CameraInfo topics (``topics.camN_info``), which
+    ``use_camera_info`` needs.
+
+    Raises:
+        BagError: one of them is missing.
+    """
+    found = {}
+    for cam in (0, 1):
+        topic = bag_topic(settings.topics[f'cam{cam}_info'])
+        mine = [c for c in reader.connections if c.topic == topic and
+                c.msgtype == 'sensor_msgs/msg/CameraInfo']
+        if not mine:
+            raise BagError(f'use_camera_info is true but {topic} (sensor_msgs/msg/CameraInfo)'
+                           f' is not in the bag; it has {topic_table(reader)}')
+        found.update({c.id: cam for c in mine})
+    return found
+
+
+class _Replay:
+    """The node's worker state over a recording: the pipeline in use, and CameraInfo's
+    intrinsics taken as the node takes them (``use_camera_info``)."""
+
+    def __init__(self, config, settings, pipeline):
+        self.config, self.settings = config, settings
+        self.infos = [None, None]
+        self._use(pipeline)
+
+    def _use(self, pipeline) -> None:
+        self.state = State(pipeline=pipeline, prepared=outputs.prepare(pipeline, self.settings),
+                           rect_quaternion=rect_quaternion(pipeline.rig))
+        self.sizes = [(c.width, c.height) for c in (pipeline.rig.cam0, pipeline.rig.cam1)]
+
+    def camera_info(self, message, cam: int) -> str | None:
+        """Take cam's CameraInfo; the maps are rebuilt when both cameras have one that
+        differs from the rig in use. Returns the reason of a refusal, or None."""
+        from ..pipelines import rebuilt_pipeline
+        from . import conversions
+        rig = self.state.pipeline.rig
+        yaml_camera = (rig.cam0, rig.cam1)[cam]
+        try:
+            camera = conversions.camera_from_info(message, fov_deg=yaml_camera.fov_deg,
+                                                  mask=yaml_camera.mask)
+        except ValueError:
+            return 'camera_info'
+        if self.infos[cam] is not None and camera.close_to(self.infos[cam]):
+            return None
+        self.infos[cam] = camera
+        if None in self.infos or (self.infos[0].close_to(rig.cam0) and
+                                  self.infos[1].close_to(rig.cam1)):
+            return None
+        try:
+            config = self.config.with_cameras(*self.infos)
+            pipeline = rebuilt_pipeline(self.state.pipeline, config,
+                                        **outputs.pipeline_needs(self.settings))
+        except Exception:  # a rig the intrinsics make invalid: the YAML rig stays
+            return 'camera_info'
+        self._use(pipeline)
+        return None
+
+    @property
+    def waiting(self) -> bool:
+        """True while ``use_camera_info`` waits for a camera's CameraInfo."""
+        return self.settings.use_camera_info and None in self.infos
+
+
+def _count(summary, reason: str) -> None:
+    summary.dropped[reason] = summary.dropped.get(reason, 0) + 1
+
+
+def _stream(reader, connections, by_id, info_ids, sync, replay, writer, summary,
             copy_inputs, progress) -> None:
-    """Feed every camera message to ``sync``; compute and write each pair's outputs."""
-    wanted = [c for found in connections for c in found]
+    """Feed every camera message to ``sync`` (and CameraInfo to ``replay``); compute and
+    write each pair's outputs (with ``copy_inputs``, every message of the bag is copied
+    too, as it is)."""
+    from sensor_msgs.msg import CameraInfo
+    settings = replay.settings
+    wanted = [c for found in connections for c in found] + \
+        [c for c in reader.connections if c.id in info_ids]
+    if copy_inputs:
+        wanted = list(reader.connections)
     first, total = reader.start_time, max(1, reader.duration)
     transform_sent = None
     for connection, timestamp, data in _messages(reader, wanted):
-        cam = by_id[connection.id]
-        message = deserialize_message(data, CAMERA_TYPES[connection.msgtype])
         if copy_inputs:
             writer.write_raw(connection.topic, connection.msgtype, data, timestamp)
+        if connection.id in info_ids:
+            refused = replay.camera_info(deserialize_message(data, CameraInfo),
+                                         info_ids[connection.id])
+            if refused:
+                _count(summary, refused)
+            continue
+        cam = by_id.get(connection.id)
+        if cam is None:
+            continue
+        message = deserialize_message(data, CAMERA_TYPES[connection.msgtype])
         for pair in sync.add(cam, stamp_to_ns(message.header.stamp), message):
+            if replay.waiting:  # as the node: pairs wait for both CameraInfo
+                _count(summary, 'no camera_info')
+                continue
             images = []
             try:
                 for index, msg in enumerate((pair.payload0, pair.payload1)):
                     convert = compressed_for_pipeline if isinstance(msg, CompressedImage) \
                         else image_for_pipeline
-                    images.append(convert(msg, sizes[index], settings.image_bit_depth))
+                    images.append(convert(msg, replay.sizes[index], settings.image_bit_depth))
             except Rejected as exc:
-                key = f'bad image ({exc.reason})'
-                summary.dropped[key] = summary.dropped.get(key, 0) + 1
+                _count(summary, f'bad image ({exc.reason})')
                 continue
+            state = replay.state
             result = state.pipeline(*images)
             header0 = pair.payload0.header
             built, transform = outputs.frame_messages(state, settings, result, header0,
@@ -276,6 +363,59 @@ def _stream(reader, connections, by_id, sync, state, settings, sizes, writer, su
                 progress(timestamp - first, total, summary.pairs)
 
 
+def _messages(reader, connections):
+    """``reader.messages(connections=...)``, a storage that fails on the way a
+    :class:`BagError`."""
+    messages = reader.messages(connections=connections)
+    count = 0
+    while True:
+        try:
+            item = next(messages)
+        except StopIteration:
+            return
+        except Exception as exc:  # rosbags' errors and what a corrupt file raises
+            raise BagError(f'{reader.path}: cannot read it after {count} messages '
+                           f'({type(exc).__name__}: {_first_line(exc)})') from None
+        count += 1
+        yield item
+
+
+def bag_disparities(path) -> list:
+    """``[(stamp ns, disparity, truth)]`` of a bag's ``/disparity`` messages that have a
+    ``/gt/disparity`` of the same header stamp, in stamp order: float32 ``(H, W)``, NaN
+    where invalid or undefined.
+
+    Raises:
+        BagError: the bag cannot be read, either topic is missing, or no stamp has both.
+    """
+    from stereo_msgs.msg import DisparityImage
+    from . import conversions
+    reader = open_reader(path)
+    try:
+        topics = {c.topic for c in reader.connections}
+        for topic in ('/disparity', '/gt/disparity'):
+            if topic not in topics:
+                raise BagError(f'{path}: no {topic} topic; it has {topic_table(reader)}')
+        wanted = [c for c in reader.connections if c.topic in ('/disparity', '/gt/disparity')]
+        estimates, truths = {}, {}
+        for connection, _, data in _messages(reader, wanted):
+            if connection.topic == '/disparity':
+                message = deserialize_message(data, DisparityImage)
+                pixels = conversions.image_to_numpy(message.image).astype(np.float32)
+                estimates[stamp_to_ns(message.header.stamp)] = np.where(
+                    pixels >= 0, pixels, np.float32(np.nan))  # -1: invalid
+            else:
+                message = deserialize_message(data, Image)
+                truths[stamp_to_ns(message.header.stamp)] = \
+                    conversions.image_to_numpy(message).astype(np.float32)
+    finally:
+        reader.close()
+    both = sorted(set(estimates) & set(truths))
+    if not both:
+        raise BagError(f'{path}: no /disparity has a /gt/disparity of its stamp')
+    return [(stamp, estimates[stamp], truths[stamp]) for stamp in both]
+
+
 #: The frame ids and rate of a synthetic recording (sim_node's defaults).
 SYNTHETIC_FRAMES = ('cam0_optical_frame', 'cam1_optical_frame')
 SYNTHETIC_RATE_HZ = 10.0
@@ -286,8 +426,9 @@ def write_dataset_bag(dataset, out, *, storage: str = 'mcap') -> Path:
     """A rosbag2 of a dataset folder (:class:`~sphstereo_ros.synthetic.reader.Dataset`):
     ``/cam0/image_raw`` and ``/cam1/image_raw`` (rgb8), ``/cam0/camera_info`` and
     ``/cam1/camera_info`` where CameraInfo can describe the cameras, and the ground truth
-    on ``/gt/disparity`` (32FC1 on the ERP grid, NaN undefined, cam0's rect frame), one
-    pair every 0.1 s from 1000 s on, with sim_node's frame ids."""
+    on ``/gt/disparity`` (32FC1 on the ERP grid, NaN where undefined or sky: what
+    ``sphstereo eval`` does not score; cam0's rect frame), one pair every 0.1 s from
+    1000 s on, with sim_node's frame ids."""
     from std_msgs.msg import Header
     from ..schema import RECT_SUFFIX
     from . import conversions
@@ -305,38 +446,25 @@ def write_dataset_bag(dataset, out, *, storage: str = 'mcap') -> Path:
             stamp_ns = SYNTHETIC_START_NS + round(index * 1e9 / SYNTHETIC_RATE_HZ)
             stamp = Header().stamp  # a builtin_interfaces/Time
             stamp.sec, stamp.nanosec = stamp_ns // 10**9, stamp_ns % 10**9
+            for cam, frame in enumerate(SYNTHETIC_FRAMES):  # as a driver: info first
+                if infos[cam] is not None:
+                    infos[cam].header = Header(stamp=stamp, frame_id=frame)
+                    writer.write(f'/cam{cam}/camera_info', infos[cam], stamp_ns)
             for cam, (image, frame) in enumerate(zip((item.image0, item.image1),
                                                      SYNTHETIC_FRAMES)):
                 writer.write(f'/cam{cam}/image_raw', conversions.numpy_to_image(
                     image, 'rgb8', header=Header(stamp=stamp, frame_id=frame)), stamp_ns)
-                if infos[cam] is not None:
-                    infos[cam].header = Header(stamp=stamp, frame_id=frame)
-                    writer.write(f'/cam{cam}/camera_info', infos[cam], stamp_ns)
+            truth = np.asarray(item.disparity, np.float32)
+            if item.sky is not None:  # not scored (docs/conventions.md, "Metrics")
+                truth = np.where(item.sky, np.float32(np.nan), truth)
             writer.write('/gt/disparity', conversions.numpy_to_image(
-                np.asarray(item.disparity, np.float32), '32FC1',
+                truth, '32FC1',
                 header=Header(stamp=stamp, frame_id=SYNTHETIC_FRAMES[0] + RECT_SUFFIX)),
                 stamp_ns)
         return writer.commit()
     except BaseException:
         writer.abort()
         raise
-
-
-def _messages(reader, connections):
-    """``reader.messages(connections=...)``, a storage that fails on the way a
-    :class:`BagError`."""
-    messages = reader.messages(connections=connections)
-    count = 0
-    while True:
-        try:
-            item = next(messages)
-        except StopIteration:
-            return
-        except Exception as exc:  # rosbags' errors and what a corrupt file raises
-            raise BagError(f'{reader.path}: cannot read it after {count} messages '
-                           f'({type(exc).__name__}: {_first_line(exc)})') from None
-        count += 1
-        yield item
 
 
 def _tolerance_text(settings) -> str:
@@ -366,5 +494,5 @@ def _gap_text(reader, by_id) -> str:
 
 
 __all__ = ['BagError', 'BagOut', 'BagSummary', 'CAMERA_TYPES', 'STORAGES',
-           'bag_topic', 'camera_connection', 'open_reader', 'process_bag', 'topic_table',
+           'bag_disparities', 'bag_topic', 'camera_connection', 'open_reader', 'process_bag', 'topic_table',
            'type_name']

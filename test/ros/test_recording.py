@@ -116,9 +116,11 @@ def test_outputs_the_params_switch_on_and_copied_inputs(recorded, tmp_path):
     assert main(['bag', str(bags['sqlite3']), '--params', str(more), '--out',
                  str(tmp_path / 'out'), '--copy-inputs', '--quiet']) == 0
     got = read_bag(tmp_path / 'out')
-    assert sorted(got) == ['/cam0/image_raw', '/cam1/image_raw', '/confidence', '/disparity',
+    assert sorted(got) == ['/cam0/camera_info', '/cam0/image_raw', '/cam1/camera_info',
+                           '/cam1/image_raw', '/confidence', '/disparity', '/gt/disparity',
                            '/range', '/rect_transform']
-    for topic in ('/cam0/image_raw', '/cam1/image_raw'):  # the same bytes, the same times
+    for topic in ('/cam0/image_raw', '/cam1/image_raw', '/cam0/camera_info',
+                  '/gt/disparity'):  # every input, the same bytes at the same times
         assert raw_messages(tmp_path / 'out', topic) == raw_messages(bags['sqlite3'], topic)
     for topic in ('/range', '/confidence'):
         assert [m.header for _, m in got[topic]] == [m.header for _, m in got['/disparity']]
@@ -242,3 +244,90 @@ def test_the_node_fed_by_a_player_publishes_what_the_bag_gets(recorded, tmp_path
                 expected.min_disparity, expected.max_disparity, expected.delta_d)
     finally:
         harness.close()
+
+
+def test_eval_bag_scores_a_bag_as_eval_dataset_scores_the_same_frames(recorded, tmp_path,
+                                                                      capsys):
+    import json
+    params, bags = recorded
+    assert main(['bag', str(bags['mcap']), '--params', str(params), '--out',
+                 str(tmp_path / 'out'), '--copy-inputs', '--quiet']) == 0
+    assert main(['eval', '--bag', str(tmp_path / 'out'), '--json',
+                 str(tmp_path / 'bag.json')]) == 0
+    assert main(['eval', '--dataset', str(Path(params).parent), '--json',
+                 str(tmp_path / 'dataset.json'), '--quiet']) == 0
+    from_bag, from_dataset = (json.loads((tmp_path / f'{name}.json').read_text())
+                              for name in ('bag', 'dataset'))
+    assert len(from_bag['frames']) == len(from_dataset['frames']) == 3
+    for key in ('MAE', 'D1_all', 'density', 'count', 'gt_count'):
+        assert [f[key] for f in from_bag['frames']] == [f[key] for f in from_dataset['frames']]
+        assert from_bag['mean'][key] == from_dataset['mean'][key]
+    capsys.readouterr()
+    # without the ground truth: one line
+    assert main(['bag', str(bags['mcap']), '--params', str(params), '--out',
+                 str(tmp_path / 'bare'), '--quiet']) == 0
+    code = main(['eval', '--bag', str(tmp_path / 'bare')])
+    assert code == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert lines == [f'sphstereo eval: error: {tmp_path / "bare"}: no /gt/disparity topic; it '
+                     'has /disparity (stereo_msgs/msg/DisparityImage), /rect_transform '
+                     '(geometry_msgs/msg/TransformStamped)']
+
+
+def test_camera_info_is_taken_as_the_node_takes_it(recorded, tmp_path, capsys):
+    """With ``use_camera_info`` the bag's CameraInfo intrinsics replace the YAML ones:
+    the same ones change nothing, others rebuild the maps (the outputs are then the
+    pipeline's of that rig), and a bag without CameraInfo is one line."""
+    from sphstereo_ros.config import pipeline_config
+    from sphstereo_ros.disparity.pipeline import StereoPipeline
+    params, bags = recorded
+    with_info = tmp_path / 'info.yaml'
+    with_info.write_text(Path(params).read_text().rstrip('\n') + '\n    use_camera_info: true\n')
+    for name, source in (('plain', params), ('info', with_info)):
+        assert main(['bag', str(bags['mcap']), '--params', str(source), '--out',
+                     str(tmp_path / name), '--quiet']) == 0
+    plain, same = (read_bag(tmp_path / name)['/disparity'] for name in ('plain', 'info'))
+    assert [t for t, _ in plain] == [t for t, _ in same]  # the info comes before the images
+    for (_, a), (_, b) in zip(plain, same):
+        np.testing.assert_array_equal(disparity_pixels(a), disparity_pixels(b))
+    # CameraInfo with a focal length 4 % longer than the YAML's
+    inputs = read_bag(bags['mcap'])
+    longer = tmp_path / 'longer'
+    writer = BagOut(longer, 'mcap')
+    for topic in ('/cam0/camera_info', '/cam1/camera_info', '/cam0/image_raw',
+                  '/cam1/image_raw'):  # the info first: no pair waits for it
+        for time, message in inputs[topic]:
+            if topic.endswith('camera_info'):
+                message.k[0] *= 1.04
+                message.k[4] *= 1.04
+                message.p[0], message.p[5] = message.k[0], message.k[4]
+            writer.write(topic, message, time)
+    writer.commit()
+    assert main(['bag', str(longer), '--params', str(with_info), '--out',
+                 str(tmp_path / 'rebuilt'), '--quiet']) == 0
+    rebuilt = read_bag(tmp_path / 'rebuilt')['/disparity']
+    assert len(rebuilt) == 3
+    changed = read_bag(longer)  # the CameraInfo as written, focal lengths 4 % longer
+    (_, info0), (_, info1) = changed['/cam0/camera_info'][0], changed['/cam1/camera_info'][0]
+    config = pipeline_config(load_params_file(params))
+    assert info0.k[0] == pytest.approx(1.04 * config.rig.cam0.intrinsics[0])
+    cameras = [conversions.camera_from_info(info, fov_deg=c.fov_deg) for info, c in
+               ((info0, config.rig.cam0), (info1, config.rig.cam1))]
+    expected = StereoPipeline.from_config(config.with_cameras(*cameras))
+    for (_, message), (_, image0), (_, image1) in zip(rebuilt, inputs['/cam0/image_raw'],
+                                                      inputs['/cam1/image_raw']):
+        result = expected(conversions.image_to_numpy(image0), conversions.image_to_numpy(image1))
+        np.testing.assert_array_equal(disparity_pixels(message), expected_image(result))
+    assert any(not np.array_equal(disparity_pixels(a), disparity_pixels(b))
+               for (_, a), (_, b) in zip(rebuilt, plain))
+    capsys.readouterr()
+    bare = tmp_path / 'bare'
+    writer = BagOut(bare, 'mcap')
+    for topic in ('/cam0/image_raw', '/cam1/image_raw'):
+        for time, message in inputs[topic]:
+            writer.write(topic, message, time)
+    writer.commit()
+    _one_error(capsys, main(['bag', str(bare), '--params', str(with_info), '--out',
+                             str(tmp_path / 'none'), '--quiet']),
+               'use_camera_info is true but /cam0/camera_info (sensor_msgs/msg/CameraInfo) is '
+               'not in the bag; it has /cam0/image_raw')
