@@ -32,7 +32,8 @@ from ..config import node_config, pipeline_config
 from ..geometry.rig import rect_quaternion
 from ..pipelines import make_pipeline
 from . import outputs
-from .disparity_node import Rejected, State, compressed_for_pipeline, image_for_pipeline
+from .disparity_node import (Rejected, State, compressed_for_pipeline, image_for_pipeline,
+                             pixel_shares)
 from .sync import StereoSync, stamp_to_ns
 
 #: The storage formats OUT can have (``--storage``), rosbag2's names.
@@ -224,6 +225,9 @@ def process_bag(inp, out, params: dict, *, storage: str = 'mcap', copy_inputs: b
             if summary.pairs == 0:
                 raise BagError(f'{inp}: no pair found on {topics[0]} and {topics[1]} '
                                f'{_tolerance_text(settings)}{_gap_text(reader, by_id)}')
+            if replay.monitor is not None:  # the state at the end of the recording
+                replay.next_diagnostics_ns = replay.last_ns
+                _diagnostics_due(replay, sync, writer, replay.last_ns)
             summary.outputs_written = writer.written
             summary.out = writer.commit()
         except BaseException:
@@ -262,6 +266,22 @@ class _Replay:
         self.config, self.settings = config, settings
         self.infos = [None, None]
         self._use(pipeline)
+        self.monitor = None  # made at the first camera message: its stamp starts the clock
+        self.next_diagnostics_ns = self.last_ns = None
+
+    def start_monitor(self, stamp_ns: int) -> None:
+        """The node's diagnostics on the bag's clock (the input stamps), from ``stamp_ns``."""
+        from .diagnostics import Limits, PipelineMonitor
+        settings, backend = self.settings, self.state.pipeline.backend
+        name = 'disparity_node'
+        self.monitor = PipelineMonitor(
+            node_name=name, hardware_id=settings.hardware_id or '/' + name,
+            device=backend.device, backend=backend.name,
+            limits=Limits(expected_rate_hz=settings.expected_rate_hz,
+                          max_latency_s=settings.max_latency_s,
+                          max_orthogonal_px=settings.max_orthogonal_px,
+                          stale_s=settings.stale_s), start_s=stamp_ns * 1e-9)
+        self.next_diagnostics_ns = stamp_ns + DIAGNOSTICS_EVERY_NS
 
     def _use(self, pipeline) -> None:
         self.state = State(pipeline=pipeline, prepared=outputs.prepare(pipeline, self.settings),
@@ -301,6 +321,22 @@ class _Replay:
         return self.settings.use_camera_info and None in self.infos
 
 
+#: Bag time between two /diagnostics arrays, as the node's 1 Hz.
+DIAGNOSTICS_EVERY_NS = 1_000_000_000
+
+
+def _diagnostics_due(replay, sync, writer, stamp_ns: int) -> None:
+    """Write /diagnostics for every second of bag time up to ``stamp_ns``."""
+    from std_msgs.msg import Header
+    while stamp_ns >= replay.next_diagnostics_ns:
+        at = replay.next_diagnostics_ns
+        stamp = Header().stamp
+        stamp.sec, stamp.nanosec = at // 10**9, at % 10**9
+        writer.write('/diagnostics', replay.monitor.to_diagnostics(
+            now_s=at * 1e-9, stamp=stamp, sync=sync.stats), at)
+        replay.next_diagnostics_ns = at + DIAGNOSTICS_EVERY_NS
+
+
 def _count(summary, reason: str) -> None:
     summary.dropped[reason] = summary.dropped.get(reason, 0) + 1
 
@@ -331,7 +367,12 @@ def _stream(reader, connections, by_id, info_ids, sync, replay, writer, summary,
         if cam is None:
             continue
         message = deserialize_message(data, CAMERA_TYPES[connection.msgtype])
+        if replay.monitor is None:
+            replay.start_monitor(timestamp)
+        _diagnostics_due(replay, sync, writer, timestamp)
+        replay.last_ns = timestamp
         for pair in sync.add(cam, stamp_to_ns(message.header.stamp), message):
+            replay.monitor.pair_received(now_s=timestamp * 1e-9, stamp_s=pair.stamp0_ns * 1e-9)
             if replay.waiting:  # as the node: pairs wait for both CameraInfo
                 _count(summary, 'no camera_info')
                 continue
@@ -343,6 +384,7 @@ def _stream(reader, connections, by_id, info_ids, sync, replay, writer, summary,
                     images.append(convert(msg, replay.sizes[index], settings.image_bit_depth))
             except Rejected as exc:
                 _count(summary, f'bad image ({exc.reason})')
+                replay.monitor.rejected(exc.reason)
                 continue
             state = replay.state
             result = state.pipeline(*images)
@@ -358,6 +400,12 @@ def _stream(reader, connections, by_id, info_ids, sync, replay, writer, summary,
                 writer.write(bag_topic(settings.topics['rect_transform']), transform,
                              stamp_ns)
                 transform_sent = sent
+            residual = result.orthogonal_median
+            replay.monitor.frame_published(
+                now_s=timestamp * 1e-9, stamp_s=stamp_ns * 1e-9,
+                stage_times_s={k: v for k, v in result.timings.items() if k != 'total'},
+                orthogonal_median_px=residual if np.isfinite(residual) else None,
+                fault=getattr(result, 'fault', None), pixels=pixel_shares(result))
             summary.pairs += 1
             if progress is not None:
                 progress(timestamp - first, total, summary.pairs)

@@ -25,8 +25,10 @@ def read_bag(path) -> dict:
     types = {'sensor_msgs/msg/Image': Image, 'sensor_msgs/msg/CompressedImage':
              CompressedImage, 'sensor_msgs/msg/CameraInfo': CameraInfo,
              'stereo_msgs/msg/DisparityImage': DisparityImage}
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import TransformStamped
     types['geometry_msgs/msg/TransformStamped'] = TransformStamped
+    types['diagnostic_msgs/msg/DiagnosticArray'] = DiagnosticArray
     reader = open_reader(path)
     try:
         out = {}
@@ -75,7 +77,17 @@ def test_a_bag_gives_the_pipelines_disparity_with_the_inputs_stamps(recorded, tm
     assert (out / 'metadata.yaml').is_file()
     assert [p.name for p in tmp_path.iterdir()] == ['out']  # no staging folder left
     got = read_bag(out)
-    assert sorted(got) == ['/disparity', '/rect_transform']
+    assert sorted(got) == ['/diagnostics', '/disparity', '/rect_transform']
+    # the node's diagnostics on the bag's clock: one array for the 0.2 s recorded
+    (time, array), = got['/diagnostics']
+    assert time == stamp_to_ns(array.header.stamp) == got['/disparity'][-1][0]
+    statuses = {status.name: status for status in array.status}
+    output = statuses['disparity_node: disparity output']
+    values = {v.key: v.value for v in output.values}
+    assert values['Events since startup'] == '3' and 'Pixels valid (%)' in values
+    assert float(values['Stage flow mean (s)']) > 0
+    pairs = {v.key: v.value for v in statuses['disparity_node: input pairs'].values}
+    assert pairs['Pairs matched'] == '3'
     pipeline = pipeline_of(params)
     cams = [inputs['/cam0/image_raw'], inputs['/cam1/image_raw']]
     assert len(got['/disparity']) == len(cams[0]) == 3
@@ -117,8 +129,8 @@ def test_outputs_the_params_switch_on_and_copied_inputs(recorded, tmp_path):
                  str(tmp_path / 'out'), '--copy-inputs', '--quiet']) == 0
     got = read_bag(tmp_path / 'out')
     assert sorted(got) == ['/cam0/camera_info', '/cam0/image_raw', '/cam1/camera_info',
-                           '/cam1/image_raw', '/confidence', '/disparity', '/gt/disparity',
-                           '/range', '/rect_transform']
+                           '/cam1/image_raw', '/confidence', '/diagnostics', '/disparity',
+                           '/gt/disparity', '/range', '/rect_transform']
     for topic in ('/cam0/image_raw', '/cam1/image_raw', '/cam0/camera_info',
                   '/gt/disparity'):  # every input, the same bytes at the same times
         assert raw_messages(tmp_path / 'out', topic) == raw_messages(bags['sqlite3'], topic)
@@ -270,7 +282,8 @@ def test_eval_bag_scores_a_bag_as_eval_dataset_scores_the_same_frames(recorded, 
     assert code == 2
     lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert lines == [f'sphstereo eval: error: {tmp_path / "bare"}: no /gt/disparity topic; it '
-                     'has /disparity (stereo_msgs/msg/DisparityImage), /rect_transform '
+                     'has /diagnostics (diagnostic_msgs/msg/DiagnosticArray), /disparity '
+                     '(stereo_msgs/msg/DisparityImage), /rect_transform '
                      '(geometry_msgs/msg/TransformStamped)']
 
 
