@@ -62,5 +62,6 @@ def run(args) -> int:
     dropped = ', '.join(f'{reason} {count}' for reason, count in summary.dropped.items())
     rate = summary.pairs / summary.seconds if summary.seconds > 0 else float('nan')
     print(f'{summary.pairs} pairs, {summary.outputs_written} messages written to '
-          f'{summary.out} ({rate:.2f} pairs/s); dropped: {dropped or "none"}')
+          f'{summary.out} ({rate:.2f} pairs/s; {summary.setup_seconds:.1f} s to start); '
+          f'dropped: {dropped or "none"}')
     return 0

@@ -171,7 +171,8 @@ class BagSummary:
     pairs: int = 0
     dropped: dict = field(default_factory=dict)  # reason -> messages or pairs dropped
     outputs_written: int = 0
-    seconds: float = 0.0
+    seconds: float = 0.0  # streaming: from the first message read to OUT complete
+    setup_seconds: float = 0.0  # before: the bag opened, the pipeline built
     out: Path | None = None
 
 
@@ -214,6 +215,8 @@ def process_bag(inp, out, params: dict, *, storage: str = 'mcap', copy_inputs: b
         sync = StereoSync(approximate=settings.approximate_sync,
                           tolerance_s=settings.sync_tolerance_s, queue_size=settings.queue_size)
         writer = BagOut(out, storage)
+        summary.setup_seconds = time.perf_counter() - start
+        start = time.perf_counter()
         try:
             _stream(reader, connections, by_id, info_ids, sync, replay, writer, summary,
                     copy_inputs, progress)

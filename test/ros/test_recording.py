@@ -138,27 +138,35 @@ def test_outputs_the_params_switch_on_and_copied_inputs(recorded, tmp_path):
         assert [m.header for _, m in got[topic]] == [m.header for _, m in got['/disparity']]
 
 
-def test_a_compressed_png_recording_gives_the_raw_ones_disparity(recorded, tmp_path):
+def test_compressed_recordings_give_the_raw_ones_disparity(recorded, tmp_path):
+    """PNG bit for bit; JPEG (quality 95) within the codec's error, as the node."""
     params, bags = recorded
     inputs = read_bag(bags['mcap'])
-    compressed = tmp_path / 'png'
-    writer = BagOut(compressed, 'mcap')
-    for cam in (0, 1):
-        for time, image in inputs[f'/cam{cam}/image_raw']:
-            message = conversions.numpy_to_compressed(conversions.image_to_numpy(image),
-                                                      'png', header=image.header)
-            writer.write(f'/cam{cam}/image_raw/compressed', message, time)
-    writer.commit()
-    for name, bag, topics in (('raw', bags['mcap'], []),
-                              ('png', compressed, ['--cam0-topic', '/cam0/image_raw/compressed',
-                                                   '--cam1-topic', '/cam1/image_raw/compressed'])):
+    topics = ['--cam0-topic', '/cam0/image_raw/compressed',
+              '--cam1-topic', '/cam1/image_raw/compressed']
+    for codec in ('png', 'jpeg'):
+        writer = BagOut(tmp_path / codec, 'mcap')
+        for cam in (0, 1):
+            for time, image in inputs[f'/cam{cam}/image_raw']:
+                message = conversions.numpy_to_compressed(conversions.image_to_numpy(image),
+                                                          codec, header=image.header)
+                writer.write(f'/cam{cam}/image_raw/compressed', message, time)
+        writer.commit()
+    for name, bag, more in (('raw', bags['mcap'], []), ('png', tmp_path / 'png', topics),
+                            ('jpeg', tmp_path / 'jpeg', topics)):
         assert main(['bag', str(bag), '--params', str(params), '--out',
-                     str(tmp_path / f'out_{name}'), '--quiet', *topics]) == 0
-    raw, png = (read_bag(tmp_path / f'out_{name}')['/disparity'] for name in ('raw', 'png'))
-    assert len(raw) == len(png) == 3
-    for (t0, a), (t1, b) in zip(raw, png):
-        assert t0 == t1 and a.header == b.header
-        np.testing.assert_array_equal(disparity_pixels(a), disparity_pixels(b))  # lossless
+                     str(tmp_path / f'out_{name}'), '--quiet', *more]) == 0
+    raw, png, jpeg = (read_bag(tmp_path / f'out_{name}')['/disparity']
+                      for name in ('raw', 'png', 'jpeg'))
+    assert len(raw) == len(png) == len(jpeg) == 3
+    for (t0, a), (t1, b), (t2, c) in zip(raw, png, jpeg):
+        assert t0 == t1 == t2 and a.header == b.header == c.header
+        expected = disparity_pixels(a)
+        np.testing.assert_array_equal(disparity_pixels(b), expected)  # lossless
+        lossy = disparity_pixels(c)
+        both = (lossy >= 0) & (expected >= 0)
+        assert both.sum() > 0.8 * (expected >= 0).sum()
+        assert np.median(np.abs(lossy[both] - expected[both])) < 0.1  # the codec's error
 
 
 def _one_error(capsys, code, expected):
@@ -193,6 +201,14 @@ def test_bad_recordings_are_one_line_and_no_out(recorded, tmp_path, capsys):
     storage.write_bytes(storage.read_bytes()[:len(storage.read_bytes()) // 3])
     code = run(cut)
     _one_error(capsys, code, f'{cut}: ')
+    # a storage rosbag2 does not know
+    unknown = tmp_path / 'unknown'
+    shutil.copytree(bags['mcap'], unknown)
+    metadata = (unknown / 'metadata.yaml').read_text()
+    assert 'storage_identifier: mcap' in metadata
+    (unknown / 'metadata.yaml').write_text(metadata.replace('storage_identifier: mcap',
+                                                            'storage_identifier: zip'))
+    _one_error(capsys, run(unknown), f'{unknown}: cannot read it')
     # metadata that is not a rosbag2's
     spoilt = tmp_path / 'spoilt'
     shutil.copytree(bags['mcap'], spoilt)
@@ -212,7 +228,8 @@ def test_bad_recordings_are_one_line_and_no_out(recorded, tmp_path, capsys):
                'with equal stamps (approximate_sync is false); the nearest stamps of the two '
                'cameras are 30.0 ms apart')
     assert not out.exists()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ['cut', 'empty', 'shifted', 'spoilt']
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['cut', 'empty', 'shifted', 'spoilt',
+                                                           'unknown']
     # and an OUT that exists is refused before any work
     out.mkdir()
     _one_error(capsys, run(bags['mcap']), f'--out {out}: exists; give a new folder')
