@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+import time
 
 from ..params import ConfigError, load_params_file
 from .common import CliError
@@ -29,16 +30,22 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def _progress(quiet: bool):
-    if quiet or not sys.stderr.isatty():
+def _progress(quiet: bool, *, force: bool = False, clock=time.perf_counter):
+    """The progress line's callable (None with ``quiet``, or off a terminal unless
+    ``force``): a bar over the recording's time, pairs done, their rate and the time
+    left at that rate."""
+    if quiet or not (force or sys.stderr.isatty()):
         return None
+    start = clock()
 
     def report(done_ns: int, total_ns: int, pairs: int) -> None:
-        width = 24
-        filled = min(width, width * done_ns // max(1, total_ns))
-        print(f'\r[{"#" * filled}{"-" * (width - filled)}] {pairs} pairs, '
-              f'{100 * done_ns / max(1, total_ns):.0f} % of the recording', end='',
-              file=sys.stderr, flush=True)
+        width, share = 24, min(1.0, done_ns / max(1, total_ns))
+        filled = int(width * share)
+        elapsed = clock() - start
+        rate = pairs / elapsed if elapsed > 0 else 0.0
+        left = elapsed * (1.0 - share) / share if share > 0 else float('nan')
+        print(f'\r[{"#" * filled}{"-" * (width - filled)}] {pairs} pairs, {rate:.1f}/s, '
+              f'{left:.0f} s left', end='', file=sys.stderr, flush=True)
     return report
 
 

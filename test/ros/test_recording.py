@@ -361,3 +361,50 @@ def test_camera_info_is_taken_as_the_node_takes_it(recorded, tmp_path, capsys):
                              str(tmp_path / 'none'), '--quiet']),
                'use_camera_info is true but /cam0/camera_info (sensor_msgs/msg/CameraInfo) is '
                'not in the bag; it has /cam0/image_raw')
+
+
+def test_the_progress_line_says_pairs_rate_and_time_left(capsys):
+    from sphstereo_ros.cli.bag import _progress
+    ticks = iter([100.0, 104.0])  # the start, then 4 s later
+    report = _progress(False, force=True, clock=lambda: next(ticks))
+    report(250, 1000, 20)  # a quarter of the recording, 20 pairs in 4 s
+    assert capsys.readouterr().err == '\r[######------------------] 20 pairs, 5.0/s, 12 s left'
+    assert _progress(True, force=True) is None
+
+
+def test_ctrl_c_leaves_no_out_and_says_how_far_it_got(recorded, tmp_path):
+    """SIGINT while ``sphstereo bag`` works on a long recording (the 3 pairs again and
+    again, 0.1 s apart): exit 130, its lines, nothing of OUT."""
+    import signal
+    import subprocess
+    import time
+    from test_node_process import console_script
+    params, bags = recorded
+    inputs = read_bag(bags['mcap'])
+    long = tmp_path / 'long'
+    writer = BagOut(long, 'mcap')
+    for repeat in range(150):
+        for cam in (0, 1):
+            for index, (_, image) in enumerate(inputs[f'/cam{cam}/image_raw']):
+                stamp_ns = 10**12 + (3 * repeat + index) * 10**8
+                image.header.stamp.sec, image.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+                writer.write(f'/cam{cam}/image_raw', image, stamp_ns)
+    writer.commit()
+    out = tmp_path / 'out'
+    process = subprocess.Popen([str(console_script('sphstereo')), 'bag', str(long),
+                                '--params', str(params), '--out', str(out), '--quiet'],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               stdin=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while not any(p.name.startswith('.out.') for p in tmp_path.iterdir()):
+        assert process.poll() is None and time.monotonic() < deadline
+        time.sleep(0.01)
+    time.sleep(0.5)  # working on the pairs
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert process.returncode == 130, err
+    assert lines[-1] == 'sphstereo bag: interrupted', lines
+    assert lines[-2].endswith(f'pairs done; nothing written to {out}'), lines
+    assert 0 < int(lines[-2].split()[0]) < 450
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['long']  # no OUT, no staging
