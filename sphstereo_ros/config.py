@@ -192,42 +192,30 @@ class EacsConfig:
                               f'{self.consistency_check!r}')
 
 
-@dataclass(frozen=True)
-class SearchConfig:
-    """``search.*``: the full-range search on a reduced grid
-    (:mod:`sphstereo_ros.disparity.search`).
+def _check_search(self) -> None:
+    """Every ``search.*`` value against its schema row, and ``search.scale`` in 1, 2, 4."""
+    for spec in schema.specs_in('search'):
+        value = getattr(self, spec.key)
+        if isinstance(value, np.generic):
+            value = value.item()
+        if value is None or (spec.kind == 'int' and isinstance(value, bool)):
+            raise ConfigError(f'parameter {spec.name}: got {value!r}, expected {spec.allowed}')
+        spec.check(value)
+    if self.scale not in (1, 2, 4):
+        raise ConfigError(f'parameter search.scale: got {self.scale!r}, expected 1, 2 or 4')
 
-    Attributes:
-        enabled: run it (host path only).
-        scale: the largest reduction of the grid, 1, 2 or 4.
-        default_min_range_baselines: with ``depth.min_range_m`` 0, the nearest range it
-            reaches, baselines (> 1).
-        uniqueness_ratio: percent by which its best match must beat the others.
-        texture: least gradient energy along the axis for it to speak.
 
-    Raises:
-        ConfigError: a value that is not allowed, naming its ``search.*`` parameter.
-    """
-
-    enabled: bool = _d('search.enabled')
-    scale: int = _d('search.scale')
-    default_min_range_baselines: float = _d('search.default_min_range_baselines')
-    uniqueness_ratio: int = _d('search.uniqueness_ratio')
-    texture: float = _d('search.texture')
-
-    def __post_init__(self):
-        for name in ('enabled', 'scale', 'default_min_range_baselines', 'uniqueness_ratio',
-                     'texture'):
-            spec = schema.spec(f'search.{name}')
-            value = getattr(self, name)
-            if isinstance(value, np.generic):
-                value = value.item()
-            if value is None or (spec.kind == 'int' and isinstance(value, bool)):
-                raise ConfigError(f'parameter {spec.name}: got {value!r}, expected '
-                                  f'{spec.allowed}')
-            spec.check(value)
-        if self.scale not in (1, 2, 4):
-            raise ConfigError(f'parameter search.scale: got {self.scale!r}, expected 1, 2 or 4')
+#: ``search.*``: the full-range search on a reduced grid
+#: (:mod:`sphstereo_ros.disparity.search`), one field per schema row (``enabled``,
+#: ``scale``, ``default_min_range_baselines``, ``uniqueness_ratio``, ``texture``), each
+#: checked against its row (``ConfigError`` naming the parameter).
+SearchConfig = dataclasses.make_dataclass(
+    'SearchConfig', [(spec.key, object, field(default=spec.default))
+                     for spec in schema.specs_in('search')],
+    frozen=True, namespace={'__post_init__': _check_search})
+SearchConfig.__module__ = __name__
+SearchConfig.__doc__ = ("``search.*``: the full-range search on a reduced grid "
+                        '(sphstereo_ros.disparity.search); generated from the schema\'s rows.')
 
 
 @dataclass(frozen=True)

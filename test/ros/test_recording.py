@@ -29,6 +29,8 @@ def read_bag(path) -> dict:
     from geometry_msgs.msg import TransformStamped
     types['geometry_msgs/msg/TransformStamped'] = TransformStamped
     types['diagnostic_msgs/msg/DiagnosticArray'] = DiagnosticArray
+    from sensor_msgs.msg import PointCloud2
+    types['sensor_msgs/msg/PointCloud2'] = PointCloud2
     reader = open_reader(path)
     try:
         out = {}
@@ -124,18 +126,22 @@ def test_outputs_the_params_switch_on_and_copied_inputs(recorded, tmp_path):
     params, bags = recorded
     more = tmp_path / 'more.yaml'
     more.write_text(Path(params).read_text().rstrip('\n') +
-                    '\n    publish_range: true\n    publish_confidence: true\n')
+                    '\n    publish_range: true\n    publish_confidence: true\n'
+                    '    publish_points: true\n')
     assert main(['bag', str(bags['sqlite3']), '--params', str(more), '--out',
                  str(tmp_path / 'out'), '--copy-inputs', '--quiet']) == 0
     got = read_bag(tmp_path / 'out')
     assert sorted(got) == ['/cam0/camera_info', '/cam0/image_raw', '/cam1/camera_info',
                            '/cam1/image_raw', '/confidence', '/diagnostics', '/disparity',
-                           '/gt/disparity', '/range', '/rect_transform']
+                           '/gt/disparity', '/points', '/range', '/rect_transform']
     for topic in ('/cam0/image_raw', '/cam1/image_raw', '/cam0/camera_info',
                   '/gt/disparity'):  # every input, the same bytes at the same times
         assert raw_messages(tmp_path / 'out', topic) == raw_messages(bags['sqlite3'], topic)
     for topic in ('/range', '/confidence'):
         assert [m.header for _, m in got[topic]] == [m.header for _, m in got['/disparity']]
+    # the points in cam0's frame, as the node publishes them
+    assert [(m.header.stamp, m.header.frame_id) for _, m in got['/points']] == \
+        [(m.header.stamp, 'cam0_optical_frame') for _, m in got['/disparity']]
 
 
 def test_compressed_recordings_give_the_raw_ones_disparity(recorded, tmp_path):
