@@ -93,7 +93,12 @@ def check_given(node, specs=SPECS) -> None:
     pipeline's sections with the command line's own text (``flow.backnd: unknown
     parameter; ...``, a mapping where a list belongs), elsewhere naming the closest
     parameter. ROS's own parameters (``use_sim_time``, ``qos_overrides.*``) pass."""
-    given = overrides(node)
+    check_known(overrides(node), node.get_name(), specs)
+
+
+def check_known(given: dict, node_name: str, specs=SPECS) -> None:
+    """:func:`check_given` for flat parameters ``given`` (a params file's, as
+    ``sphstereo bag`` reads it) of the node ``node_name``."""
     known = {spec.name for spec in specs}
     unknown = {name: value for name, value in given.items() if name not in known
                and name not in ROS_OWN and not name.startswith(ROS_OWN_PREFIXES)}
@@ -105,7 +110,7 @@ def check_given(node, specs=SPECS) -> None:
     name = sorted(unknown)[0]
     close = difflib.get_close_matches(name, sorted(known), n=1)
     hint = f'; did you mean {close[0]}?' if close else ''
-    raise ConfigError(f'{name}: unknown parameter of {node.get_name()}{hint} (docs/node.md '
+    raise ConfigError(f'{name}: unknown parameter of {node_name}{hint} (docs/node.md '
                       'lists them all)')
 
 

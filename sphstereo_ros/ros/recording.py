@@ -177,7 +177,10 @@ class BagSummary:
 
 
 def settings_of(params: dict):
-    """``(pipeline config, node settings)`` of flat parameters, as the node reads them."""
+    """``(pipeline config, node settings)`` of flat parameters, as the node reads them
+    (a key the node does not have is refused as the node refuses it)."""
+    from .node_params import check_known
+    check_known(params, 'disparity_node')
     return pipeline_config(params), node_config(params)
 
 

@@ -251,6 +251,13 @@ def test_the_params_file_is_checked_as_the_node_checks_it(recorded, tmp_path, ca
     _one_error(capsys, code, 'eacs.confidence_threshold')
     assert not (tmp_path / 'out').exists()
     assert load_params_file(bad)['eacs.confidence_threshold'] == 3.0
+    misspelt = tmp_path / 'misspelt.yaml'
+    misspelt.write_text(Path(params).read_text().rstrip('\n') + '\n    publish_rnage: true\n')
+    code = main(['bag', str(bags['mcap']), '--params', str(misspelt), '--out',
+                 str(tmp_path / 'out'), '--quiet'])
+    _one_error(capsys, code, 'publish_rnage: unknown parameter of disparity_node; did you '
+               'mean publish_range?')
+    assert not (tmp_path / 'out').exists()
 
 
 def test_the_node_fed_by_a_player_publishes_what_the_bag_gets(recorded, tmp_path):
