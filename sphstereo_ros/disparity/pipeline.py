@@ -106,10 +106,12 @@ class StereoPipeline:
         check_min_range(rig, depth.min_range_m)
         #: Warnings for the log (an explicit SGBM range short of the nearest range).
         self.notes = []
+        # the disparity every backend must reach, pixel by pixel (docs/node.md, "The
+        # search covers the range")
+        bound = search_bound(rig.erp, rig.baseline, float(depth.min_range_m),
+                             search.default_min_range_baselines)
         if hasattr(backend, 'cover_search'):  # SGBM: num_disparities 0 (auto) or a check
-            note = backend.cover_search(float(np.max(search_bound(
-                rig.erp, rig.baseline, float(depth.min_range_m),
-                search.default_min_range_baselines))))
+            note = backend.cover_search(float(np.max(bound)))
             if note:
                 self.notes.append(note)
         try:
@@ -133,8 +135,7 @@ class StereoPipeline:
             try:
                 self.search = EpipolarSearch(
                     axis=rig.erp.disparity_axis, shape=(rig.erp.height, rig.erp.width),
-                    max_disparity_px=search_bound(rig.erp, rig.baseline, self.min_range_m,
-                                                  search.default_min_range_baselines),
+                    max_disparity_px=bound,
                     scale=search.scale, uniqueness_ratio=search.uniqueness_ratio,
                     texture=search.texture)
             except ValueError as exc:
