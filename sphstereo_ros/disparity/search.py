@@ -49,8 +49,8 @@ class SearchResult:
         backward: ``(H, W)`` float32 disparity of each cam1 pixel (its match in cam0 lies
             that many pixels further along the axis), NaN likewise.
         textured: ``(H, W)`` bool: cam0's image has texture along the epipolar line
-            there (``search.texture``); where it has none the search says nothing.
-        textured_backward: the same for cam1's image.
+            there (``search.texture``); where it has none the search says nothing (cam1's
+            own texture rule shapes ``backward`` alike).
         scale: the reduction the search ran at: its answers are whole steps of this many
             full-grid pixels (sub-step from the matcher's interpolation).
     """
@@ -58,7 +58,6 @@ class SearchResult:
     disparity: np.ndarray
     backward: np.ndarray
     textured: np.ndarray
-    textured_backward: np.ndarray
     scale: int = 1
 
     def flow(self, *, axis: int, backward: bool = False) -> np.ndarray:
@@ -147,7 +146,6 @@ class EpipolarSearch:
                         for d, t in ((forward, textured[0]), (backward, textured[1])))
         return SearchResult(disparity=fwd, backward=bwd,
                             textured=self._grow(textured[0].view(np.uint8)) > 0,
-                            textured_backward=self._grow(textured[1].view(np.uint8)) > 0,
                             scale=self.scale)
 
     def _reduce(self, image: np.ndarray) -> np.ndarray:

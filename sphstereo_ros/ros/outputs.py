@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, PointCloud2
+from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
 from .. import schema
@@ -230,7 +231,6 @@ def frame_messages(state, settings, result, header0, cam1_frame: str = '') -> tu
     image header) and the frame id of its record, and the rect frame's transform
     (``geometry_msgs/TransformStamped``, cam0's frame its parent). The node publishes them;
     ``sphstereo bag`` writes them."""
-    from std_msgs.msg import Header  # with rclpy's messages, as the builders
     cam1_frame = cam1_frame or 'cam1'
     parent, child = frame_ids(settings, header0.frame_id)
     cam0_header = Header(stamp=header0.stamp, frame_id=parent)

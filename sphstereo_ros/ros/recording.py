@@ -27,6 +27,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import CompressedImage, Image
+from std_msgs.msg import Header
 
 from ..config import node_config, pipeline_config
 from ..geometry.rig import rect_quaternion
@@ -333,7 +334,6 @@ DIAGNOSTICS_EVERY_NS = 1_000_000_000
 
 def _diagnostics_due(replay, sync, writer, stamp_ns: int) -> None:
     """Write /diagnostics for every second of bag time up to ``stamp_ns``."""
-    from std_msgs.msg import Header
     while stamp_ns >= replay.next_diagnostics_ns:
         at = replay.next_diagnostics_ns
         stamp = Header().stamp
@@ -483,7 +483,6 @@ def write_dataset_bag(dataset, out, *, storage: str = 'mcap') -> Path:
     on ``/gt/disparity`` (32FC1 on the ERP grid, NaN where undefined or sky: what
     ``sphstereo eval`` does not score; cam0's rect frame), one pair every 0.1 s from
     1000 s on, with sim_node's frame ids."""
-    from std_msgs.msg import Header
     from ..schema import RECT_SUFFIX
     from . import conversions
     writer = BagOut(out, storage)

@@ -150,8 +150,7 @@ def test_an_explicit_sgbm_range_wins_with_a_warning_when_short():
 def _found(disparity, textured):
     disparity = np.asarray(disparity, np.float32)
     return SearchResult(disparity=disparity, backward=disparity,
-                        textured=np.asarray(textured, bool),
-                        textured_backward=np.asarray(textured, bool))
+                        textured=np.asarray(textured, bool))
 
 
 def test_eacs_rejects_textured_pixels_without_an_answer_and_disagreements():
