@@ -50,16 +50,21 @@ class Terminated(KeyboardInterrupt):
 
 
 def _terminate(signum, frame):
-    raise Terminated()
+    _CONSOLE['signalled'] = signum
+    raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
 
 #: The console script's state: once its work is over, a signal ends the process at once
 #: with its line (nothing is left to clean up), instead of raising where nothing catches.
-_CONSOLE = {'active': False, 'working': False}
+#: ``signalled`` is the last signal raised into the work: a library that turns the
+#: exception into another on its way out (numpy's ``tofile`` gives a TypeError) still
+#: ends as that signal, not as an error.
+_CONSOLE = {'active': False, 'working': False, 'signalled': None}
 
 
 def _console_signal(signum, frame):
     if _CONSOLE['working']:
+        _CONSOLE['signalled'] = signum
         raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
     word, code = ('terminated', 143) if signum == signal.SIGTERM else ('interrupted', 130)
     _end(code, f'sphstereo: {word}')
@@ -73,7 +78,8 @@ def main(argv=None) -> int:
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, _console_signal)
         else:
-            previous = {signal.SIGTERM: signal.signal(signal.SIGTERM, _terminate)}
+            previous = {signum: signal.signal(signum, _terminate)
+                        for signum in (signal.SIGINT, signal.SIGTERM)}
     state = {'command': 'sphstereo'}
     try:
         with warnings.catch_warnings():
@@ -85,11 +91,19 @@ def main(argv=None) -> int:
 
 
 def _run(argv, state: dict) -> int:
+    _CONSOLE['signalled'] = None
     try:
-        _CONSOLE['working'] = True  # a signal from here on raises where the work is
-        args = build_parser().parse_args(argv)
-        state['command'] = f'sphstereo {args.command}'
-        return int(args.func(args) or 0)
+        try:
+            _CONSOLE['working'] = True  # a signal from here on raises where the work is
+            args = build_parser().parse_args(argv)
+            state['command'] = f'sphstereo {args.command}'
+            return int(args.func(args) or 0)
+        except Exception:
+            if _CONSOLE['signalled'] is None:
+                raise
+            # the signal's exception, turned into another by a library on its way out
+            raise (Terminated() if _CONSOLE['signalled'] == signal.SIGTERM
+                   else KeyboardInterrupt()) from None
     except (CliError, ValueError) as exc:
         print(f"{state['command']}: error: {exc}", file=sys.stderr)
         return 2

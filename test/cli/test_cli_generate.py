@@ -145,3 +145,36 @@ def test_a_symbolic_link_as_out_is_refused_before_rendering(tmp_path, capsys, ta
     err = capsys.readouterr().err.strip()
     assert err == f'sphstereo generate: error: --out {link}: is a symbolic link; give the ' \
                   'folder it should be', err
+
+
+def test_a_signal_a_library_turns_into_another_error_still_ends_as_the_signal(
+        tmp_path, capsys, monkeypatch):
+    """numpy's ``tofile`` hit by Ctrl-C mid-write raises a TypeError instead of the
+    KeyboardInterrupt: the command still ends as interrupted (130, one line), and the
+    staging folder is gone."""
+    from sphstereo_ros.synthetic import dataset
+    real = dataset.write_frame
+    calls = []
+
+    def interrupted_in_a_library(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            try:
+                signal.raise_signal(signal.SIGINT)
+            except KeyboardInterrupt:
+                raise TypeError('expected str, bytes or os.PathLike object, '
+                                'not BufferedWriter') from None
+        return real(*args, **kwargs)
+    monkeypatch.setattr(dataset, 'write_frame', interrupted_in_a_library)
+    assert main(['generate', '--out', str(tmp_path / 'ds'), '--frames', '3', '--quiet',
+                 *SMALL]) == 130
+    err = capsys.readouterr().err
+    assert err.strip().splitlines()[-1] == 'sphstereo generate: interrupted', err
+    assert list(tmp_path.iterdir()) == [] and len(calls) == 2
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # with no signal, the same error is a bug and stays one
+    monkeypatch.setattr(dataset, 'write_frame', lambda *a, **k: (_ for _ in ()).throw(
+        TypeError('a real bug')))
+    with pytest.raises(TypeError, match='a real bug'):
+        main(['generate', '--out', str(tmp_path / 'ds2'), '--frames', '1', '--quiet',
+              *SMALL])
