@@ -8,8 +8,9 @@
 # accuracy-first profile (about 6 per second there, MAE 0.61 instead of 0.67 px on the
 # standard benchmark, docs/accuracy.md) delete the flow section, or run with
 #     -p flow.dis.finest_scale:=0 -p flow.dis.backward_finest_scale:=0
-# "/**/disparity_node" applies to the node in any namespace (-r __ns:=/rig).
-/**/disparity_node:
+# "/**" applies to the node under any name and in any namespace (-r __node:=stereo_front,
+# -r __ns:=/rig).
+/**:
   ros__parameters:
     rig:
       orientation: left_right

@@ -42,6 +42,7 @@ from . import schema
 from .geometry.camera_models import CameraParams
 from .geometry.erp import ErpGrid, load_mask
 from .geometry.rig import Rig
+from .geometry.views import ViewSpec
 from .params import NODE_NAME, ConfigError, flatten, load_params_file, nest, replace_text
 
 CAMERA_KEYS = schema.keys('cam0')
@@ -321,7 +322,7 @@ def check_min_range(rig: Rig, min_range_m: float) -> None:
 # -- the node's own keys ---------------------------------------------------------------------
 
 #: The sections of disparity_node's own keys: each a mapping attribute of NodeConfig.
-NODE_SECTIONS = ('topics', 'calibration')
+NODE_SECTIONS = ('topics', 'calibration', 'points', 'scan', 'views')
 
 
 def _node_fields():
@@ -330,6 +331,7 @@ def _node_fields():
         defaults = schema.defaults(section)
         fields.append((section, Mapping, field(
             default_factory=lambda d=defaults: MappingProxyType(d))))
+    fields.append(('view_list', tuple, field(default=())))
     return fields
 
 
@@ -337,8 +339,9 @@ def _node_fields():
 #: ``topics`` the mapping ``topics.<key>`` -> name. Built from the schema's table.
 NodeConfig = dataclasses.make_dataclass('NodeConfig', _node_fields(), frozen=True)
 NodeConfig.__doc__ = ("disparity_node's own parameters (schema.NODE_SPECS): one attribute "
-                      'per key, and ``topics`` (``topics.<key>`` -> topic name) and '
-                      '``calibration`` (``calibration.<key>`` -> value).')
+                      'per key, a mapping per section of NODE_SECTIONS (``topics``: '
+                      '``topics.<key>`` -> topic name, ``points``, ``scan`` ...), and '
+                      '``view_list``: a ViewSpec per name of ``views.names``.')
 
 
 def node_config(values: Mapping) -> 'NodeConfig':
@@ -348,7 +351,15 @@ def node_config(values: Mapping) -> 'NodeConfig':
     sections = {section: MappingProxyType({s.key: values.get(s.name, s.default)
                                            for s in schema.specs_in(section)})
                 for section in NODE_SECTIONS}
-    return NodeConfig(**own, **sections)
+    return NodeConfig(**own, **sections, view_list=view_list(values))
+
+
+def view_list(values: Mapping) -> tuple:
+    """A :class:`~sphstereo_ros.geometry.views.ViewSpec` per name of ``views.names`` in
+    the checked flat ``values``, from its ``views.<name>.*`` values (each checked)."""
+    names = schema.spec('views.names').check(values.get('views.names')) or []
+    return tuple(ViewSpec(name, **{s.key: s.check(values.get(s.name, s.default))
+                                   for s in schema.view_specs(name)}) for name in names)
 
 
 # -- parsing: flat parameters -> configuration -----------------------------------------------

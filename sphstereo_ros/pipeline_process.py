@@ -162,15 +162,17 @@ def _run(pipeline, images: shared_memory.SharedMemory, layout):
 def _describe(pipeline) -> dict:
     """What the caller needs to know of the child's pipeline (all picklable)."""
     return {'rig': pipeline.rig, 'valid': pipeline.maps.valid,
-            'min_range_m': pipeline.min_range_m, 'backend_name': pipeline.backend.name,
+            'min_range_m': pipeline.min_range_m, 'max_range_m': pipeline.max_range_m,
+            'backend_name': pipeline.backend.name,
             'device': pipeline.backend.device, 'kind': type(pipeline).__name__}
 
 
 class PipelineProcess:
     """A pipeline (``pipelines.make_pipeline(config, **needs)``) computing in a child process.
 
-    Attributes (read from the child's pipeline): ``rig``, ``min_range_m``, ``maps.valid``,
-    ``backend.name``, ``backend.device``, ``kind`` (the class name of the child's pipeline).
+    Attributes (read from the child's pipeline): ``rig``, ``min_range_m``, ``max_range_m``,
+    ``maps.valid``, ``backend.name``, ``backend.device``, ``kind`` (the class name of the
+    child's pipeline).
 
     ``with_erp`` / ``with_range``: whether results carry ``erp0`` / ``erp1`` and
     ``range_m`` (None otherwise: less to copy per frame); also passed to
@@ -238,6 +240,7 @@ class PipelineProcess:
     def _adopt(self, message) -> None:
         info = message[1]
         self.rig, self.min_range_m, self.kind = info['rig'], info['min_range_m'], info['kind']
+        self.max_range_m = info['max_range_m']
         self.maps = SimpleNamespace(valid=info['valid'])
         self.backend = SimpleNamespace(name=info['backend_name'], device=info['device'])
 

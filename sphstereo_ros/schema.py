@@ -23,7 +23,9 @@ This module imports no torch, no OpenCV and no ROS.
 from __future__ import annotations
 
 import array
+import dataclasses
 import math
+import re
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
@@ -32,7 +34,7 @@ from .geometry.camera_models import MODELS, terms_text
 from .geometry.erp import ORIENTATIONS
 from .params import ConfigError
 
-KINDS = ('bool', 'int', 'float', 'str', 'floats')
+KINDS = ('bool', 'int', 'float', 'str', 'floats', 'strs')
 FRAME, REBUILD, FIXED = 'frame', 'rebuild', 'fixed'
 CHANGE_CLASSES = (FRAME, REBUILD, FIXED)
 #: What each change class means, in the words of the docs.
@@ -143,7 +145,8 @@ class Spec:
         if self.choices:
             return ' | '.join(self.choices)
         words = {'bool': 'true | false', 'int': 'integer', 'float': 'number',
-                 'str': 'string', 'floats': 'list of numbers'}[self.kind]
+                 'str': 'string', 'floats': 'list of numbers',
+                 'strs': 'list of distinct names (lower case letters, digits, _)'}[self.kind]
         if self.length is not None:
             words = f'{self.length} numbers'
         if self.low is not None:
@@ -160,19 +163,24 @@ class Spec:
             ConfigError: naming the parameter, the value and what is allowed.
         """
         if value is None:
-            return [] if self.kind == 'floats' and self.default is None and \
+            return [] if self.kind in ('floats', 'strs') and self.default is None and \
                 self.length is None else None
         given = value
         ok = {'bool': lambda v: isinstance(v, bool), 'str': lambda v: isinstance(v, str),
               'int': lambda v: isinstance(v, int) and not isinstance(v, bool),
               'float': lambda v: _number(v) and math.isfinite(v),
               'floats': lambda v: isinstance(v, (list, tuple, array.array)) and all(
-                  _number(x) and math.isfinite(x) for x in v)}[self.kind](value)
+                  _number(x) and math.isfinite(x) for x in v),
+              'strs': lambda v: isinstance(v, (list, tuple)) and all(
+                  isinstance(x, str) and _NAME.fullmatch(x) for x in v)
+              and len(set(v)) == len(v)}[self.kind](value)
         if ok and self.kind == 'floats':
             value = [float(x) for x in value]
             ok = self.length is None or len(value) == self.length
         elif ok and self.kind == 'float':
             value = float(value)
+        elif ok and self.kind == 'strs':
+            value = list(value)
         if ok and self.choices:
             ok = value in self.choices
         if ok and self.low is not None:
@@ -185,6 +193,10 @@ class Spec:
             raise ConfigError(f'parameter {self.name}: got {given!r}, a string with a NUL '
                               'character (ROS strings end at the first NUL)')
         return value
+
+
+#: A name in a ``strs`` list (a view's name: part of parameter and topic names).
+_NAME = re.compile(r'[a-z][a-z0-9_]{0,62}')
 
 
 def _number(value) -> bool:
@@ -454,8 +466,9 @@ NODE_SPECS = (
     _s('image_transport', 'str', 'raw', 'input images: raw (sensor_msgs/Image on '
        'topics.camN_image) or compressed (sensor_msgs/CompressedImage, JPEG or PNG, on '
        'topics.camN_image + /compressed)', FIXED, choices=('raw', 'compressed')),
-    _s('use_camera_info', 'bool', False, 'take equidistant intrinsics from camN/camera_info '
-       '(replacing the YAML ones); pairs wait until both have arrived', FIXED),
+    _s('use_camera_info', 'bool', False, 'take the intrinsics from camN/camera_info '
+       '(equidistant, plumb_bob or rational_polynomial, replacing the YAML ones); pairs wait '
+       'until both have arrived', FIXED),
     _s('approximate_sync', 'bool', False, 'pair stamps that differ by up to sync_tolerance_s '
        '(false: identical stamps only)', FIXED),
     _s('sync_tolerance_s', 'float', 0.01, 'largest stamp difference of a pair', FIXED, 's',
@@ -488,6 +501,32 @@ NODE_SPECS = (
     _s('publish_disparity_colour', 'bool', False, 'publish a bgr8 colour view on '
        'disparity/colour (turbo up to the disparity at depth.min_range_m, or at twice the '
        'baseline without one; black invalid)', FRAME),
+    _s('publish_scan', 'bool', False, 'publish a sensor_msgs/LaserScan on scan: the nearest '
+       'valid point per angle within a height band (scan.*)', FRAME),
+    _s('points.stride', 'int', 1, 'points: every Nth ERP pixel in both axes (the cloud stays '
+       'organised, H/N x W/N; each point the full cloud\'s at that pixel)', FRAME, low=1,
+       high=64),
+    _s('points.color', 'bool', False, 'points: add a packed float32 rgb field from the cam0 '
+       'ERP image (grey: r = g = b), as stereo_image_proc\'s use_color', FRAME),
+    _s('points.organized', 'bool', True, 'points: true: H x W with NaN invalid; false: the '
+       'valid points only (height 1, is_dense true)', FRAME),
+    _s('scan.axes', 'str', 'cam0', "scan: the frame whose horizontal plane (the optical "
+       "frame's x-z plane) it lies in, cam0's or the rect frame; the scan's frame is that "
+       "frame turned to x forward, y left, z up (REP-103), its id that frame's + '_scan'",
+       FRAME, choices=('cam0', 'rect')),
+    _s('scan.angle_min_deg', 'float', -90.0, 'scan: first angle, counter-clockwise from '
+       'forward (negative: to the right)', FRAME, 'deg', low=-180.0, high=180.0),
+    _s('scan.angle_max_deg', 'float', 90.0, 'scan: last angle (above scan.angle_min_deg)',
+       FRAME, 'deg', low=-180.0, high=180.0),
+    _s('scan.angle_increment_deg', 'float', 0.5, 'scan: angle between two readings', FRAME,
+       'deg', low=0.01, high=45.0),
+    _s('scan.min_height_m', 'float', -0.1, 'scan: lowest point that counts, above the '
+       "frame's centre (negative: below)", FRAME, 'm', low=-1000.0, high=1000.0),
+    _s('scan.max_height_m', 'float', 0.1, 'scan: highest point that counts (above '
+       'scan.min_height_m)', FRAME, 'm', low=-1000.0, high=1000.0),
+    _s('views.names', 'strs', None, 'names of the virtual pinhole depth views, each set by '
+       'its views.<name>.* parameters and published on views/<name>/depth and '
+       'views/<name>/camera_info (docs/node.md, "Depth views"); empty: none', FIXED),
     _s('expected_rate_hz', 'float', 0.0, 'WARN below this output rate; 0: off', FRAME, 'Hz',
        low=0.0, high=1000.0),
     _s('max_latency_s', 'float', 1.0, 'WARN above this p95 stamp-to-publish latency; 0: off',
@@ -523,8 +562,43 @@ NODE_SPECS = (
           ('cam0_erp', 'cam0/image_erp', 'the rectified cam0 image'),
           ('cam1_erp', 'cam1/image_erp', 'the rectified cam1 image'),
           ('disparity_image', 'disparity/image', 'the disparity as a plain Image'),
-          ('disparity_colour', 'disparity/colour', 'the colour disparity view'))),
+          ('disparity_colour', 'disparity/colour', 'the colour disparity view'),
+          ('scan', 'scan', 'the laser scan'),
+          ('scan_transform', 'scan/transform', "the scan's frame in the cam0 frame "
+           '(geometry_msgs/TransformStamped, transient local)'))),
 )
+
+# -- the virtual pinhole views: views.<name>.* for each name of views.names -------------------
+
+#: The placeholder of a view's name in :data:`VIEW_SPECS` (and in the docs' table).
+VIEW_NAME = '<name>'
+
+VIEW_SPECS = (
+    _s(f'views.{VIEW_NAME}.yaw_deg', 'float', 0.0, 'view direction: turned to the left '
+       '(counter-clockwise seen from above) from the forward axis of views.<name>.axes',
+       FIXED, 'deg', low=-180.0, high=180.0),
+    _s(f'views.{VIEW_NAME}.pitch_deg', 'float', 0.0, 'view direction: turned up after the '
+       'yaw', FIXED, 'deg', low=-90.0, high=90.0),
+    _s(f'views.{VIEW_NAME}.axes', 'str', 'cam0', "the frame the view is turned from: cam0's "
+       'optical frame or the rect frame', FIXED, choices=('cam0', 'rect')),
+    _s(f'views.{VIEW_NAME}.fov_deg', 'float', 90.0, 'horizontal field of view (square '
+       'pixels)', FIXED, 'deg', low=1.0, high=170.0),
+    _s(f'views.{VIEW_NAME}.width', 'int', 320, 'image width', FIXED, 'px', low=8, high=4096),
+    _s(f'views.{VIEW_NAME}.height', 'int', 320, 'image height', FIXED, 'px', low=8,
+       high=4096),
+    _s(f'views.{VIEW_NAME}.encoding', 'str', '32FC1', 'depth encoding: 32FC1 metres (NaN '
+       'invalid) or 16UC1 millimetres (0 invalid), REP-118', FIXED,
+       choices=('32FC1', '16UC1')),
+    _s(f'views.{VIEW_NAME}.image', 'bool', False, 'also publish the cam0 image resampled '
+       'to the view on views/<name>/image (RGB-D consumers)', FIXED),
+)
+
+
+def view_specs(name: str) -> tuple[Spec, ...]:
+    """The specs of the view ``name`` (:data:`VIEW_SPECS` with the placeholder
+    replaced)."""
+    return tuple(dataclasses.replace(s, name=s.name.replace(VIEW_NAME, name))
+                 for s in VIEW_SPECS)
 
 #: Every parameter of disparity_node, in the order of docs/node.md.
 SPECS = (*RIG_SPECS, *PIPELINE_SPECS, *DEVICE_SPECS, *FLOW_SPECS, *NODE_SPECS)

@@ -39,3 +39,35 @@ def test_a_node_without_a_params_file_says_to_give_one():
             DisparityNode(context=context)
     finally:
         rclpy.shutdown(context=context)
+
+
+@pytest.mark.parametrize('rig_file', ['left_right.yaml', 'top_bottom.yaml'])
+def test_the_views_file_adds_three_views_that_the_grid_fills(repo_root, rig_file):
+    """config/views.yaml beside a shipped rig file, as two --params-file: three 90-degree
+    views that each lie wholly inside the ERP grid and see the cameras' common field."""
+    from sphstereo_ros.config import node_config, pipeline_config
+    from sphstereo_ros.ros import node_params, outputs
+    from sphstereo_ros.pipelines import make_pipeline
+    context = Context()
+    rclpy.init(context=context, args=['--ros-args', '--params-file',
+                                      str(repo_root / 'config' / rig_file), '--params-file',
+                                      str(repo_root / 'config' / 'views.yaml')])
+    try:
+        node = Node('stereo_front', context=context)
+        try:
+            node_params.check_given(node)
+            values = node_params.declare(node, node_params.specs_for(
+                node_params.overrides(node)))
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    settings = node_config(values)
+    assert [(v.name, v.yaw_deg, v.fov_deg, v.width) for v in settings.view_list] == [
+        ('left', 45.0, 90.0, 320), ('front', 0.0, 90.0, 320), ('right', -45.0, 90.0, 320)]
+    pipeline = make_pipeline(pipeline_config(node_params.pipeline_params(values)),
+                             **outputs.pipeline_needs(settings))
+    prepared = outputs.prepare(pipeline, settings)
+    for view in settings.view_list:
+        maps = prepared[f'views/{view.name}/depth']
+        assert (maps.index >= 0).all() and maps.seen > 0.99, view.name

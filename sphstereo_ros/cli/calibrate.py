@@ -17,7 +17,7 @@ from ..pipelines import check_weights
 from .common import CliError, check_output_file, check_pair, read_image
 
 HELP = "refine cam1's rotation from image pairs (no ground truth needed)"
-ANY_NAMESPACE = '/**/disparity_node'
+ANY_NAMESPACE = '/**'  # any node name and namespace, as the shipped rig files
 
 
 def add_parser(subparsers) -> None:

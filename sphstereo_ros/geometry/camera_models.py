@@ -25,6 +25,7 @@ from types import MappingProxyType
 import numpy as np
 
 from . import fisheye as _fe
+from . import pinhole as _pinhole
 from .camera_record import CameraModel
 
 
@@ -118,6 +119,10 @@ def check_params(params: CameraParams) -> None:
                 not isinstance(params.fov_deg, (int, float, np.number)) or \
                 not (0.0 < float(params.fov_deg) <= 360.0):
             raise ValueError(f'fov_deg: got {params.fov_deg!r}, expected 0 < fov_deg <= 360')
+        if model.max_fov_deg < 360.0 and not float(params.fov_deg) < model.max_fov_deg:
+            raise ValueError(f'fov_deg: got {params.fov_deg!r}, expected less than '
+                             f'{model.max_fov_deg:g} for model {model.name!r} (a pinhole lens '
+                             'sees less than a half-sphere; a fisheye model fits a wider one)')
     model.check(tuple(params.distortion))
     if not isinstance(params.mask, str):
         raise ValueError(f'mask: got {params.mask!r}, expected the path of a PNG, or empty')
@@ -238,7 +243,8 @@ EQUIRECTANGULAR = CameraModel(
     unproject=_unproject_equirect, equivalent='a 360 camera', panorama=True)
 
 #: Every camera model, by name (``camN.model``'s choices, in this order).
-MODELS = MappingProxyType({m.name: m for m in (*_fe.MODELS, EQUIRECTANGULAR)})
+MODELS = MappingProxyType({m.name: m for m in (*_fe.MODELS, *_pinhole.MODELS,
+                                                EQUIRECTANGULAR)})
 
 
 def model_of(params: CameraParams) -> CameraModel:

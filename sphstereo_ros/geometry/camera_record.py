@@ -35,6 +35,8 @@ class CameraModel:
             use (their number and finiteness are checked before).
         panorama: the image holds the whole sphere: no field of view limits it and its
             columns wrap across the seam (remapping uses ``BORDER_WRAP``).
+        max_fov_deg: the field of view ``fov_deg`` must stay below (a pinhole model:
+            180); 360: any up to the whole sphere.
     """
 
     name: str
@@ -45,3 +47,4 @@ class CameraModel:
     equivalent: str
     check: Callable = no_check
     panorama: bool = False
+    max_fov_deg: float = 360.0

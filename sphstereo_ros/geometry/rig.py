@@ -127,7 +127,13 @@ def static_transform_command(rig: 'Rig', parent: str, child: str, cam: int = 0) 
     """The ``static_transform_publisher`` line that publishes the rect frame on /tf_static
     (``cam`` 1: cam1's rect frame in cam1's frame, ``R_rect1``)."""
     rotation = rig.R_rect0 if cam == 0 else rig.R_rect1
-    x, y, z, w = (round(v, 9) + 0.0 for v in quaternion_from_matrix(rotation.T))
+    return transform_command(quaternion_from_matrix(rotation.T), parent, child)
+
+
+def transform_command(quaternion, parent: str, child: str) -> str:
+    """The ``static_transform_publisher`` line of a pure rotation ``(x, y, z, w)``: the
+    pose of ``child`` in ``parent``."""
+    x, y, z, w = (round(float(v), 9) + 0.0 for v in quaternion)
     return ('ros2 run tf2_ros static_transform_publisher --x 0 --y 0 --z 0 '
             f'--qx {x:.9f} --qy {y:.9f} --qz {z:.9f} --qw {w:.9f} '
             f'--frame-id {parent} --child-frame-id {child}')

@@ -64,6 +64,12 @@ ENCODINGS = {
     'bgra8': _Encoding('u1', 4, cv2.COLOR_BGRA2RGB, cv2.COLOR_BGRA2GRAY),
     'bayer_rggb8': _bayer('RGGB'), 'bayer_bggr8': _bayer('BGGR'),
     'bayer_gbrg8': _bayer('GBRG'), 'bayer_grbg8': _bayer('GRBG'),
+    # 4:2:2 YUV, two bytes a pixel (usb_cam, v4l2_camera): ROS's yuv422 is UYVY, its
+    # yuv422_yuy2 YUYV; Jazzy also names them uyvy and yuyv
+    **dict.fromkeys(('yuv422', 'uyvy'), _Encoding('u1', 2, cv2.COLOR_YUV2RGB_UYVY,
+                                                  cv2.COLOR_YUV2GRAY_UYVY)),
+    **dict.fromkeys(('yuv422_yuy2', 'yuyv'), _Encoding('u1', 2, cv2.COLOR_YUV2RGB_YUYV,
+                                                       cv2.COLOR_YUV2GRAY_YUYV)),
 }
 
 
@@ -127,6 +133,9 @@ def image_to_numpy(msg: Image, *, want: str = 'native') -> np.ndarray:
         raise ImageConversionError(f'want must be one of {WANTS}, got {want!r}')
     enc = _encoding(msg.encoding)
     pixels = _native_view(msg, enc)
+    if enc.channels == 2 and msg.width % 2:
+        raise ImageConversionError(f'{msg.encoding} image of odd width {msg.width}: 4:2:2 YUV '
+                                   'holds pixels in pairs')
     code = {'native': None, 'rgb': enc.to_rgb, 'gray': enc.to_gray}[want]
     return pixels if code is None else cv2.cvtColor(pixels, code)
 
@@ -329,22 +338,40 @@ def disparity_to_message(disparity: np.ndarray, *, header: Header, f: float, t: 
                           max_disparity=float(max_disparity), delta_d=float(delta_d))
 
 
-def points_to_cloud(points: np.ndarray, *, header: Header) -> PointCloud2:
-    """A sensor_msgs/PointCloud2 with float32 fields x, y, z (metres).
+def points_to_cloud(points: np.ndarray, *, header: Header,
+                    colours: np.ndarray | None = None) -> PointCloud2:
+    """A sensor_msgs/PointCloud2 with float32 fields x, y, z (metres), and with
+    ``colours`` a packed ``rgb`` field (PCL's layout: a float32 whose bits are
+    ``0x00RRGGBB``, as RViz and stereo_image_proc read it).
 
     ``points`` is (N, 3) (an unorganised cloud, height 1) or (H, W, 3) (organised),
-    dtype float32; NaN marks a missing point and clears ``is_dense``.
+    dtype float32; NaN marks a missing point and clears ``is_dense``. ``colours``: uint8
+    (..., 3) RGB of the same leading shape.
     """
     points = np.asarray(points)
     if points.ndim not in (2, 3) or points.shape[-1] != 3 or points.dtype != np.float32:
         raise ImageConversionError('points must be a (N, 3) or (H, W, 3) float32 array, got '
                                    f'shape {points.shape} dtype {points.dtype}')
     grid = np.ascontiguousarray(points.reshape((1,) * (3 - points.ndim) + points.shape))
+    names = 'xyz' if colours is None else ('x', 'y', 'z', 'rgb')
     fields = [PointField(name=name, offset=4 * i, datatype=PointField.FLOAT32, count=1)
-              for i, name in enumerate('xyz')]
+              for i, name in enumerate(names)]
+    if colours is not None:
+        colours = np.asarray(colours)
+        if colours.dtype != np.uint8 or colours.shape != points.shape:
+            raise ImageConversionError(f'colours must be uint8 of shape {points.shape}, got '
+                                       f'shape {colours.shape} dtype {colours.dtype}')
+        packed = ((colours[..., 0].astype(np.uint32) << 16) |
+                  (colours[..., 1].astype(np.uint32) << 8) | colours[..., 2])
+        record = np.empty(grid.shape[:2] + (4,), np.float32)  # native byte order
+        record[..., :3] = grid
+        record[..., 3] = packed.reshape(grid.shape[:2]).view(np.float32)
+        grid = record
+    step = 4 * len(names)
     msg = PointCloud2(header=header, height=grid.shape[0], width=grid.shape[1], fields=fields,
-                      is_bigendian=_is_bigendian(grid.dtype), point_step=12,
-                      row_step=12 * grid.shape[1], is_dense=bool(np.isfinite(grid).all()))
+                      is_bigendian=_is_bigendian(grid.dtype), point_step=step,
+                      row_step=step * grid.shape[1],
+                      is_dense=bool(np.isfinite(grid[..., :3]).all()))
     _fill(msg.data, grid)
     return msg
 
@@ -372,35 +399,56 @@ def cloud_to_points(msg: PointCloud2) -> np.ndarray:
     return xyz.reshape(-1, 3).astype(np.float32, copy=False)  # native byte order
 
 
+#: The CameraInfo distortion models the node reads, each the camera model of that name
+#: (docs/conventions.md, "Camera models"): a fisheye (equidistant) or a pinhole lens
+#: under 180 degrees (plumb_bob, rational_polynomial).
+INFO_MODELS = ('equidistant', 'plumb_bob', 'rational_polynomial')
+
+
 def camera_from_info(msg: CameraInfo, *, fov_deg: float, mask: str = '') -> CameraParams:
-    """The equidistant camera of a CameraInfo (K, D = k1..k4, width, height); the field of
-    view and the mask, which CameraInfo does not carry, are ``fov_deg`` and ``mask``.
+    """The camera of a CameraInfo (K, D, width, height; ``distortion_model`` one of
+    :data:`INFO_MODELS`); the field of view and the mask, which CameraInfo does not carry,
+    are ``fov_deg`` and ``mask`` (the YAML camera's).
 
     Raises:
-        ValueError: another distortion model, or values the camera model refuses.
+        ValueError: another distortion model, a D of the wrong length, a pinhole model
+            with a field of view of 180 degrees or more, or values the model refuses.
     """
-    if msg.distortion_model != 'equidistant':
-        raise ValueError(f"distortion_model {msg.distortion_model!r}, expected 'equidistant'")
+    from ..geometry.camera_models import MODELS
+    name = msg.distortion_model
+    if name not in INFO_MODELS:
+        raise ValueError(f"distortion_model {name!r}, expected one of {', '.join(INFO_MODELS)}")
+    model = MODELS[name]
     k, d = [float(v) for v in msg.k], [float(v) for v in msg.d]
-    return CameraParams(model='equidistant', width=int(msg.width), height=int(msg.height),
+    if name == 'plumb_bob' and len(d) == 4:  # k1 k2 p1 p2: k3 left out, as OpenCV allows
+        d.append(0.0)
+    if len(d) != len(model.distortion):
+        raise ValueError(f'distortion_model {name!r} has {len(model.distortion)} terms '
+                         f"({', '.join(model.distortion)}), D has {len(d)}")
+    if not fov_deg < model.max_fov_deg:
+        raise ValueError(f'distortion_model {name!r} is a pinhole lens, under '
+                         f'{model.max_fov_deg:g} degrees, but the YAML camera\'s fov_deg is '
+                         f'{fov_deg:g}: set camN.fov_deg to the lens\'s field of view')
+    return CameraParams(model=name, width=int(msg.width), height=int(msg.height),
                         intrinsics=(k[0], k[4], k[2], k[5]), distortion=tuple(d),
                         fov_deg=fov_deg, mask=mask)
 
 
 def camera_to_info(camera: CameraParams, *, header: Header | None = None,
                    frame_id: str | None = None) -> CameraInfo:
-    """The CameraInfo of an ``equidistant`` camera, as a driver of an unrectified fisheye
-    publishes it: K from ``(fx, fy, cx, cy)``, D = k1..k4, R the identity, P = [K | 0].
+    """The CameraInfo of a camera of :data:`INFO_MODELS`, as a driver of an unrectified
+    camera publishes it: K from ``(fx, fy, cx, cy)``, D its distortion terms, R the
+    identity, P = [K | 0].
 
     Raises:
         ValueError: another camera model (CameraInfo has no distortion model for it).
     """
-    if camera.model != 'equidistant':
+    if camera.model not in INFO_MODELS:
         raise ValueError(f'camera model {camera.model!r} has no CameraInfo distortion model; '
-                         "only 'equidistant' does")
+                         f"only {', '.join(INFO_MODELS)} have")
     fx, fy, cx, cy = (float(v) for v in camera.intrinsics)
     return CameraInfo(header=_header(header, frame_id), width=int(camera.width),
-                      height=int(camera.height), distortion_model='equidistant',
+                      height=int(camera.height), distortion_model=camera.model,
                       d=[float(v) for v in camera.distortion],
                       k=[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
                       r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],

@@ -30,7 +30,7 @@ from std_msgs.msg import Header
 
 from ..config import node_config, pipeline_config
 from ..disparity.pipeline import StereoPipeline, measures_orthogonal
-from ..geometry.rig import rect_quaternion, static_transform_command
+from ..geometry.rig import rect_quaternion, static_transform_command, transform_command
 from ..params import ConfigError, NODE_NAME
 from ..pipeline_process import PipelineProcess
 from ..pipelines import make_pipeline, rebuilt_pipeline
@@ -111,7 +111,8 @@ def image_for_pipeline(msg: Image, size: tuple[int, int], bit_depth: int = 16) -
     """
     if msg.encoding not in conversions.ENCODINGS or msg.encoding == '32FC1':
         raise Rejected('encoding', f'encoding {msg.encoding!r} not supported; use mono8, '
-                       'mono16, rgb8, bgr8, rgba8, bgra8 or bayer_*8')
+                       'mono16, rgb8, bgr8, rgba8, bgra8, bayer_*8, yuv422 (uyvy) or '
+                       'yuv422_yuy2 (yuyv)')
     if (msg.width, msg.height) != size:
         raise Rejected('size', f'image is {msg.width} x {msg.height}, the rig expects '
                        f'{size[0]} x {size[1]}')
@@ -195,7 +196,8 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
 
     def _configure(self) -> None:
         node_params.check_given(self)  # a misspelt key is refused, not silently ignored
-        values = node_params.declare(self)
+        values = node_params.declare(
+            self, node_params.specs_for(node_params.overrides(self)))  # views' too
         self._settings = node_config(values)
         try:
             # The parameters are parsed once, here; below, everything takes the config.
@@ -249,7 +251,7 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         self._slot = LatestSlot()
         self._worker = Worker(slot=self._slot, process=self._process,
                               on_error=self._on_worker_error, name='disparity_worker')
-        self._image_subscriptions, self._taking, self._transform_sent = [], None, None
+        self._image_subscriptions, self._taking = [], None
         self._transform_logged = self._transform1_logged = None
         self._tracker = self._tracker_of(settings, self._config.rig, pipeline)
         self._make_publishers()
@@ -309,20 +311,28 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         ``existing`` kept, the others created."""
         existing = existing or {}
         return {o.key: existing.get(o.key) or self.create_publisher(
-                    o.message, self._topics(o.key), OUTPUT_QOS,
+                    o.message, o.topic_of(settings), OUTPUT_QOS,
                     qos_overriding_options=QoSOverridingOptions.with_default_policies())
                 for o in outputs.switched_on(settings)}
 
     def _make_publishers(self) -> None:
-        topics = self._topics
         self._outputs = self._outputs_for(self._settings)
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        # Latched, as /tf_static is: a late subscriber gets the rect frame too.
-        self._transform = self.create_publisher(
-            TransformStamped, topics('rect_transform'),
-            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        # topic -> latched publisher of a frame's transform (rect, scan, views), made as
+        # it is first sent; topic -> what was sent last and logged last
+        self._transforms, self._transforms_sent, self._transforms_logged = {}, {}, {}
+        self._transform_publisher(self._topics('rect_transform'))
+
+    def _transform_publisher(self, topic: str):
+        """The latched publisher of ``topic`` (as /tf_static: a late subscriber gets the
+        frame too)."""
+        if topic not in self._transforms:
+            self._transforms[topic] = self.create_publisher(
+                TransformStamped, topic,
+                QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        return self._transforms[topic]
 
     def _check_demand(self) -> None:
         """Take images while an output has a subscriber (always, unless ``lazy``); none
@@ -571,19 +581,18 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         return outputs.frame_ids(self._settings, cam0_frame)
 
     def _publish(self, state: State, header0: Header, result, cam1_frame: str = '') -> bool:
-        built, transform = outputs.frame_messages(state, self._settings, result, header0,
-                                                  cam1_frame)
+        built, transforms = outputs.frame_messages(state, self._settings, result, header0,
+                                                   cam1_frame)
         # the publishers of the outputs switched on (swapped with the settings, between
         # two frames)
-        messages = [(self._outputs[key], message) for key, message in built
-                    if key in self._outputs]
-        parent, child = self.frames(header0.frame_id)
-        sent = (parent, child, state.rect_quaternion)
-        if sent != self._transform_sent:
-            messages.append((self._transform, transform))
-            self._transform_sent = sent
+        messages = [(self._outputs[o.key], message) for o, message in built
+                    if o.key in self._outputs]
+        # each frame's transform (rect, scan, views), when it changed
+        changed = [(topic, transform) for topic, transform in transforms
+                   if outputs.transform_key(transform) != self._transforms_sent.get(topic)]
         cam1_frame = cam1_frame or 'cam1'
         self._log_transform(header0.frame_id, cam1_frame)  # when it changed: launch files
+        self._log_other_transforms(transforms[1:])
         # destroy_node takes the same lock: no publish on a destroyed publisher.
         with self._publish_lock:
             if self._closed:
@@ -591,6 +600,9 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
             try:
                 for publisher, message in messages:
                     publisher.publish(message)
+                for topic, transform in changed:  # when it changes; latched
+                    self._transform_publisher(topic).publish(transform)
+                    self._transforms_sent[topic] = outputs.transform_key(transform)
             except Exception:
                 if self.context.ok():
                     raise
@@ -617,6 +629,19 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
             command = static_transform_command(rig, cam1_frame, cam1_frame + RECT_SUFFIX, cam=1)
             self.get_logger().info(f'cam1/image_erp is in {cam1_frame}{RECT_SUFFIX}, '
                                    f'{cam1_frame} turned by R_rect1; for /tf_static: {command}')
+
+    def _log_other_transforms(self, transforms) -> None:
+        """Log the static_transform_publisher line of the scan's and each view's frame,
+        once for each set of frames and rotation."""
+        for topic, transform in transforms:
+            key = outputs.transform_key(transform)
+            if self._transforms_logged.get(topic) == key:
+                continue
+            self._transforms_logged[topic] = key
+            parent, child = key[0], key[1]
+            command = transform_command(key[2:], parent, child)
+            self.get_logger().info(f'{child} is {parent} turned (on {topic}); for /tf_static: '
+                                   f'{command}')
 
     # -- diagnostics (timer, 1 Hz) ---------------------------------------------------------
 

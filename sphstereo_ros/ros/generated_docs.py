@@ -9,7 +9,7 @@ Each generated block sits between two marker lines::
 
 :data:`BLOCKS` says, per file, which blocks it holds and what makes each one: the
 parameter tables of docs/node.md (:data:`sphstereo_ros.schema.SPECS`,
-:data:`sim_node.SPECS`), its topics table (:data:`sphstereo_ros.ros.outputs.OUTPUTS`), the
+:data:`sim_node.SPECS`, :data:`sphstereo_ros.schema.VIEW_SPECS`), its topics table (:data:`sphstereo_ros.ros.outputs.OUTPUTS`), the
 camera models table of docs/conventions.md (:data:`sphstereo_ros.geometry.camera_models.
 MODELS`) and README's "Where things are" table, a copy of docs/code.md's (the one written
 by hand), its links made relative to the top folder. A test checks that every block is up
@@ -43,6 +43,7 @@ BLOCKS: Mapping[str, Mapping[str, Callable[[Path], str]]] = {
     'docs/node.md': {
         'parameters: disparity_node': lambda root: schema.markdown_table(schema.SPECS),
         'parameters: sim_node': lambda root: schema.markdown_table(sim_node.SPECS),
+        'parameters: views': lambda root: schema.markdown_table(schema.VIEW_SPECS),
         'topics: disparity_node': lambda root: outputs.markdown_table(),
     },
     'docs/conventions.md': {'camera models': lambda root: camera_models.markdown_table()},

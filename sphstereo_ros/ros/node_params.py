@@ -21,7 +21,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 
 from ..config import check_setting_keys
 from ..params import ConfigError
-from ..schema import PIPELINE_SECTIONS, SPECS, Spec
+from ..schema import (PIPELINE_SECTIONS, SPECS, VIEW_NAME, VIEW_SPECS, Spec, spec as spec_of,
+                      view_specs)
 
 #: Prefixes of the keys that the pipelines read (sphstereo_ros.config.pipeline_config).
 PIPELINE_PREFIXES = tuple(f'{section}.' for section in PIPELINE_SECTIONS)
@@ -60,7 +61,13 @@ def declare(node, specs=SPECS) -> dict:
     """
     from rclpy.exceptions import InvalidParameterValueException
     values = {}
+    given = getattr(node, '_parameter_overrides', {})
     for spec in specs:
+        if spec.default is None and spec.name in given and \
+                given[spec.name].value == UNSET_TEXT:
+            # `ros2 param dump` writes an unset parameter as YAML null, which rcl reads
+            # back as the string 'null': it means "not set", so the dump loads back
+            del given[spec.name]
         try:
             parameter = node.declare_parameter(spec.name, spec.default, descriptor(spec))
         except InvalidParameterValueException as exc:
@@ -73,6 +80,10 @@ def declare(node, specs=SPECS) -> dict:
             check_topic_name(node, spec.name, values[spec.name])
     return values
 
+
+#: What rcl's YAML parser makes of ``null`` (a string): "not set" for a parameter whose
+#: default is unset.
+UNSET_TEXT = 'null'
 
 #: Parameters of ROS itself that a node accepts besides its own (REP-2003 QoS overrides,
 #: simulated time, the type description service of Jazzy).
@@ -88,7 +99,18 @@ def overrides(node) -> dict:
             for name, parameter in getattr(node, '_parameter_overrides', {}).items()}
 
 
-def check_given(node, specs=SPECS) -> None:
+def specs_for(given: Mapping) -> tuple:
+    """Every spec of the node given the flat parameters ``given``: :data:`SPECS`, and
+    ``views.<name>.*`` for each name of ``views.names`` (none while that value is not a
+    list of names: its declaration then says why)."""
+    try:
+        names = spec_of('views.names').check(given.get('views.names')) or []
+    except ConfigError:
+        names = []
+    return SPECS + tuple(s for name in names for s in view_specs(name))
+
+
+def check_given(node, specs=None) -> None:
     """``ConfigError`` for a parameter given to ``node`` that it does not have: under the
     pipeline's sections with the command line's own text (``flow.backnd: unknown
     parameter; ...``, a mapping where a list belongs), elsewhere naming the closest
@@ -96,10 +118,11 @@ def check_given(node, specs=SPECS) -> None:
     check_known(overrides(node), node.get_name(), specs)
 
 
-def check_known(given: dict, node_name: str, specs=SPECS) -> None:
+def check_known(given: dict, node_name: str, specs=None) -> None:
     """:func:`check_given` for flat parameters ``given`` (a params file's, as
-    ``sphstereo bag`` reads it) of the node ``node_name``."""
-    known = {spec.name for spec in specs}
+    ``sphstereo bag`` reads it) of the node ``node_name``; ``specs``: by default
+    :func:`specs_for` ``given``."""
+    known = {spec.name for spec in (specs_for(given) if specs is None else specs)}
     unknown = {name: value for name, value in given.items() if name not in known
                and name not in ROS_OWN and not name.startswith(ROS_OWN_PREFIXES)}
     if not unknown:
@@ -108,6 +131,11 @@ def check_known(given: dict, node_name: str, specs=SPECS) -> None:
         check_setting_keys({k: v for k, v in given.items()
                             if k.split('.')[0] in PIPELINE_SECTIONS})
     name = sorted(unknown)[0]
+    parts = name.split('.')
+    if len(parts) == 3 and parts[0] == 'views' and \
+            f'views.{VIEW_NAME}.{parts[2]}' in {s.name for s in VIEW_SPECS}:
+        raise ConfigError(f'{name}: the view {parts[1]!r} is not one of views.names '
+                          f'{given.get("views.names") or []} (docs/node.md, "Depth views")')
     close = difflib.get_close_matches(name, sorted(known), n=1)
     hint = f'; did you mean {close[0]}?' if close else ''
     raise ConfigError(f'{name}: unknown parameter of {node_name}{hint} (docs/node.md '

@@ -11,6 +11,7 @@ output is one record and its builder here, and its two rows (``publish_*`` and
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Callable, Mapping
@@ -18,12 +19,13 @@ from typing import Callable, Mapping
 import cv2
 import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Image, PointCloud2
+from sensor_msgs.msg import CameraInfo, Image, LaserScan, PointCloud2
 from std_msgs.msg import Header
 from stereo_msgs.msg import DisparityImage
 
 from .. import schema
 from ..geometry import triangulation
+from ..geometry.rig import quaternion_from_matrix
 from ..params import ConfigError
 from . import conversions
 
@@ -32,6 +34,10 @@ from . import conversions
 #: frame turned by R_rect1, parallel to the rect frame at cam1's centre; cam1's image
 #: frame id + ``_rect``).
 RECT, CAM0, RECT1 = 'rect', 'cam0', 'rect1'
+#: ... the scan's frame (``scan.axes``' frame turned to x forward, y left, z up; that
+#: frame's id + ``_scan``), and a view's (``view:<name>``: cam0's frame turned to the
+#: view's axes, cam0's frame id + ``_view_<name>``).
+SCAN, VIEW = 'scan', 'view:'
 #: What an output can need in every result -> the keyword of ``pipelines.make_pipeline``.
 NEEDS = {'erp': 'with_erp', 'range': 'with_range'}
 
@@ -54,10 +60,13 @@ class Output:
         build: ``(frame: FrameOutputs, header) -> message`` for one result; ``header``
             has the result's stamp and the id of ``frame``.
         what: the docs' words after the message type (encoding, units, invalid pixels).
-        needs: of :data:`NEEDS`: what every result must hold for it.
-        prepare: ``(pipeline) -> object``, once per pipeline (a rig's constant, built at
-            start-up and at each rebuild, never per frame); the builder finds it as
-            ``frame.prepared(key)``. None: nothing to prepare.
+        needs: of :data:`NEEDS`: what every result must hold for it; or
+            ``(settings) -> frozenset`` where that depends on other settings.
+        prepare: ``(pipeline, settings) -> object``, once per pipeline and configuration
+            (a rig's constant, built at start-up, at each rebuild and each change, never
+            per frame); the builder finds it as ``frame.prepared(key)``. None: nothing to
+            prepare.
+        topic: the topic, for an output with no ``topics.<key>`` parameter (a view's).
     """
 
     key: str
@@ -66,13 +75,20 @@ class Output:
     frame: str
     build: Callable
     what: str
-    needs: frozenset = frozenset()
+    needs: frozenset | Callable = frozenset()
     prepare: Callable | None = None
+    topic: str | None = None
 
     def on(self, settings) -> bool:
         """True when ``settings`` (a :class:`~sphstereo_ros.config.NodeConfig`) switch it
         on."""
         return self.switch is None or bool(getattr(settings, self.switch))
+
+    def needs_of(self, settings) -> frozenset:
+        return self.needs(settings) if callable(self.needs) else self.needs
+
+    def topic_of(self, settings) -> str:
+        return self.topic if self.topic is not None else settings.topics[self.key]
 
 
 class FrameOutputs:
@@ -159,10 +175,63 @@ def _confidence(frame: FrameOutputs, header) -> Image:
 
 
 def _points(frame: FrameOutputs, header) -> PointCloud2:
-    rig = frame.rig
-    points = triangulation.points_in_cam0(frame.result.range_m, rig.erp, rig.R_rect0,
-                                          rays=frame.prepared('points'))
-    return conversions.points_to_cloud(points, header=header)
+    """The cloud of ``points.*``: every ``stride``-th pixel of the ERP grid, organised or
+    the valid points only, coloured from the cam0 ERP image."""
+    options = frame.settings.points
+    step = options['stride']
+    rays = frame.prepared('points')  # cam0 rays of the strided grid
+    points = triangulation.points_in_cam0(frame.result.range_m[::step, ::step], None, None,
+                                          rays=rays)
+    colours = None
+    if options['color']:
+        erp = frame.result.erp0[::step, ::step]
+        colours = np.repeat(erp[..., None], 3, axis=-1) if erp.ndim == 2 else erp
+    if not options['organized']:
+        keep = np.isfinite(points[..., 0])
+        points = points[keep]
+        colours = colours[keep] if colours is not None else None
+    return conversions.points_to_cloud(points, header=header, colours=colours)
+
+
+def _points_needs(settings) -> frozenset:
+    return frozenset({'range', 'erp'} if settings.points['color'] else {'range'})
+
+
+def _points_rays(pipeline, settings):
+    step = settings.points['stride']
+    return np.ascontiguousarray(
+        triangulation.cam0_rays(pipeline.rig.erp, pipeline.rig.R_rect0)[::step, ::step])
+
+
+# -- the scan and the views -------------------------------------------------------------------
+
+def scan_limits(pipeline) -> tuple[float, float]:
+    """``(range_min, range_max)`` of the scan: ``depth.min_range_m`` (else the baseline)
+    and ``depth.max_range_m`` (else the range of a 1 px disparity across the baseline,
+    B f_alpha: beyond it the rig does not tell distances apart)."""
+    rig = pipeline.rig
+    low = pipeline.min_range_m or rig.baseline
+    high = getattr(pipeline, 'max_range_m', 0.0) or rig.baseline * rig.erp.f_alpha
+    return float(low), float(high)
+
+
+def _scan_prepare(pipeline, settings):
+    from ..geometry.views import ScanSpec, scan_maps
+    rig = pipeline.rig
+    return scan_maps(ScanSpec(**settings.scan), rig.erp, rig.R_rect0), scan_limits(pipeline)
+
+
+def _scan(frame: FrameOutputs, header) -> LaserScan:
+    from ..geometry.views import scan_ranges
+    maps, (low, high) = frame.prepared('scan')
+    spec = maps.spec
+    ranges = scan_ranges(frame.result.range_m, maps, low, high)
+    return LaserScan(header=header, angle_min=math.radians(spec.angle_min_deg),
+                     angle_max=math.radians(spec.angle_min_deg
+                                            + (spec.count - 1) * spec.angle_increment_deg),
+                     angle_increment=math.radians(spec.angle_increment_deg),
+                     time_increment=0.0, scan_time=0.0, range_min=low, range_max=high,
+                     ranges=ranges.tolist())
 
 
 def _erp(cam: int) -> Callable:
@@ -179,6 +248,74 @@ def _colour(frame: FrameOutputs, header) -> Image:
         header=header)
 
 
+def _view_prepare(spec):
+    def prepare(pipeline, settings):
+        from ..geometry.views import view_maps
+        rig = pipeline.rig
+        maps = view_maps(spec, rig.erp, rig.R_rect0, pipeline.maps.valid)
+        if maps.seen == 0.0:
+            raise ConfigError(
+                f'views.{spec.name}: the view (yaw {spec.yaw_deg:g} deg, pitch '
+                f'{spec.pitch_deg:g} deg, {spec.fov_deg:g} deg wide, from {spec.axes}) sees '
+                "nothing of the cameras' common field of view; turn it towards it "
+                '(docs/node.md, "Depth views")')
+        return maps
+    return prepare
+
+
+def _view_depth(key: str):
+    def build(frame: FrameOutputs, header) -> Image:
+        from ..geometry.views import depth_millimetres, view_depth
+        maps = frame.prepared(key)
+        depth = view_depth(frame.result.range_m, maps)
+        if maps.spec.encoding == '16UC1':
+            return conversions.numpy_to_image(depth_millimetres(depth), '16UC1', header=header)
+        return conversions.numpy_to_image(depth, '32FC1', header=header)
+    return build
+
+
+def view_camera_info(spec, header) -> CameraInfo:
+    """The CameraInfo of a view: plumb_bob with zero distortion, K and P of the view."""
+    K = spec.K
+    return CameraInfo(header=header, width=spec.width, height=spec.height,
+                      distortion_model='plumb_bob', d=[0.0] * 5, k=K.ravel().tolist(),
+                      r=np.eye(3).ravel().tolist(),
+                      p=np.hstack([K, np.zeros((3, 1))]).ravel().tolist())
+
+
+def _view_image(key: str):
+    def build(frame: FrameOutputs, header) -> Image:
+        from ..geometry.views import view_image
+        image = view_image(frame.result.erp0, frame.prepared(key))
+        return conversions.numpy_to_image(image, 'rgb8' if image.ndim == 3 else 'mono8',
+                                          header=header)
+    return build
+
+
+def view_topic(name: str, what: str) -> str:
+    """``views/<name>/<what>`` (``depth``, ``camera_info``, ``image``, ``transform``)."""
+    return f'views/{name}/{what}'
+
+
+def view_outputs(settings) -> tuple[Output, ...]:
+    """The outputs of the views of ``settings`` (``views.names``): per view its depth, its
+    CameraInfo and, with ``views.<name>.image``, the cam0 image resampled to it."""
+    records = []
+    for spec in settings.view_list:
+        key, frame = view_topic(spec.name, 'depth'), VIEW + spec.name
+        records += [
+            Output(key, Image, None, frame, _view_depth(key), spec.encoding,
+                   frozenset({'range'}), prepare=_view_prepare(spec), topic=key),
+            Output(view_topic(spec.name, 'camera_info'), CameraInfo, None, frame,
+                   lambda f, header, s=spec: view_camera_info(s, header), 'plumb_bob',
+                   topic=view_topic(spec.name, 'camera_info'))]
+        if spec.image:
+            records.append(Output(view_topic(spec.name, 'image'), Image, None, frame,
+                                  _view_image(key), 'rgb8 or mono8', frozenset({'erp'}),
+                                  topic=view_topic(spec.name, 'image')))
+    return tuple(records)
+
+
 def _records(*outputs: Output) -> Mapping:
     return MappingProxyType({o.key: o for o in outputs})
 
@@ -187,7 +324,7 @@ def _records(*outputs: Output) -> Mapping:
 OUTPUTS = _records(
     Output('disparity', DisparityImage, None, RECT, _disparity,
            'disparity in pixels along the baseline axis, -1 invalid',
-           prepare=_disparity_constants),
+           prepare=lambda pipeline, settings: _disparity_constants(pipeline)),
     Output('disparity_image', Image, 'publish_disparity_image', RECT,
            lambda frame, header: _disparity(frame, header).image,
            '32FC1, the disparity as a plain image: the `disparity` message\'s own pixels '
@@ -202,9 +339,7 @@ OUTPUTS = _records(
            'the header of `disparity`'),
     Output('points', PointCloud2, 'publish_points', CAM0, _points,
            "x y z float32 in cam0's frame, organised H x W, NaN invalid",
-           frozenset({'range'}),
-           prepare=lambda pipeline: triangulation.cam0_rays(pipeline.rig.erp,
-                                                            pipeline.rig.R_rect0)),
+           _points_needs, prepare=_points_rays),
     Output('cam0_erp', Image, 'publish_erp', RECT, _erp(0),
            'rgb8 or mono8, the rectified cam0 image', frozenset({'erp'})),
     Output('cam1_erp', Image, 'publish_erp', RECT1, _erp(1),
@@ -212,7 +347,13 @@ OUTPUTS = _records(
     Output('disparity_colour', Image, 'publish_disparity_colour', RECT, _colour,
            'bgr8 colour view (turbo from 0 to the disparity at `depth.min_range_m`, or at '
            'twice the baseline without one; black invalid)',
-           prepare=lambda pipeline: colour_scale(pipeline.rig, pipeline.min_range_m)),
+           prepare=lambda pipeline, settings: colour_scale(pipeline.rig,
+                                                           pipeline.min_range_m)),
+    Output('scan', LaserScan, 'publish_scan', SCAN, _scan,
+           'the nearest valid point per angle in a height band (scan.*); range_min and '
+           'range_max from depth.min_range_m and depth.max_range_m (else the baseline, and '
+           'the range of a 1 px disparity); -inf / +inf beyond them, NaN no point (REP-117)',
+           frozenset({'range'}), prepare=_scan_prepare),
 )
 
 
@@ -225,40 +366,76 @@ def frame_ids(settings, cam0_frame: str) -> tuple[str, str]:
     return parent, settings.rect_frame_id or parent + schema.RECT_SUFFIX
 
 
+def frame_names(settings, cam0_frame: str, cam1_frame: str = '') -> dict:
+    """The frame id of each frame an output can lie in (:data:`RECT` ..., ``view:<name>``)
+    for images whose cam0 frame id is ``cam0_frame``."""
+    parent, child = frame_ids(settings, cam0_frame)
+    names = {RECT: child, CAM0: parent, RECT1: (cam1_frame or 'cam1') + schema.RECT_SUFFIX,
+             SCAN: (child if settings.scan['axes'] == 'rect' else parent) + '_scan'}
+    names.update({VIEW + v.name: f'{parent}_view_{v.name}' for v in settings.view_list})
+    return names
+
+
 def frame_messages(state, settings, result, header0, cam1_frame: str = '') -> tuple:
-    """``([(key, message)], rect_transform)`` of one result: the message of every output
-    ``settings`` switch on, in publishing order, each with the stamp of ``header0`` (cam0's
-    image header) and the frame id of its record, and the rect frame's transform
-    (``geometry_msgs/TransformStamped``, cam0's frame its parent). The node publishes them;
-    ``sphstereo bag`` writes them."""
-    cam1_frame = cam1_frame or 'cam1'
-    parent, child = frame_ids(settings, header0.frame_id)
-    cam0_header = Header(stamp=header0.stamp, frame_id=parent)
-    headers = {RECT: Header(stamp=header0.stamp, frame_id=child), CAM0: cam0_header,
-               RECT1: Header(stamp=header0.stamp, frame_id=cam1_frame + schema.RECT_SUFFIX)}
+    """``([(output, message)], [(topic, transform)])`` of one result: the message of every
+    output ``settings`` switch on, in publishing order, each with the stamp of ``header0``
+    (cam0's image header) and the frame id of its record; and the transforms of the
+    frames they lie in (``geometry_msgs/TransformStamped``, cam0's frame the parent):
+    the rect frame's on ``topics.rect_transform`` first, then the scan's and each
+    view's. The node publishes them; ``sphstereo bag`` writes them."""
+    names = frame_names(settings, header0.frame_id, cam1_frame)
     frame = FrameOutputs(state, result, settings)
-    messages = [(o.key, o.build(frame, headers[o.frame])) for o in switched_on(settings)]
-    transform = conversions.rotation_to_transform(state.rect_quaternion, parent=parent,
-                                                  child=child, header=cam0_header)
-    return messages, transform
+    messages = [(o, o.build(frame, Header(stamp=header0.stamp, frame_id=names[o.frame])))
+                for o in switched_on(settings)]
+    return messages, frame_transforms(state, settings, header0, names)
+
+
+def frame_transforms(state, settings, header0, names: dict) -> list:
+    """``[(topic, TransformStamped)]`` of the frames of :func:`frame_messages`."""
+    parent = names[CAM0]
+    header = Header(stamp=header0.stamp, frame_id=parent)
+    transforms = [(settings.topics['rect_transform'], conversions.rotation_to_transform(
+        state.rect_quaternion, parent=parent, child=names[RECT], header=header))]
+    if settings.publish_scan:
+        maps = state.prepared['scan'][0]
+        transforms.append((settings.topics['scan_transform'], conversions.rotation_to_transform(
+            quaternion_from_matrix(maps.rotation), parent=parent, child=names[SCAN],
+            header=header)))
+    for view in settings.view_list:
+        maps = state.prepared[view_topic(view.name, 'depth')]
+        transforms.append((view_topic(view.name, 'transform'),
+                           conversions.rotation_to_transform(
+                               quaternion_from_matrix(maps.rotation), parent=parent,
+                               child=names[VIEW + view.name], header=header)))
+    return transforms
+
+
+def transform_key(transform) -> tuple:
+    """What tells two transforms of one topic apart: frames and rotation (not the stamp)."""
+    q = transform.transform.rotation
+    return (transform.header.frame_id, transform.child_frame_id, q.x, q.y, q.z, q.w)
 
 
 def switched_on(settings) -> tuple[Output, ...]:
-    """The outputs ``settings`` switch on, in publishing order."""
-    return tuple(o for o in OUTPUTS.values() if o.on(settings))
+    """The outputs ``settings`` switch on, in publishing order (the views' last)."""
+    return tuple(o for o in OUTPUTS.values() if o.on(settings)) + view_outputs(settings)
 
 
 def pipeline_needs(settings) -> dict:
     """The keywords of ``pipelines.make_pipeline`` (``with_erp``, ``with_range``) for the
     outputs ``settings`` switch on."""
-    needs = set().union(*(o.needs for o in switched_on(settings)))
+    needs = set().union(*(o.needs_of(settings) for o in switched_on(settings)))
     return {keyword: need in needs for need, keyword in NEEDS.items()}
 
 
 def prepare(pipeline, settings) -> Mapping:
-    """``{key: prepared}`` of the outputs ``settings`` switch on that prepare something."""
-    return MappingProxyType({o.key: o.prepare(pipeline) for o in switched_on(settings)
-                             if o.prepare is not None})
+    """``{key: prepared}`` of the outputs ``settings`` switch on that prepare something.
+
+    Raises:
+        ConfigError: a view that sees nothing of the cameras' fields of view (naming it).
+    """
+    return MappingProxyType({o.key: o.prepare(pipeline, settings)
+                             for o in switched_on(settings) if o.prepare is not None})
 
 
 def default_topic(output: Output) -> str:
@@ -277,6 +454,22 @@ OTHER_ROWS = (
     "the rect frame (child) in cam0's frame (parent), a rotation | cam0 (`frame_id`) | "
     'reliable, keep last 1, transient local (as `/tf_static`) | with the first output, and '
     'when the frames change |',
+    f"| `{schema.spec('topics.scan_transform').default}` | `geometry_msgs/TransformStamped`: "
+    "the scan's frame (child) in cam0's frame (parent), a rotation | cam0 (`frame_id`) | "
+    'reliable, keep last 1, transient local | with the first scan, and when the frames '
+    'change |',
+    f"| `{view_topic('<name>', 'depth')}` | `sensor_msgs/Image`, the view's depth: 32FC1 "
+    'metres (NaN invalid) or 16UC1 millimetres (0 invalid), `views.<name>.encoding` | the '
+    "view's (cam0's frame id + `_view_<name>`) | " + OUTPUT_QOS_TEXT + ' | per name of '
+    '`views.names` |',
+    f"| `{view_topic('<name>', 'camera_info')}` | `sensor_msgs/CameraInfo`: plumb_bob, zero "
+    "distortion, K and P of the view | the view's | " + OUTPUT_QOS_TEXT + ' | with the depth |',
+    f"| `{view_topic('<name>', 'image')}` | `sensor_msgs/Image`, rgb8 or mono8: the cam0 "
+    "image resampled to the view | the view's | " + OUTPUT_QOS_TEXT + ' | '
+    '`views.<name>.image` |',
+    f"| `{view_topic('<name>', 'transform')}` | `geometry_msgs/TransformStamped`: the view's "
+    "frame (child) in cam0's frame (parent) | cam0 (`frame_id`) | reliable, keep last 1, "
+    'transient local | with the first depth, and when the frames change |',
     '| `/diagnostics` | `diagnostic_msgs/DiagnosticArray`, 1 Hz | - | reliable, keep last 10 '
     '| always |',
 )
@@ -285,7 +478,8 @@ OTHER_ROWS = (
 def markdown_table() -> str:
     """The outputs table of docs/node.md, one row per record (then :data:`OTHER_ROWS`)."""
     frames = {RECT: 'rect (`rect_frame_id`)', CAM0: 'cam0 (`frame_id`)',
-              RECT1: "cam1's rect (cam1's frame id + `_rect`)"}
+              RECT1: "cam1's rect (cam1's frame id + `_rect`)",
+              SCAN: "the scan's (`scan.axes`' frame id + `_scan`)"}
     rows = ['| topic | type | frame | QoS | when |', '|---|---|---|---|---|']
     rows += [f'| `{default_topic(o)}` | `{message_type(o.message)}`, {o.what} | '
              f'{frames[o.frame]} | {OUTPUT_QOS_TEXT} | '

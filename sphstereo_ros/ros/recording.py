@@ -359,7 +359,7 @@ def _stream(reader, connections, by_id, info_ids, sync, replay, writer, summary,
     if copy_inputs:
         wanted = list(reader.connections)
     first, total = reader.start_time, max(1, reader.duration)
-    transform_sent = None
+    transforms_sent = {}
     for connection, timestamp, data in _messages(reader, wanted):
         if copy_inputs:
             writer.write_raw(connection.topic, connection.msgtype, data, timestamp)
@@ -395,17 +395,16 @@ def _stream(reader, connections, by_id, info_ids, sync, replay, writer, summary,
             state = replay.state
             result = state.pipeline(*images)
             header0 = pair.payload0.header
-            built, transform = outputs.frame_messages(state, settings, result, header0,
-                                                      pair.payload1.header.frame_id)
+            built, transforms = outputs.frame_messages(state, settings, result, header0,
+                                                       pair.payload1.header.frame_id)
             stamp_ns = stamp_to_ns(header0.stamp)
-            for key, message_out in built:
-                writer.write(bag_topic(settings.topics[key]), message_out, stamp_ns)
-            sent = (transform.header.frame_id, transform.child_frame_id,
-                    state.rect_quaternion)
-            if sent != transform_sent:
-                writer.write(bag_topic(settings.topics['rect_transform']), transform,
-                             stamp_ns)
-                transform_sent = sent
+            for output, message_out in built:
+                writer.write(bag_topic(output.topic_of(settings)), message_out, stamp_ns)
+            for topic, transform in transforms:  # as the node: when a frame changes
+                sent = outputs.transform_key(transform)
+                if transforms_sent.get(topic) != sent:
+                    writer.write(bag_topic(topic), transform, stamp_ns)
+                    transforms_sent[topic] = sent
             residual = result.orthogonal_median
             replay.monitor.frame_published(
                 now_s=timestamp * 1e-9, stamp_s=stamp_ns * 1e-9,

@@ -10,8 +10,8 @@ the header stamps change, so publishing costs no per-pixel Python and little GIL
 Topics (relative names, so namespaces and remapping work): ``cam0/image_raw`` and
 ``cam1/image_raw`` (sensor_msgs/Image, one stamp per pair); with ``publish_camera_info``
 (default) ``cam0/camera_info`` and ``cam1/camera_info`` (sensor_msgs/CameraInfo of the
-rig's intrinsics, same stamp, as a camera driver publishes them; only for ``equidistant``
-cameras, the one model CameraInfo can describe); with ``publish_gt``, ``gt/disparity``
+rig's intrinsics, same stamp, as a camera driver publishes them; only for the models a
+CameraInfo can describe: ``equidistant``, ``plumb_bob``, ``rational_polynomial``); with ``publish_gt``, ``gt/disparity``
 (sensor_msgs/Image 32FC1 on the ERP grid, same stamp; -1.0 where the ground truth is not
 valid, as in DisparityImage). With ``image_transport: compressed`` the images go out on
 ``camN/image_raw/compressed`` instead (sensor_msgs/CompressedImage, JPEG or PNG, as
@@ -73,7 +73,8 @@ SPECS = [
     _s('image_reliability', 'str', 'reliable', 'reliability of the image publishers '
        '(reliable also serves best-effort subscribers)', choices=('best_effort', 'reliable')),
     _s('publish_camera_info', 'bool', True, 'also publish camN/camera_info with the '
-       "rig's intrinsics (equidistant cameras only; others are skipped with a warning)"),
+       "rig's intrinsics (equidistant, plumb_bob and rational_polynomial cameras; others "
+       'are skipped with a warning)'),
     _s('publish_gt', 'bool', False, 'also publish the ground-truth disparity on gt/disparity '
        '(32FC1, ERP pixels, -1 invalid)'),
     _s('cam0_frame_id', 'str', 'cam0_optical_frame', 'frame_id of cam0 images; the ground '

@@ -61,7 +61,7 @@ def test_a_dataset_folder_without_ground_truth_is_refined(folders, tmp_path, cap
     flat = load_params_file(out)
     assert flat['flow.backend'] == 'dis' and flat['eacs.consistency_px'] == 3.0
     assert flat['frame_id'] == 'front_optical'
-    assert '/**/disparity_node' in yaml.safe_load(out.read_text())
+    assert '/**' in yaml.safe_load(out.read_text())
 
 
 def test_image_files_with_a_params_file(folders, tmp_path, capsys):

@@ -21,8 +21,16 @@ EXAMPLES = {
     'unified': CameraParams(model='unified', width=780, height=760,
                             intrinsics=(250.0, 251.0, 390.0, 380.0), distortion=(0.9,),
                             fov_deg=190.0),
+    'plumb_bob': CameraParams(model='plumb_bob', width=640, height=480,
+                              intrinsics=(300.0, 301.0, 321.5, 238.2),
+                              distortion=(-0.28, 0.07, 0.0005, -0.0003, -0.004), fov_deg=80.0),
+    'rational_polynomial': CameraParams(
+        model='rational_polynomial', width=640, height=480,
+        intrinsics=(300.0, 301.0, 321.5, 238.2),
+        distortion=(0.42, -0.05, 0.0004, -0.0002, 0.002, 0.71, 0.01, 0.004), fov_deg=80.0),
     'equirectangular': CameraParams(model='equirectangular', width=720, height=360),
 }
+PINHOLE = [name for name in MODELS if MODELS[name].max_fov_deg <= 180.0]
 
 
 def test_every_model_has_an_example_and_a_complete_record():
@@ -79,10 +87,45 @@ def test_equidistant_matches_cv2_fisheye_unprojection():
     np.testing.assert_allclose(ours, rays, atol=1e-12)
 
 
+@pytest.mark.parametrize('name', PINHOLE)
+def test_pinhole_models_match_cv2_project_and_undistort_points(name):
+    cam = EXAMPLES[name]
+    rays = random_rays(np.random.default_rng(11), 500, 35.0)  # inside the image too
+    points = rays * np.random.default_rng(12).uniform(0.5, 30.0, (500, 1))
+    distortion = np.array(cam.distortion)
+    expected, _ = cv2.projectPoints(points[:, None, :], np.zeros(3), np.zeros(3),
+                                    k_matrix(cam), distortion)
+    pixels, valid = project(points, cam)
+    assert valid.all()
+    np.testing.assert_allclose(pixels, expected[:, 0, :], atol=1e-6, rtol=0)
+    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-15)
+    normalised = cv2.undistortPoints(pixels[:, None, :], k_matrix(cam), distortion,
+                                     criteria=criteria)[:, 0, :]
+    reference = np.concatenate([normalised, np.ones((500, 1))], axis=1)
+    reference /= np.linalg.norm(reference, axis=1, keepdims=True)
+    ours, valid = unproject(pixels, cam)
+    assert valid.all()
+    np.testing.assert_allclose(ours, reference, atol=1e-7)
+    np.testing.assert_allclose(ours, rays, atol=1e-10)
+
+
+@pytest.mark.parametrize('name', PINHOLE)
+def test_a_pinhole_model_refuses_a_half_sphere_and_what_lies_behind(name):
+    cam = EXAMPLES[name]
+    with pytest.raises(ValueError, match=rf"fov_deg: got 180.0, expected less than 180 for "
+                                         rf"model '{name}'"):
+        CameraParams(model=name, width=cam.width, height=cam.height,
+                     intrinsics=cam.intrinsics, distortion=cam.distortion, fov_deg=180.0)
+    assert not project(np.array([[0.1, 0.0, -1.0], [0.0, 0.0, 0.0]]), cam)[1].any()
+
+
 @pytest.mark.parametrize('name', sorted(MODELS))
 def test_round_trip_over_whole_field_of_view(name):
     cam = EXAMPLES[name]
-    u, v = np.meshgrid(np.linspace(0, cam.width - 1, 97), np.linspace(0, cam.height - 1, 89))
+    # a hair inside the outermost pixel centres: a pinhole image is lens up to its edges,
+    # where a round trip may land 1e-14 px outside
+    u, v = np.meshgrid(np.linspace(1e-6, cam.width - 1 - 1e-6, 97),
+                       np.linspace(1e-6, cam.height - 1 - 1e-6, 89))
     pixels = np.stack([u, v], -1)
     rays, valid = unproject(pixels, cam)
     assert valid.mean() > 0.4, 'the test grid should mostly cover the lens'
@@ -94,8 +137,10 @@ def test_round_trip_over_whole_field_of_view(name):
         err[:, 0] = np.minimum(err[:, 0], np.abs(err[:, 0] - cam.width))
     assert err.max() < 1e-6
     theta = np.degrees(np.arccos(np.clip(rays[..., 2], -1, 1)))[valid]
-    if not MODELS[name].panorama:
+    if not MODELS[name].panorama and MODELS[name].max_fov_deg > 180.0:
         assert theta.max() > 94.0, 'round trip must include rays beyond 90 degrees'
+    elif not MODELS[name].panorama:  # a pinhole model: up to its field of view
+        assert theta.max() > cam.fov_deg / 2 - 1.0
 
 
 @pytest.mark.parametrize('name', sorted(MODELS))

@@ -56,8 +56,9 @@ def _rejects(changes, *patterns):
 
 def _camera(name, model):
     intrinsics, distortion = CAMERAS[model]
+    fov = {} if MODELS[model].max_fov_deg > 180 else {f'{name}.fov_deg': EXAMPLES[model].fov_deg}
     return {f'{name}.model': model, f'{name}.intrinsics': list(intrinsics),
-            f'{name}.distortion': list(distortion)}
+            f'{name}.distortion': list(distortion), **fov}
 
 
 def _translation(direction, baseline=0.25):

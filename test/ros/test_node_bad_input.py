@@ -68,7 +68,7 @@ def _image(encoding, width=160, height=160, step=None, size=None):
 
 @pytest.mark.parametrize('reason, make_bad', [
     ('encoding', lambda h, im: h.image_message(im[0].astype(np.float32)[..., 0], '32FC1')),
-    ('encoding', lambda h, im: _image('yuv422')),
+    ('encoding', lambda h, im: _image('nv12')),
     ('size', lambda h, im: h.image_message(im[0][:120, :120].copy())),
     ('size', lambda h, im: _image('rgb8', width=0, height=0, step=0)),  # zero size
     ('data', lambda h, im: _torn(h.image_message(im[0]))),
@@ -201,8 +201,8 @@ def test_refusals_name_the_problem():
     with pytest.raises(Rejected, match='10 x 4, the rig expects 12 x 4') as caught:
         image_for_pipeline(msg, (12, 4))
     assert caught.value.reason == 'size'
-    with pytest.raises(Rejected, match="'yuv422' not supported") as caught:
-        image_for_pipeline(_image('yuv422', width=10, height=4), (10, 4))
+    with pytest.raises(Rejected, match="'nv12' not supported") as caught:
+        image_for_pipeline(_image('nv12', width=10, height=4), (10, 4))
     assert caught.value.reason == 'encoding'
     with pytest.raises(Rejected, match='shorter than step') as caught:
         image_for_pipeline(_image('mono16', width=10, height=4, size=79), (10, 4))
@@ -239,7 +239,7 @@ def test_every_repeated_warning_is_logged_once_per_period(rig, images, tmp_path,
         capfd.readouterr()
         for _ in range(4):
             harness.send(0, harness.image_message(images[0][:120, :120].copy()))  # size
-            harness.send(0, _image('yuv422'))  # encoding
+            harness.send(0, _image('nv12'))  # encoding
             harness.send(0, _torn(harness.image_message(images[0])))  # data
             harness.send(1, harness.image_message(images[1], stamp=Time()))  # zero stamp
             harness.send(1, harness.image_message(images[1], stamp=harness.stamp(-0.3)))

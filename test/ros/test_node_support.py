@@ -35,6 +35,16 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: The message type of every output's default topic (the node's records).
 OUTPUTS = {outputs.default_topic(o): o.message for o in outputs.OUTPUTS.values()}
+#: ... and of a view's topics (views/<name>/<what>).
+VIEW_TYPES = {'depth': Image, 'camera_info': CameraInfo, 'image': Image}
+
+
+def message_type_of(topic: str):
+    """The message type of an output topic, a view's included."""
+    parts = topic.split('/')
+    if len(parts) == 3 and parts[0] == 'views':
+        return VIEW_TYPES[parts[2]]
+    return OUTPUTS[topic]
 
 
 def small_rig(orientation='left_right', **kwargs):
@@ -131,7 +141,14 @@ class Harness:
     def _subscribe(self, topic):
         self.received.setdefault(topic, {})
         return self.tester.create_subscription(
-            OUTPUTS[topic], topic, lambda m, t=topic: self._store(t, m), RELIABLE)
+            message_type_of(topic), topic, lambda m, t=topic: self._store(t, m), RELIABLE)
+
+    def latched(self, topic):
+        """The transforms received on the latched ``topic`` (a list that fills as they
+        arrive)."""
+        got = []
+        self.tester.create_subscription(TransformStamped, topic, got.append, LATCHED)
+        return got
 
     def follow(self, topic, timeout_s=TIMEOUT_S):
         """Subscribe ``topic`` too (an output switched on while the node runs), once the

@@ -103,7 +103,8 @@ def test_optional_outputs(harness_of):
     got = {topic: harness.output(stamp, topic) for topic in topics}
     result = pipeline_of(harness.params_file)(image0, image1)
     frames = {outputs.RECT: 'rig_rect', outputs.CAM0: 'cam0_optical',
-              outputs.RECT1: 'cam1_optical_rect'}  # cam1's rectified image: its own
+              outputs.RECT1: 'cam1_optical_rect',  # cam1's rectified image: its own
+              outputs.SCAN: 'cam0_optical_scan'}  # the scan's, turned to REP-103 axes
     assert {t: m.header.frame_id for t, m in got.items()} == {
         t: frames[o.frame] for t, o in topics.items()}
     assert {t: type(m) for t, m in got.items()} == {t: o.message for t, o in topics.items()}
@@ -159,7 +160,8 @@ def test_outputs_switched_on_while_the_node_runs_are_followed(harness_of):
         assert isinstance(msg, o.message)
         assert msg.header.frame_id == {outputs.RECT: 'cam0_optical_rect',
                                        outputs.CAM0: 'cam0_optical',
-                                       outputs.RECT1: 'cam1_optical_rect'}[o.frame], o.key
+                                       outputs.RECT1: 'cam1_optical_rect',
+                                       outputs.SCAN: 'cam0_optical_scan'}[o.frame], o.key
     plain = harness.output(stamp, 'disparity/image')
     np.testing.assert_array_equal(conversions.image_to_numpy(plain), expected_image(result))
 

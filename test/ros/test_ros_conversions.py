@@ -145,6 +145,37 @@ def test_bayer_patterns_demosaic_to_the_mosaiced_image(pattern):
     assert np.abs(image_to_numpy(msg, want='gray') - luma)[inner].max() <= 4
 
 
+def yuv422(rgb, order):
+    """(H, W, 2) bytes of 4:2:2 YUV (BT.601, video range, as V4L2 cameras send it) in
+    ``order`` 'UYVY' or 'YUYV': each pixel pair shares the mean chroma."""
+    r, g, b = (rgb[..., i].astype(float) for i in range(3))
+    y = 16 + 0.257 * r + 0.504 * g + 0.098 * b
+    u = 128 - 0.148 * r - 0.291 * g + 0.439 * b
+    v = 128 + 0.439 * r - 0.368 * g - 0.071 * b
+    u, v = (np.repeat((c[:, 0::2] + c[:, 1::2]) / 2, 2, axis=1) for c in (u, v))
+    chroma = np.where(np.arange(rgb.shape[1]) % 2 == 0, u, v)  # U on even, V on odd pixels
+    out = np.stack([chroma, y] if order == 'UYVY' else [y, chroma], axis=-1)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize('encoding, order', [('yuv422', 'UYVY'), ('uyvy', 'UYVY'),
+                                             ('yuv422_yuy2', 'YUYV'), ('yuyv', 'YUYV')])
+def test_yuv422_images_are_converted(encoding, order):
+    """The 4:2:2 YUV of usb_cam and v4l2_camera: ROS's yuv422 is UYVY, yuv422_yuy2
+    YUYV."""
+    rgb = smooth_rgb()
+    msg = message(yuv422(rgb, order), encoding)
+    assert np.abs(image_to_numpy(msg, want='rgb').astype(int) - rgb).max() <= 4
+    luma = rgb.astype(float) @ [0.299, 0.587, 0.114]
+    assert np.abs(image_to_numpy(msg, want='gray') - (16 + luma * 219 / 255)).max() <= 2
+    other = 'YUYV' if order == 'UYVY' else 'UYVY'  # the other byte order: visibly wrong
+    wrong = message(yuv422(rgb, other), encoding)
+    assert np.abs(image_to_numpy(wrong, want='rgb').astype(int) - rgb).mean() > 20
+    odd = message(yuv422(rgb, order)[:, :-1], encoding)
+    with pytest.raises(ImageConversionError, match='odd width 63'):
+        image_to_numpy(odd, want='rgb')
+
+
 def test_frame_id_replaces_header_frame_keeping_stamp():
     header = Header(stamp=Time(sec=12, nanosec=345), frame_id='cam0')
     msg = numpy_to_image(np.zeros((2, 2), np.uint8), 'mono8', header=header, frame_id='erp')
@@ -153,7 +184,7 @@ def test_frame_id_replaces_header_frame_keeping_stamp():
 
 
 @pytest.mark.parametrize('mutate, words', [
-    (dict(encoding='yuv422'), 'unsupported encoding'),
+    (dict(encoding='nv12'), 'unsupported encoding'),
     (dict(step=29), 'step 29 is smaller than width * bytes per pixel = 30'),
     (dict(data=bytes(59)), 'shorter than step * height = 60'),
     (dict(height=0), 'zero size'),
@@ -274,3 +305,28 @@ def test_camera_info_round_trip_and_refusals():
     info.distortion_model = 'plumb_bob'
     with pytest.raises(ValueError, match="distortion_model 'plumb_bob'"):
         conversions.camera_from_info(info, fov_deg=190.0)
+
+
+@pytest.mark.parametrize('model, distortion', [
+    ('plumb_bob', (-0.28, 0.07, 0.0005, -0.0003, -0.004)),
+    ('rational_polynomial', (0.42, -0.05, 0.0004, -0.0002, 0.002, 0.71, 0.01, 0.004))])
+def test_a_pinhole_camera_info_reads_as_the_pinhole_model_of_its_name(model, distortion):
+    """A driver's plumb_bob or rational_polynomial CameraInfo is that camera model, with
+    the YAML camera's field of view (under 180 degrees)."""
+    camera = CameraParams(model=model, width=320, height=240,
+                          intrinsics=(150.0, 150.5, 160.5, 119.2), distortion=distortion,
+                          fov_deg=80.0)
+    info = conversions.camera_to_info(camera)
+    assert info.distortion_model == model and list(info.d) == list(distortion)
+    assert conversions.camera_from_info(info, fov_deg=80.0) == camera
+    with pytest.raises(ValueError, match=rf"distortion_model '{model}' is a pinhole lens, under "
+                                         r'180 degrees, but the YAML camera.s fov_deg is 195'):
+        conversions.camera_from_info(info, fov_deg=195.0)
+    info.d = list(distortion)[:3]
+    with pytest.raises(ValueError, match=rf"distortion_model '{model}' has "
+                                         rf'{len(distortion)} terms .* D has 3'):
+        conversions.camera_from_info(info, fov_deg=80.0)
+    if model == 'plumb_bob':  # k1 k2 p1 p2 without k3, as OpenCV allows
+        info.d = list(distortion)[:4]
+        assert conversions.camera_from_info(info, fov_deg=80.0).distortion == \
+            (*distortion[:4], 0.0)

@@ -21,7 +21,9 @@ def test_each_record_has_its_topic_and_switch_in_the_schema_and_no_switch_is_lef
         if o.switch is not None:
             switch = schema.spec(o.switch)
             assert switch.kind == 'bool' and switch.default is False, key
-        assert o.frame in (outputs.RECT, outputs.CAM0, outputs.RECT1) and set(o.needs) <= set(outputs.NEEDS)
+        assert o.frame in (outputs.RECT, outputs.CAM0, outputs.RECT1, outputs.SCAN)
+        for settings in (node_config({}), node_config({'points.color': True})):
+            assert set(o.needs_of(settings)) <= set(outputs.NEEDS)
         assert o.what and callable(o.build)
     publish = {s.name for s in schema.specs_in('') if s.name.startswith('publish_')}
     assert publish == {o.switch for o in OUTPUTS.values() if o.switch}
