@@ -57,7 +57,7 @@ def spin_node(make_node: Callable[[], object], name: str, args=None, *,
     interrupted), the process ends at once with the code rather than tearing the
     interpreter down under that thread.
     """
-    logger = rclpy.logging.get_logger(name)
+    logger = rclpy.logging.get_logger(logger_name(sys.argv if args is None else args, name))
     try:
         # Read here first: ROS's parser would wait on a FIFO for ever, and its errors take
         # two lines without saying what is wrong.
@@ -100,6 +100,26 @@ def spin_node(make_node: Callable[[], object], name: str, args=None, *,
         sys.stderr.flush()
         os._exit(code)
     return code
+
+
+def logger_name(arguments, name: str) -> str:
+    """The logger name of the node ``name`` under the remaps of ROS ``arguments``
+    (``-r __node:=stereo_front``, ``-r __ns:=/front``, also ``name:__node:=...``), as
+    rclpy names a node's logger (``front.stereo_front``): a start-up error before the
+    node exists carries its real name."""
+    arguments, namespace = list(arguments), ''
+    for i, word in enumerate(arguments[:-1]):
+        if word not in ('-r', '--remap'):
+            continue
+        target, _, value = arguments[i + 1].partition(':=')
+        node, _, key = target.rpartition(':')
+        if node not in ('', name) or not value:
+            continue
+        if key in ('__node', '__name'):
+            name = value
+        elif key == '__ns':
+            namespace = value
+    return '.'.join([part for part in namespace.split('/') if part] + [name])
 
 
 def params_files(arguments) -> list:
