@@ -25,6 +25,7 @@ setup(
     entry_points={
         'console_scripts': [
             'disparity_node = sphstereo_ros.ros.entry:disparity_node',
+            'managed_disparity_node = sphstereo_ros.ros.entry:managed_disparity_node',
             'sim_node = sphstereo_ros.ros.entry:sim_node',
             'sphstereo = sphstereo_ros.cli:console_main',
         ],

@@ -37,7 +37,7 @@ if [ "$want" != "$(cat "$venv/.pkg-stamp" 2>/dev/null || true)" ] || [ ! -f "$ma
   # pip puts console scripts in bin/; `ros2 run` looks in lib/<package>/ (as
   # colcon installs them through setup.cfg).
   mkdir -p "$venv/lib/sphstereo_ros"
-  for exe in disparity_node sim_node sphstereo; do
+  for exe in disparity_node managed_disparity_node sim_node sphstereo; do
     ln -sf "../../bin/$exe" "$venv/lib/sphstereo_ros/$exe"
   done
   echo "$want" > "$venv/.pkg-stamp"

@@ -21,7 +21,7 @@ LAYERS = (
     ('cli',),
 )
 LAYER = {unit: level for level, units in enumerate(LAYERS) for unit in units}
-ROS_PACKAGES = ('rclpy', 'rcl_interfaces', 'sensor_msgs', 'stereo_msgs', 'std_msgs',
+ROS_PACKAGES = ('rclpy', 'rcl_interfaces', 'lifecycle_msgs', 'sensor_msgs', 'stereo_msgs', 'std_msgs',
                 'diagnostic_msgs', 'geometry_msgs', 'ament_index_python', 'builtin_interfaces')
 
 

@@ -16,7 +16,7 @@ import pytest
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 
 PACKAGE = 'sphstereo_ros'
-EXECUTABLES = ('disparity_node', 'sim_node', 'sphstereo')
+EXECUTABLES = ('disparity_node', 'managed_disparity_node', 'sim_node', 'sphstereo')
 ROS_EXEC_DEPENDS = {'rclpy', 'sensor_msgs', 'stereo_msgs', 'diagnostic_msgs'}
 # What setup.py reads from the checkout; config/ is absent in a clone until it holds a file.
 SOURCE_ITEMS = ('setup.py', 'setup.cfg', 'package.xml', 'resource', 'config', PACKAGE)

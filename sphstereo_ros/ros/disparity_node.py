@@ -178,26 +178,30 @@ def image_qos(reliability: str) -> QoSProfile:
                       else ReliabilityPolicy.BEST_EFFORT)
 
 
-class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
-    """The node; keyword arguments go to ``rclpy.node.Node`` (``context``, overrides ...).
+class DisparityCore(LiveParameters, node_params.StartupQosErrors):
+    """What disparity_node does, shared by the plain node (:class:`DisparityNode`) and the
+    managed one (:class:`ManagedDisparityNode`, a lifecycle node): parameters, pipeline,
+    subscriptions, worker, outputs, diagnostics."""
 
-    Raises:
-        ConfigError: a parameter value that is not allowed (the node is destroyed).
-    """
+    #: The node takes images and publishes (always for the plain node; in the active
+    #: state for the managed one).
+    _active = True
+    #: The pipeline, publishers, subscriptions, timers and worker exist.
+    _built = False
 
-    def __init__(self, **kwargs):
-        super().__init__(NODE_NAME, **kwargs)
-        try:
-            self._configure()
-        except BaseException:
-            super().destroy_node()
-            raise
-        self._worker.start()
-
-    def _configure(self) -> None:
+    def _declare_parameters(self) -> dict:
+        """Check the given parameters and declare every one; their checked values."""
+        self._init_live_state()
         node_params.check_given(self)  # a misspelt key is refused, not silently ignored
         values = node_params.declare(
             self, node_params.specs_for(node_params.overrides(self)))  # views' too
+        self._start_live_parameters(values)
+        return values
+
+    def _build(self, values: dict) -> None:
+        """Everything the node computes and talks with, from checked ``values``; the worker
+        is started. On an exception nothing is left running."""
+        self._entities = []  # timers and subscriptions to destroy at cleanup
         self._settings = node_config(values)
         try:
             # The parameters are parsed once, here; below, everything takes the config.
@@ -214,17 +218,20 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
                               "own rig's file)") from None
         try:
             self._configure_with(pipeline)
-            self._start_live_parameters(values)
         except BaseException:
             if isinstance(pipeline, PipelineProcess):
                 pipeline.close()
+            self._destroy_built()
             raise
+        self._values = dict(values)
+        self._built = True
+        self._worker.start()
 
     def _configure_with(self, pipeline) -> None:
         settings = self._settings
         for note in getattr(pipeline, 'notes', ()):
             self.get_logger().warning(note)
-        self._init_live_state()
+        self._generation, self._published_generation, self._pending = 0, 0, None
         self._state = self._state_of(pipeline)
         self._lock, self._publish_lock, self._closed = threading.Lock(), threading.Lock(), False
         self._throttle = Throttle(LOG_EVERY_S)
@@ -257,19 +264,21 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         self._make_publishers()
         self._make_info_subscriptions()
         # Subscribed once at start-up, so that a QoS override the image subscriptions
-        # cannot take stops start-up; then dropped again while lazy with nobody listening.
+        # cannot take stops start-up; then dropped again while lazy with nobody listening
+        # (or while a managed node is not active).
         self._subscribe_images()
         self._taking = True
         self._check_demand()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
         if settings.lazy:  # on the steady clock: simulated time may not run yet
-            self.create_timer(DEMAND_EVERY_S, self._check_demand,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._entities.append(self.create_timer(DEMAND_EVERY_S, self._check_demand,
+                                                    clock=steady))
         self._diagnostics_sent_s = time.monotonic()
-        self.create_timer(1.0, self._publish_diagnostics)
+        self._entities.append(self.create_timer(1.0, self._publish_diagnostics))
         # With use_sim_time and no /clock (yet), ROS-time timers never fire: a steady
         # timer sends the array when none has gone out for DIAGNOSTICS_FALLBACK_S.
-        self.create_timer(DIAGNOSTICS_FALLBACK_S / 3, self._diagnostics_fallback,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._entities.append(self.create_timer(DIAGNOSTICS_FALLBACK_S / 3,
+                                                self._diagnostics_fallback, clock=steady))
         rig = pipeline.rig
         self.get_logger().info(
             f'{rig.orientation} rig, baseline {rig.baseline:.4f} m, ERP {rig.erp.width} x '
@@ -337,7 +346,9 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
     def _check_demand(self) -> None:
         """Take images while an output has a subscriber (always, unless ``lazy``); none
         while nobody listens, as stereo_image_proc does."""
-        if self._settings.lazy:
+        if not self._active:
+            wanted = False
+        elif self._settings.lazy:
             # Under the publish lock: no publisher is destroyed while it is asked. A change
             # not yet swapped in counts too: its new outputs' subscribers wake the node.
             pending = self.pending_outputs()
@@ -360,7 +371,14 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
             self._sync.reset()  # a half pair kept from before would pair with nothing
         now_s = self._now_s()
         self._last_seen_s, self._seen_from_s = [None, None], now_s
-        self._monitor.set_idle(None if wanted else 'no subscriber on any output', now_s)
+        why = 'no subscriber on any output' if self._active else \
+            'not active (lifecycle), not taking images'
+        self._monitor.set_idle(None if wanted else why, now_s)
+
+    def _lifecycle_state(self) -> str | None:
+        """The lifecycle state's label (a managed node's); None for the plain node."""
+        return None
+
 
     def _subscribe_images(self) -> None:
         qos = image_qos(self._settings.image_reliability)
@@ -380,10 +398,10 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         qos = image_qos(self._settings.image_reliability)
         for cam in (0, 1):
             if self._settings.use_camera_info:
-                self.create_subscription(
+                self._entities.append(self.create_subscription(
                     CameraInfo, self._topics(f'cam{cam}_info'),
                     lambda m, c=cam: self._on_info(m, c), qos,
-                    qos_overriding_options=QoSOverridingOptions.with_default_policies())
+                    qos_overriding_options=QoSOverridingOptions.with_default_policies()))
 
     def _topics(self, key: str) -> str:
         return self._settings.topics[key]
@@ -595,7 +613,7 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         self._log_other_transforms(transforms[1:])
         # destroy_node takes the same lock: no publish on a destroyed publisher.
         with self._publish_lock:
-            if self._closed:
+            if self._closed or not self._active:  # deactivated during the frame: dropped
                 return False
             try:
                 for publisher, message in messages:
@@ -692,6 +710,9 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
         array.status[1].values += [
             KeyValue(key='Configuration generation', value=str(self._published_generation)),
             KeyValue(key='Configuration generation in use', value=str(self._generation))]
+        lifecycle = self._lifecycle_state()
+        if lifecycle is not None:  # a managed node
+            array.status[1].values.append(KeyValue(key='Lifecycle state', value=lifecycle))
         backend = self._state.pipeline.backend
         if not measures_orthogonal(backend):  # no residual: max_orthogonal_px cannot apply
             array.status[1].values.append(KeyValue(
@@ -706,23 +727,65 @@ class DisparityNode(LiveParameters, node_params.StartupQosErrors, Node):
             if not self._closed:
                 self._diagnostics.publish(array)
 
-    @property
-    def worker_busy(self) -> bool:
-        """True while the worker thread is still running (inside a flow computation)."""
-        return self._worker.alive
-
-    def destroy_node(self) -> None:
-        """Stop the worker (within a second), then destroy publishers and the node."""
+    def _stop_built(self) -> None:
+        """Stop the worker (within a second) and close the pipeline; no publish after."""
+        if not self._built:
+            return
         if not self._worker.stop(timeout_s=1.0):
             message = 'the worker is still computing a frame; not waiting'
             if self.context.ok():
                 self.get_logger().warning(message)
             else:  # after a SIGINT the context is gone: /rosout cannot take it
-                print(f'[disparity_node] {message}', file=sys.stderr)
+                print(f'[{self.get_name()}] {message}', file=sys.stderr)
         with self._publish_lock:
             self._closed = True
         if isinstance(self._state.pipeline, PipelineProcess):
             self._state.pipeline.close()
+
+    def _destroy_built(self) -> None:
+        """Destroy what :meth:`_build` made (after :meth:`_stop_built`): the node is as
+        before it (a managed node's cleanup)."""
+        for entity in getattr(self, '_entities', ()):
+            if hasattr(entity, 'cancel'):
+                self.destroy_timer(entity)
+            else:
+                self.destroy_subscription(entity)
+        for subscription in getattr(self, '_image_subscriptions', ()):
+            self.destroy_subscription(subscription)
+        publishers = [*getattr(self, '_outputs', {}).values(),
+                      *getattr(self, '_transforms', {}).values()]
+        if getattr(self, '_diagnostics', None) is not None:
+            publishers.append(self._diagnostics)
+        for publisher in publishers:
+            self.destroy_publisher(publisher)
+        self._entities, self._image_subscriptions, self._outputs = [], [], {}
+        self._transforms, self._diagnostics = {}, None
+        self._built = False
+
+    @property
+    def worker_busy(self) -> bool:
+        """True while the worker thread is still running (inside a flow computation)."""
+        return self._built and self._worker.alive
+
+
+class DisparityNode(DisparityCore, Node):
+    """The node; keyword arguments go to ``rclpy.node.Node`` (``context``, overrides ...).
+
+    Raises:
+        ConfigError: a parameter value that is not allowed (the node is destroyed).
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        try:
+            self._build(self._declare_parameters())
+        except BaseException:
+            Node.destroy_node(self)
+            raise
+
+    def destroy_node(self) -> None:
+        """Stop the worker (within a second), then destroy publishers and the node."""
+        self._stop_built()
         super().destroy_node()
 
 

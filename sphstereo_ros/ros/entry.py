@@ -41,3 +41,11 @@ def sim_node() -> None:
         from .sim_node import main
         return main
     _run(load)
+
+
+def managed_disparity_node() -> None:
+    """``managed_disparity_node``: disparity_node as a lifecycle node."""
+    def load():
+        from .managed_node import main
+        return main
+    _run(load)

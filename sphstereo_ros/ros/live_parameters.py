@@ -108,6 +108,9 @@ class LiveParameters:
         if not changes:
             return SetParametersResult(successful=True)  # ROS's own (use_sim_time ...)
         values = {**self._values, **changes}
+        if not self._built:  # a managed node not configured: configure reads them
+            self._values = values
+            return SetParametersResult(successful=True)
         try:
             pending = self._prepare(values, changes)
         except Exception as exc:  # whatever it is, the running configuration stays
