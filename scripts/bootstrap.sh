@@ -12,7 +12,7 @@ py="${PYTHON:-python3}"
 # colcon) whenever any of its files changes.
 deps_stamp() { sha256sum "$root/requirements.txt" | cut -d' ' -f1; }
 pkg_stamp() {
-  (cd "$root" && find setup.py setup.cfg package.xml resource config sphstereo_ros \
+  (cd "$root" && find setup.py setup.cfg package.xml resource config launch sphstereo_ros \
      -type f ! -name '*.pyc' -print0 | sort -z | xargs -0 sha256sum) | sha256sum | cut -d' ' -f1
 }
 

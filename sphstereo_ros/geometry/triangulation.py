@@ -40,21 +40,28 @@ def range_from_disparity(disparity_px: np.ndarray, grid: ErpGrid, baseline: floa
     cos_alpha0, sin_alpha0 = _alpha0_tables(grid.orientation, grid.width, grid.height,
                                             tuple(grid.alpha_range))
     threshold = max(float(min_disparity_px), 0.0)
-    with np.errstate(invalid='ignore'):
-        valid = disparity > 0 if threshold == 0 else disparity.astype(np.float64) > threshold
-    delta = np.where(valid, disparity, np.float32(1.0)) * np.float32(1.0 / grid.f_alpha)
-    valid &= delta < np.float32(math.pi)  # float32(pi) is above pi: a tangent of 9e-8
-    delta = np.where(valid, delta, np.float32(1.0))
     # cos(alpha0 - delta) / sin(delta) = cos(alpha0) / tan(delta) + sin(alpha0): the
     # per-pixel work is one tangent in float32; the sines and cosines of alpha0 are
-    # per row or column and built once per grid.
-    rng = np.float32(baseline) * (cos_alpha0 / np.tan(delta) + sin_alpha0)
-    valid &= rng > 0
-    if min_range > 0:
-        valid &= rng >= min_range
-    if max_range > 0:
-        valid &= rng <= max_range
-    return np.where(valid, rng, np.float32(np.nan))
+    # per row or column and built once per grid. Computed for every pixel in place (an
+    # invalid one gives NaN, inf or a negative range, all refused below): no masked
+    # copies of the disparity.
+    with np.errstate(invalid='ignore', divide='ignore'):
+        delta = disparity * np.float32(1.0 / grid.f_alpha)
+        # NaN and negative angles as 0 first (fmax drops NaN): a NaN takes the tangent's
+        # slow path, ten times the cost of a number
+        rng = np.tan(np.fmax(delta, np.float32(0.0)))
+        np.divide(cos_alpha0, rng, out=rng)
+        rng += sin_alpha0
+        rng *= np.float32(baseline)
+        valid = disparity > 0 if threshold == 0 else disparity.astype(np.float64) > threshold
+        valid &= delta < np.float32(math.pi)  # float32(pi) is above pi: a tangent of 9e-8
+        valid &= rng > 0
+        if min_range > 0:
+            valid &= rng >= min_range
+        if max_range > 0:
+            valid &= rng <= max_range
+    rng[~valid] = np.nan
+    return rng
 
 
 @functools.lru_cache(maxsize=8)
@@ -122,16 +129,19 @@ def points_in_rect(range_m: np.ndarray, grid: ErpGrid) -> np.ndarray:
 
 
 def cam0_rays(grid: ErpGrid, r_rect0: np.ndarray) -> np.ndarray:
-    """``(H, W, 3)`` float64 unit rays of the ERP pixels in cam0 coordinates (a function
-    of the rig only: compute it once and pass it to :func:`points_in_cam0`)."""
-    return grid.rays_in_rect() @ np.asarray(r_rect0, float)
+    """``(H, W, 3)`` float32 unit rays of the ERP pixels in cam0 coordinates (a function
+    of the rig only: compute it once and pass it to :func:`points_in_cam0`). Float32: a
+    point is a float32 product, and the rays' rounding (6e-8 relative) moves a point at
+    50 m by 3 micrometres."""
+    return (grid.rays_in_rect() @ np.asarray(r_rect0, float)).astype(np.float32)
 
 
 def points_in_cam0(range_m: np.ndarray, grid: ErpGrid, r_rect0: np.ndarray, *,
                    rays: np.ndarray = None) -> np.ndarray:
-    """``(H, W, 3)`` float32 points in cam0 coordinates: ``R_rect0.T @ p_rect``.
+    """``(H, W, 3)`` float32 points in cam0 coordinates: ``R_rect0.T @ p_rect``, the
+    float32 product of the range and :func:`cam0_rays`.
 
     ``rays``: :func:`cam0_rays` of the same grid and rotation, when the caller has them.
     """
     rays_cam0 = cam0_rays(grid, r_rect0) if rays is None else rays
-    return (np.asarray(range_m, np.float64)[..., None] * rays_cam0).astype(np.float32)
+    return np.asarray(range_m, np.float32)[..., None] * np.asarray(rays_cam0, np.float32)

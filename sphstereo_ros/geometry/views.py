@@ -90,6 +90,7 @@ class ViewMaps:
     spec: ViewSpec
     rotation: np.ndarray    # (3, 3): the view's axes in cam0's frame (X_cam0 = R X_view)
     index: np.ndarray       # (h, w) int64 flat index of the nearest ERP pixel, -1 outside
+    nearest: np.ndarray     # (h, w, 2) int16 (x, y) of that pixel, -1 outside (cv2.remap)
     z_per_m: np.ndarray     # (h, w) float32: the view ray's Z per metre of range
     map_x: np.ndarray       # (h, w) float32 continuous ERP coordinates (for the image)
     map_y: np.ndarray
@@ -117,18 +118,21 @@ def view_maps(spec: ViewSpec, grid, r_rect0: np.ndarray, valid: np.ndarray) -> V
     index = np.where(inside, y * grid.width + x, -1).astype(np.int64)
     seen = np.zeros(index.shape, bool)
     seen[inside] = np.asarray(valid).ravel()[index[inside]]
+    nearest = np.stack([np.where(inside, x, -1), np.where(inside, y, -1)], axis=-1)
     return ViewMaps(spec=spec, rotation=rotation, index=index,
+                    nearest=nearest.astype(np.int16),
                     z_per_m=(1.0 / norm).astype(np.float32),
                     map_x=pixels[..., 0].astype(np.float32),
                     map_y=pixels[..., 1].astype(np.float32), seen=float(seen.mean()))
 
 
 def view_depth(range_m: np.ndarray, maps: ViewMaps) -> np.ndarray:
-    """``(h, w)`` float32 depth in metres (Z in the view frame), NaN invalid."""
-    flat = np.asarray(range_m, np.float32).ravel()
-    picked = np.take(flat, np.maximum(maps.index, 0))
-    picked[maps.index < 0] = np.nan
-    return picked * maps.z_per_m
+    """``(h, w)`` float32 depth in metres (Z in the view frame), NaN invalid: the range of
+    the nearest ERP pixel (an integer map: OpenCV's remap copies that pixel, NaN outside
+    the grid) times the ray's Z per metre."""
+    picked = cv2.remap(np.asarray(range_m, np.float32), maps.nearest, None, cv2.INTER_NEAREST,
+                       borderMode=cv2.BORDER_CONSTANT, borderValue=float('nan'))
+    return cv2.multiply(picked, maps.z_per_m)
 
 
 def depth_millimetres(depth_m: np.ndarray) -> np.ndarray:
@@ -178,7 +182,11 @@ class ScanMaps:
     across: np.ndarray      # (len(order),) float32 horizontal distance per metre
 
 
-def scan_maps(spec: ScanSpec, grid, r_rect0: np.ndarray) -> ScanMaps:
+def scan_maps(spec: ScanSpec, grid, r_rect0: np.ndarray, range_min: float = 0.0) -> ScanMaps:
+    """The :class:`ScanMaps` of ``spec`` on ``grid``; with ``range_min`` > 0 only the
+    pixels whose ray can meet the height band at that range or farther are read (a ray
+    steeper than ``max_height_m / range_min`` reaches the band only nearer: a third of a
+    640 x 640 grid is read for a 0.1 m band at 0.25 m)."""
     if not spec.angle_min_deg < spec.angle_max_deg:
         raise ValueError(f'scan.angle_min_deg {spec.angle_min_deg:g} must be below '
                          f'scan.angle_max_deg {spec.angle_max_deg:g}')
@@ -193,6 +201,8 @@ def scan_maps(spec: ScanSpec, grid, r_rect0: np.ndarray) -> ScanMaps:
     step = spec.angle_increment_deg
     bin_of = np.floor((angle - spec.angle_min_deg) / step + 0.5).astype(np.int64)
     inside = (bin_of >= 0) & (bin_of < spec.count)
+    if range_min > 0:  # height = r * up within the band for some r >= range_min
+        inside &= (z >= spec.min_height_m / range_min) & (z <= spec.max_height_m / range_min)
     pixels = np.flatnonzero(inside)
     order = pixels[np.argsort(bin_of[pixels], kind='stable')]
     sorted_bins = bin_of[order]

@@ -376,6 +376,48 @@ def points_to_cloud(points: np.ndarray, *, header: Header,
     return msg
 
 
+def range_to_cloud(range_m: np.ndarray, rays, *, header: Header,
+                   colours: np.ndarray | None = None, organized: bool = True) -> PointCloud2:
+    """The PointCloud2 of :func:`points_to_cloud` for the points ``range_m * rays``, built
+    with no intermediate point array: the same message as
+    ``points_to_cloud(triangulation.points_in_cam0(range_m, ..., rays=rays), ...)``, bit for
+    bit (the same float32 products).
+
+    ``range_m``: (H, W) float32, NaN invalid; ``rays``: (H, W, 3) float32 unit rays, or
+    their x, y and z as three contiguous (H, W) planes (the layout it is built from);
+    ``colours``: (H, W, 3) uint8 RGB or (H, W) grey; ``organized`` False: the valid points
+    only, in row order (height 1, ``is_dense`` true).
+    """
+    range_m = np.ascontiguousarray(range_m, np.float32)
+    h, w = range_m.shape
+    planes = cv2.split(np.asarray(rays, np.float32)) if isinstance(rays, np.ndarray) \
+        else [np.asarray(plane, np.float32) for plane in rays]
+    # OpenCV's per-element float32 products (numpy's, bit for bit), then one interleave
+    channels = [cv2.multiply(range_m, plane) for plane in planes]
+    if colours is not None:
+        colours = np.asarray(colours)
+        if colours.dtype != np.uint8 or colours.shape[:2] != (h, w):
+            raise ImageConversionError(f'colours must be uint8 of shape {(h, w)} (x 3), got '
+                                       f'shape {colours.shape} dtype {colours.dtype}')
+        r, g, b = (colours,) * 3 if colours.ndim == 2 else cv2.split(colours)
+        zero = np.zeros((h, w), np.uint8)
+        order = [b, g, r, zero] if sys.byteorder == 'little' else [zero, r, g, b]
+        channels.append(cv2.merge(order).view(np.float32)[..., 0])  # 0x00RRGGBB bits
+    record = cv2.merge(channels)
+    if not organized:
+        record = record[np.isfinite(record[..., 0])][None]
+    names = 'xyz' if colours is None else ('x', 'y', 'z', 'rgb')
+    step = 4 * len(names)
+    fields = [PointField(name=name, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+              for i, name in enumerate(names)]
+    msg = PointCloud2(header=header, height=record.shape[0], width=record.shape[1],
+                      fields=fields, is_bigendian=sys.byteorder == 'big', point_step=step,
+                      row_step=step * record.shape[1],
+                      is_dense=not organized or bool(np.isfinite(record[..., 0]).all()))
+    _fill(msg.data, np.ascontiguousarray(record))
+    return msg
+
+
 def cloud_to_points(msg: PointCloud2) -> np.ndarray:
     """The x, y, z fields (FLOAT32, any offsets and padding) as (height * width, 3) float32."""
     offsets = {f.name: f.offset for f in msg.fields if f.datatype == PointField.FLOAT32}

@@ -179,18 +179,10 @@ def _points(frame: FrameOutputs, header) -> PointCloud2:
     the valid points only, coloured from the cam0 ERP image."""
     options = frame.settings.points
     step = options['stride']
-    rays = frame.prepared('points')  # cam0 rays of the strided grid
-    points = triangulation.points_in_cam0(frame.result.range_m[::step, ::step], None, None,
-                                          rays=rays)
-    colours = None
-    if options['color']:
-        erp = frame.result.erp0[::step, ::step]
-        colours = np.repeat(erp[..., None], 3, axis=-1) if erp.ndim == 2 else erp
-    if not options['organized']:
-        keep = np.isfinite(points[..., 0])
-        points = points[keep]
-        colours = colours[keep] if colours is not None else None
-    return conversions.points_to_cloud(points, header=header, colours=colours)
+    return conversions.range_to_cloud(
+        frame.result.range_m[::step, ::step], frame.prepared('points'), header=header,
+        colours=frame.result.erp0[::step, ::step] if options['color'] else None,
+        organized=options['organized'])
 
 
 def _points_needs(settings) -> frozenset:
@@ -198,9 +190,11 @@ def _points_needs(settings) -> frozenset:
 
 
 def _points_rays(pipeline, settings):
+    """cam0's rays of the strided grid as x, y and z planes (the layout
+    conversions.range_to_cloud builds from)."""
     step = settings.points['stride']
-    return np.ascontiguousarray(
-        triangulation.cam0_rays(pipeline.rig.erp, pipeline.rig.R_rect0)[::step, ::step])
+    rays = triangulation.cam0_rays(pipeline.rig.erp, pipeline.rig.R_rect0)[::step, ::step]
+    return tuple(np.ascontiguousarray(rays[..., i]) for i in range(3))
 
 
 # -- the scan and the views -------------------------------------------------------------------
@@ -217,8 +211,8 @@ def scan_limits(pipeline) -> tuple[float, float]:
 
 def _scan_prepare(pipeline, settings):
     from ..geometry.views import ScanSpec, scan_maps
-    rig = pipeline.rig
-    return scan_maps(ScanSpec(**settings.scan), rig.erp, rig.R_rect0), scan_limits(pipeline)
+    rig, limits = pipeline.rig, scan_limits(pipeline)
+    return scan_maps(ScanSpec(**settings.scan), rig.erp, rig.R_rect0, limits[0]), limits
 
 
 def _scan(frame: FrameOutputs, header) -> LaserScan:

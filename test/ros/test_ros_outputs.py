@@ -54,8 +54,9 @@ def test_prepared_once_per_pipeline_for_the_outputs_switched_on():
     bound = math.asin(rig.baseline / 2.0) * rig.erp.f_alpha  # the disparity at 2 m
     assert prepared['disparity']['max_disparity'] == pytest.approx(bound, rel=1e-9)
     assert prepared['disparity_colour'] == pytest.approx(bound, rel=1e-9)
-    assert prepared['points'].shape == (64, 64, 3)
-    np.testing.assert_allclose(np.linalg.norm(prepared['points'], axis=-1), 1.0, atol=1e-6)
+    rays = np.stack(prepared['points'], axis=-1)  # x, y, z planes
+    assert rays.shape == (64, 64, 3)
+    np.testing.assert_allclose(np.linalg.norm(rays, axis=-1), 1.0, atol=1e-6)
 
 
 def test_the_topics_table_has_one_row_per_record():
