@@ -235,21 +235,23 @@ def test_every_repeated_warning_is_logged_once_per_period(rig, images, tmp_path,
     /diagnostics, logged once (docs/node.md, "Promises")."""
     harness = Harness(write_small_params(tmp_path / 'params.yaml', rig, ANY_NAMESPACE), namespace='/once')
     try:
-        good_pair_is_correct(harness, images)
+        good_ns = good_pair_is_correct(harness, images)
         capfd.readouterr()
-        for _ in range(4):
+        for index in range(4):
             harness.send(0, harness.image_message(images[0][:120, :120].copy()))  # size
             harness.send(0, _image('nv12'))  # encoding
             harness.send(0, _torn(harness.image_message(images[0])))  # data
             harness.send(1, harness.image_message(images[1], stamp=Time()))  # zero stamp
-            harness.send(1, harness.image_message(images[1], stamp=harness.stamp(-0.3)))
+            earlier = good_ns - 300_000_000 + index * 1_000_000  # before the good pair's
+            harness.send(1, harness.image_message(images[1], stamp=Time(
+                sec=earlier // 10**9, nanosec=earlier % 10**9)))
             time.sleep(0.02)
         after = good_pair_is_correct(harness, images)
         status = 'once/disparity_node: input pairs'  # the node's full name, without the /
         found = counter(harness, status, 'Zero stamps cam1', 4, after)
         for key in ('Rejected: size', 'Rejected: encoding', 'Rejected: data'):
             assert int(found[status][2][key]) == 4, (key, found[status][2])
-        assert int(found[status][2]['Stamps backwards cam1']) >= 3
+        assert int(found[status][2]['Stamps backwards cam1']) == 4
         lines = capfd.readouterr().err.splitlines()
         for text in ('dropped (size)', 'dropped (encoding)', 'dropped (data)',
                      'image without a stamp (0) ignored', 'not later than the previous'):

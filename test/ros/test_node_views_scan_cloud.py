@@ -54,7 +54,7 @@ def reprojected(depth: np.ndarray, info) -> np.ndarray:
 
 @pytest.mark.parametrize('orientation', ['left_right', 'top_bottom'])
 def test_views_reprojected_as_depth_image_proc_does_land_on_the_nodes_points(
-        harness_of, orientation):
+        harness_of, orientation, capfd):
     rig = tilted_rig(orientation)
     topics = ('points', *(f'views/{n}/{w}' for n in VIEWS['names']
                           for w in ('depth', 'camera_info')), 'views/side/image')
@@ -93,6 +93,13 @@ def test_views_reprojected_as_depth_image_proc_does_land_on_the_nodes_points(
             assert np.abs(np.linalg.norm(cloud[near], axis=1) - length).min() < 1e-3
     image = harness.output(stamp, 'views/side/image')
     assert (image.width, image.height, image.encoding) == (40, 40, 'rgb8')
+    # each view's static_transform_publisher line, with the rotation it publishes
+    logged = [line for line in capfd.readouterr().err.splitlines()
+              if 'static_transform_publisher' in line and '_view_' in line]
+    assert len(logged) == 2, logged
+    q = transforms['front'][-1].transform.rotation
+    assert f'--qy {q.y:.9f} ' in logged[0] and \
+        logged[0].endswith('--frame-id cam0_optical --child-frame-id cam0_optical_view_front')
 
 
 def test_a_view_half_outside_the_lenses_publishes_no_number_there(harness_of):
