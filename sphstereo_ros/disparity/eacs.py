@@ -97,10 +97,11 @@ def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
         raise ValueError(f'axis: expected 0 or 1, got {axis!r}')
     if in_view.shape != flow.shape[:2]:
         raise ValueError(f'in_view: expected shape {flow.shape[:2]}, got {in_view.shape}')
-    disparity = -flow[..., axis].astype(np.float32)
+    disparity = np.negative(flow[..., axis], dtype=np.float32)
     valid = in_view & inside_image(flow)  # False for non-finite flow too
-    valid &= (disparity >= -negative_tolerance_px) & (disparity <= max_disparity_px)
-    disparity = np.maximum(disparity, 0.0)
+    with np.errstate(invalid='ignore'):
+        valid &= (disparity >= -negative_tolerance_px) & (disparity <= max_disparity_px)
+    np.maximum(disparity, np.float32(0.0), out=disparity)  # NaN stays NaN
     occluded = np.zeros_like(valid)
     miss = None
     if backward_flow is not None:
@@ -124,8 +125,9 @@ def select_disparity(flow: np.ndarray, *, axis: int, in_view: np.ndarray,
         valid &= ~speckles
     orthogonal = np.abs(flow[..., 1 - axis][valid])
     median, p95 = percentiles(orthogonal, (50.0, 95.0)) if orthogonal.size else (np.nan, np.nan)
-    across = np.where(valid, flow[..., 1 - axis], np.nan).astype(np.float32)
-    return EacsResult(disparity=np.where(valid, disparity, np.nan).astype(np.float32),
+    nan = np.float32(np.nan)  # float32 results with no float64 pass in between
+    across = np.where(valid, flow[..., 1 - axis].astype(np.float32, copy=False), nan)
+    return EacsResult(disparity=np.where(valid, disparity, nan),
                       valid=valid, orthogonal_median=float(median), orthogonal_p95=float(p95),
                       occluded=occluded, speckles=speckles, orthogonal=across,
                       ambiguous=ambiguous, disagrees=disagrees, round_trip=miss)
@@ -248,8 +250,10 @@ def round_trip_px(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
     target = _pixel_grid(*forward.shape[:2]) + _finite(forward, -1e6)
     back = cv2.remap(_finite(backward, 1e6), target, None, cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_CONSTANT, borderValue=(1e6, 1e6))
-    miss = cv2.magnitude(*cv2.split(forward + back))  # NaN where forward is
-    return np.where(np.isfinite(miss), miss, np.float32(np.inf))
+    np.add(forward, back, out=back)  # in place: no third (H, W, 2) array
+    miss = cv2.magnitude(*cv2.split(back))  # NaN where forward is
+    np.copyto(miss, np.float32(np.inf), where=~np.isfinite(miss))
+    return miss
 
 
 def _finite(flow: np.ndarray, fill: float) -> np.ndarray:

@@ -188,7 +188,7 @@ class StereoPipeline:
             occluded=np.zeros(shape, bool), orthogonal=None, fault=fault,
             confidence=_nan_like(shape),
             timings={'rectify': elapsed, 'search': 0.0, 'flow': 0.0, 'eacs': 0.0,
-                     'range': 0.0, 'total': elapsed})
+                     'confidence': 0.0, 'range': 0.0, 'total': elapsed})
 
     def rectify(self, image0: np.ndarray, image1: np.ndarray):
         """The ERP pair ``(erp0, erp1)`` of a fisheye pair (same dtype and channels)."""
@@ -228,6 +228,7 @@ class StereoPipeline:
                                 search=found if settings.ambiguity_check else None,
                                 agreement_px=settings.search_agreement_px)
         measured = self.measures_orthogonal  # SGBM's 0 across the axis is no measurement
+        tc = time.perf_counter()
         confidence = confidence_map(disparity=eacs.disparity, valid=eacs.valid, erp0=erp0,
                                     axis=axis, round_trip=eacs.round_trip, search=found,
                                     orthogonal=eacs.orthogonal if measured else None)
@@ -245,8 +246,8 @@ class StereoPipeline:
             rng = range_from_disparity(disparity, self.rig.erp, self.rig.baseline,
                                        min_range=self.min_range_m, max_range=self.max_range_m)
         t4 = time.perf_counter()
-        timings = {'rectify': t1 - t0, 'search': ts - t1, 'flow': t2 - ts, 'eacs': t3 - t2,
-                   'range': t4 - t3, 'total': t4 - t0}
+        timings = {'rectify': t1 - t0, 'search': ts - t1, 'flow': t2 - ts, 'eacs': tc - t2,
+                   'confidence': t3 - tc, 'range': t4 - t3, 'total': t4 - t0}
         return PipelineResult(disparity=disparity, valid=valid, range_m=rng,
                               orthogonal_median=eacs.orthogonal_median if measured else NAN,
                               orthogonal_p95=eacs.orthogonal_p95 if measured else NAN,

@@ -196,11 +196,32 @@ def test_backward_finest_scale_coarsens_only_the_backward_flow():
     # not the full-resolution result.
     assert abs(interior(backward)[..., 0].mean() + 2.3) < 0.1
     assert np.abs(backward - same.backward(image0, image1)).max() > 1e-3
-    # Equal to finest_scale: one and the same OpenCV object, identical results.
+    # Equal to finest_scale: an OpenCV object of its own (the directions run at once),
+    # identical results.
     equal = make_backend('dis', finest_scale=1, backward_finest_scale=1)
-    assert equal._dis_backward is equal._dis and coarse._dis_backward is not coarse._dis
+    assert equal._dis_backward is not equal._dis
     np.testing.assert_array_equal(equal.backward(image0, image1),
                                   make_backend('dis', finest_scale=1).backward(image0, image1))
+
+
+@pytest.mark.parametrize('seeded', [False, True])
+def test_both_directions_at_once_are_the_directions_one_after_the_other(seeded):
+    """forward_backward computes the backward flow in a thread of its own: the same
+    flows, bit for bit, as one after the other, from zero or from a start."""
+    image0, image1 = shifted_pair((96, 128), (2.3, 0.0))
+    backend = make_backend('dis', finest_scale=1, backward_finest_scale=2)
+    start = None
+    if seeded:
+        shift = np.zeros(image0.shape[:2] + (2,), np.float32)
+        shift[..., 0] = 2.0
+        start = (shift, -shift)
+    together = backend.forward_backward(image0, image1, start=start)
+    backend.concurrent = False
+    apart = backend.forward_backward(image0, image1, start=start)
+    for a, b in zip(together, apart):
+        np.testing.assert_array_equal(a, b)
+    assert backend._pool is not None  # the thread was used
+    assert np.abs(together[0] - together[1]).max() > 1.0  # two directions, not one twice
     with pytest.raises(ValueError, match='backward_finest_scale'):
         make_backend('dis', backward_finest_scale=-1)
 

@@ -92,7 +92,8 @@ def test_result_contract(room):
     # range is finite exactly where the disparity is positive
     np.testing.assert_array_equal(np.isfinite(result.range_m),
                                   result.valid & (np.nan_to_num(result.disparity) > 0))
-    assert set(result.timings) == {'rectify', 'search', 'flow', 'eacs', 'range', 'total'}
+    assert set(result.timings) == {'rectify', 'search', 'flow', 'eacs', 'confidence', 'range',
+                                   'total'}
     assert result.timings['total'] >= result.timings['flow'] > 0
     assert 0.0 <= result.orthogonal_median <= result.orthogonal_p95
     # grey input (replicated channels) and RGB input give results of the same quality

@@ -346,7 +346,8 @@ def test_diagnostics_and_warn_on_a_rotated_camera(harness_of, misalignment, leve
     values = output[2]
     residual = float(values['Orthogonal residual p50 (px)'])
     assert residual > 0.8 if level else residual < 0.3
-    for stage in ('convert', 'rectify', 'search', 'flow', 'eacs', 'range', 'publish'):
+    for stage in ('convert', 'rectify', 'search', 'flow', 'eacs', 'confidence', 'range',
+                  'publish'):
         assert 0.0 <= float(values[f'Stage {stage} mean (s)']) < 1.0
     # the last frame's pixels: valid, and what each rule rejected, shares of the grid
     shares = {k: float(v) for k, v in values.items() if k.startswith('Pixels')}

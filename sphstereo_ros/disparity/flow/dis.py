@@ -24,12 +24,13 @@ budget of a forward and a backward flow per frame.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
 
 from ...schema import defaults, spec
-from .base import FlowBackend, check_option, gradient_energy, to_gray
+from .base import FlowBackend, check_image_pair, check_option, gradient_energy, to_gray
 from .sgbm import SgbmFlow
 
 #: The defaults of every option: the schema's ``flow.dis.*`` (sphstereo_ros.schema).
@@ -166,18 +167,46 @@ class DisFlow(FlowBackend):
         if params['patch_stride'] > params['patch_size']:
             raise ValueError(f"patch_stride must be <= patch_size {params['patch_size']}, "
                              f"got {params['patch_stride']}")
-        self._dis_backward = self._dis  # the same object unless its level differs
+        # The backward flow has its own DIS object (its own buffers): the two directions
+        # are computed at once in two threads (forward_backward).
         backward = (params['finest_scale'] if backward_finest_scale is None else
                     check_option('backward_finest_scale', backward_finest_scale, int, 0))
-        if backward != params['finest_scale']:
-            self._dis_backward = cv2.DISOpticalFlow_create(PRESETS[preset])
-            for option, value in {**params, 'finest_scale': backward}.items():
-                getattr(self._dis_backward, 'set' + _PARAMETERS[option][0])(value)
+        self._dis_backward = cv2.DISOpticalFlow_create(PRESETS[preset])
+        for option, value in {**params, 'finest_scale': backward}.items():
+            getattr(self._dis_backward, 'set' + _PARAMETERS[option][0])(value)
+        self._pool = None  # the backward flow's thread, made at the first pair
+        self.concurrent = True
 
     @property
     def params(self) -> dict:
         """The parameter values in use, read back from OpenCV: option name -> value."""
         return {**_read(self._dis), 'backward_finest_scale': self._dis_backward.getFinestScale()}
+
+    def forward_backward(self, image0: np.ndarray, image1: np.ndarray, *,
+                         start=None) -> tuple[np.ndarray, np.ndarray]:
+        """Both flows of :meth:`FlowBackend.forward_backward`, the backward one in a
+        thread of its own while this one computes the forward one: OpenCV releases the
+        GIL in DIS, and its own threads do not fill two cores (3 ms of 38 at 640 x 640
+        on two cores, docs/benchmarks.md). The same flows as one after the other, bit for
+        bit (each direction has its own DIS object). ``concurrent`` False: one after the
+        other."""
+        check_image_pair(image0, image1)
+        if start is not None:
+            forward = lambda: self._flow_from(image0, image1, start[0])  # noqa: E731
+            backward = lambda: self._backward_from(image0, image1, start[1])  # noqa: E731
+        else:
+            forward = lambda: self._flow(image0, image1)  # noqa: E731
+            backward = lambda: self._backward(image0, image1)  # noqa: E731
+        if not self.concurrent:
+            return forward(), backward()
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix='dis_backward')
+        later = self._pool.submit(backward)
+        try:
+            first = forward()
+        finally:
+            second = later.result()  # never left running behind an exception
+        return first, second
 
     def _flow(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
         self.check_size(*image0.shape[:2])
