@@ -196,8 +196,13 @@ class StereoPipeline:
         return tuple(remap(img, self.maps, cam, fixed_point=self._fixed[cam])
                      for cam, img in enumerate((image0, image1)))
 
-    def __call__(self, image0: np.ndarray, image1: np.ndarray) -> PipelineResult:
-        """Disparity of one fisheye pair: uint8 ``(H, W)`` grey or ``(H, W, 3)`` RGB images."""
+    def __call__(self, image0: np.ndarray, image1: np.ndarray, *,
+                 with_range: bool | None = None) -> PipelineResult:
+        """Disparity of one fisheye pair: uint8 ``(H, W)`` grey or ``(H, W, 3)`` RGB images.
+
+        ``with_range``: compute the range for this pair (None: as constructed,
+        ``compute_range``); False leaves ``range_m`` None (the node, when no output that
+        needs it has a subscriber)."""
         t0 = time.perf_counter()
         erp0, erp1 = self.rectify(image0, image1)
         fault = camera_fault(erp0, erp1, self.maps.valid)
@@ -242,7 +247,7 @@ class StereoPipeline:
             rejected['low_confidence'] = int(np.count_nonzero(low))
         t3 = time.perf_counter()
         rng = None
-        if self.compute_range:
+        if self.compute_range if with_range is None else with_range:
             rng = range_from_disparity(disparity, self.rig.erp, self.rig.baseline,
                                        min_range=self.min_range_m, max_range=self.max_range_m)
         t4 = time.perf_counter()

@@ -197,6 +197,7 @@ class PipelineMonitor:
         self._last_pair_s: float | None = None
         self._last_frame_s: float | None = None
         self._idle: str | None = None
+        self._listening: tuple = ()  # the outputs with a subscriber at the last frame
         self._fault: str | None = None  # of the last frame: a blinded or duplicated camera
         self._refused = Counter()  # images refused since the last pair, by reason
         self._lock = threading.Lock()
@@ -218,6 +219,11 @@ class PipelineMonitor:
             self._idle = reason
         if reason is None:
             self.restart(now_s)
+
+    def set_listening(self, keys) -> None:
+        """The outputs that had a subscriber at the last frame (the only ones built)."""
+        with self._lock:
+            self._listening = tuple(keys)
 
     @property
     def idle(self) -> str | None:
@@ -346,6 +352,7 @@ class PipelineMonitor:
         latency, orthogonal = self._latency.snapshot(), self._orthogonal.snapshot()
         with self._lock:
             stages, replaced = dict(self._stages), self._replaced
+            listening = self._listening
             pixels = dict(self._pixels)
             last, last_pair = self._last_frame_s, self._last_pair_s
             rejected, fault = self._rejected.most_common(1), self._fault
@@ -359,7 +366,8 @@ class PipelineMonitor:
         values += [_kv('Pixels valid (%)' if name == 'valid' else
                        f'Pixels rejected: {name} (%)', float(share))
                    for name, share in pixels.items()]
-        values += [_kv('Pairs replaced unprocessed', replaced), _kv('Device', self._device),
+        values += [_kv('Outputs with subscribers', ', '.join(listening) or 'none'),
+                   _kv('Pairs replaced unprocessed', replaced), _kv('Device', self._device),
                    _kv('Backend', self._backend)]
         warnings = []
         if limits.expected_rate_hz > 0 and rate.rate_hz < limits.expected_rate_hz:

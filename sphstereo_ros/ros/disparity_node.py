@@ -567,9 +567,16 @@ class DisparityCore(LiveParameters, node_params.StartupQosErrors):
             state.pipeline.check_images(frame0.image, frame1.image)
         except ValueError as exc:
             raise Rejected('size', str(exc)) from None
-        result = state.pipeline(frame0.image, frame1.image)
+        listening = self._listening()
+        if isinstance(state.pipeline, StereoPipeline) and state.pipeline.compute_range:
+            # no range while no output that needs it has a subscriber
+            wanted = outputs.pipeline_needs(self._settings, listening)['with_range']
+            result = state.pipeline(frame0.image, frame1.image, with_range=wanted)
+        else:
+            result = state.pipeline(frame0.image, frame1.image)
         start = time.perf_counter()
-        if not self._publish(state, frame0.header, result, frame1.header.frame_id):
+        if not self._publish(state, frame0.header, result, frame1.header.frame_id,
+                             listening):
             return
         self._published_generation = generation
         stages = {'convert': frame0.convert_s + frame1.convert_s,
@@ -598,9 +605,21 @@ class DisparityCore(LiveParameters, node_params.StartupQosErrors):
         ``cam0_frame``: ``frame_id`` and ``rect_frame_id`` where set."""
         return outputs.frame_ids(self._settings, cam0_frame)
 
-    def _publish(self, state: State, header0: Header, result, cam1_frame: str = '') -> bool:
+    def _listening(self) -> frozenset:
+        """The keys of the outputs with a subscriber now (the publish lock held: no
+        publisher is destroyed meanwhile)."""
+        with self._publish_lock:
+            if self._closed:
+                return frozenset()
+            found = frozenset(key for key, publisher in self._outputs.items()
+                              if publisher.get_subscription_count() > 0)
+        self._monitor.set_listening(sorted(found))
+        return found
+
+    def _publish(self, state: State, header0: Header, result, cam1_frame: str = '',
+                 listening=None) -> bool:
         built, transforms = outputs.frame_messages(state, self._settings, result, header0,
-                                                   cam1_frame)
+                                                   cam1_frame, only=listening)
         # the publishers of the outputs switched on (swapped with the settings, between
         # two frames)
         messages = [(self._outputs[o.key], message) for o, message in built

@@ -370,17 +370,19 @@ def frame_names(settings, cam0_frame: str, cam1_frame: str = '') -> dict:
     return names
 
 
-def frame_messages(state, settings, result, header0, cam1_frame: str = '') -> tuple:
+def frame_messages(state, settings, result, header0, cam1_frame: str = '', *,
+                   only=None) -> tuple:
     """``([(output, message)], [(topic, transform)])`` of one result: the message of every
-    output ``settings`` switch on, in publishing order, each with the stamp of ``header0``
-    (cam0's image header) and the frame id of its record; and the transforms of the
-    frames they lie in (``geometry_msgs/TransformStamped``, cam0's frame the parent):
-    the rect frame's on ``topics.rect_transform`` first, then the scan's and each
-    view's. The node publishes them; ``sphstereo bag`` writes them."""
+    output ``settings`` switch on (of those whose key is in ``only``, when given: the node
+    builds no message nobody takes), in publishing order, each with the stamp of
+    ``header0`` (cam0's image header) and the frame id of its record; and the transforms
+    of the frames they lie in (``geometry_msgs/TransformStamped``, cam0's frame the
+    parent): the rect frame's on ``topics.rect_transform`` first, then the scan's and each
+    view's. The node publishes them; ``sphstereo bag`` writes them all."""
     names = frame_names(settings, header0.frame_id, cam1_frame)
     frame = FrameOutputs(state, result, settings)
     messages = [(o, o.build(frame, Header(stamp=header0.stamp, frame_id=names[o.frame])))
-                for o in switched_on(settings)]
+                for o in switched_on(settings) if only is None or o.key in only]
     return messages, frame_transforms(state, settings, header0, names)
 
 
@@ -415,10 +417,11 @@ def switched_on(settings) -> tuple[Output, ...]:
     return tuple(o for o in OUTPUTS.values() if o.on(settings)) + view_outputs(settings)
 
 
-def pipeline_needs(settings) -> dict:
+def pipeline_needs(settings, only=None) -> dict:
     """The keywords of ``pipelines.make_pipeline`` (``with_erp``, ``with_range``) for the
-    outputs ``settings`` switch on."""
-    needs = set().union(*(o.needs_of(settings) for o in switched_on(settings)))
+    outputs ``settings`` switch on (of those whose key is in ``only``, when given)."""
+    needs = set().union(*(o.needs_of(settings) for o in switched_on(settings)
+                          if only is None or o.key in only))
     return {keyword: need in needs for need, keyword in NEEDS.items()}
 
 

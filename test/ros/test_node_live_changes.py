@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from builtin_interfaces.msg import Time
 from rclpy.parameter import Parameter
 
 from sphstereo_ros.geometry.rig import make_rig
@@ -269,9 +270,10 @@ def test_stamps_a_few_ms_apart_with_exact_sync_say_approximate_sync(harness_of, 
     image0, image1 = render(rig)
     for _ in range(30):  # 1.5 s: the hint waits for a second without a pair
         stamp = harness.stamp()
+        later = Time(sec=stamp.sec + (stamp.nanosec + 3_000_000) // 10**9,
+                     nanosec=(stamp.nanosec + 3_000_000) % 10**9)  # exactly 3 ms apart
         harness.send(0, harness.image_message(image0, stamp=stamp))
-        harness.send(1, harness.image_message(image1, stamp=harness.stamp(0.003),
-                                              frame_id='cam1_optical'))
+        harness.send(1, harness.image_message(image1, stamp=later, frame_id='cam1_optical'))
         time.sleep(0.05)
     level, message, _ = status_of(harness, 'disparity_node: input pairs',
                                   lambda s: 'approximate_sync' in s[1])

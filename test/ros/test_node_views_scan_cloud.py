@@ -258,3 +258,37 @@ def test_a_yuv422_camera_is_taken_not_refused(harness_of):
            for r in raw]
     np.testing.assert_array_equal(got, expected_image(pipeline_of(harness.params_file)(*rgb)))
     assert np.isfinite(got).all() and (got >= 0).mean() > 0.3
+
+
+def test_only_the_outputs_with_a_subscriber_are_built(harness_of, monkeypatch):
+    """With range and points switched on and a subscriber on the disparity alone, the
+    node builds no range, no cloud, no range image; a subscriber on `range` brings them
+    (the range computed again, the right one), and /diagnostics says which outputs it
+    builds."""
+    from sphstereo_ros.disparity.pipeline import StereoPipeline
+    from test_node_support import pipeline_of
+    asked = []
+    real = StereoPipeline.__call__
+
+    def spy(self, image0, image1, **kwargs):  # the real pipeline, its keyword recorded
+        asked.append(kwargs.get('with_range'))
+        return real(self, image0, image1, **kwargs)
+    monkeypatch.setattr(StereoPipeline, '__call__', spy)
+    rig = tilted_rig()
+    harness = harness_of(rig, 'publish_range:=true', 'publish_points:=true')
+    images = render(rig)
+    stamp = harness.send_pair(*images)
+    harness.output(stamp)
+    assert asked[-1] is False
+    status = harness.diagnostic_values(stamp, until=lambda d: d[
+        'disparity_node: disparity output'][2].get('Outputs with subscribers') == 'disparity')
+    assert status['disparity_node: disparity output'][2]['Outputs with subscribers'] == \
+        'disparity'
+    harness.follow('range')
+    stamp = harness.send_pair(*images)
+    got = conversions.image_to_numpy(harness.output(stamp, 'range'))
+    assert asked[-1] is True
+    np.testing.assert_array_equal(got, pipeline_of(harness.params_file)(*images).range_m)
+    harness.diagnostic_values(stamp, until=lambda d: d[
+        'disparity_node: disparity output'][2].get('Outputs with subscribers') ==
+        'disparity, range')
