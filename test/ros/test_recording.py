@@ -29,8 +29,9 @@ def read_bag(path) -> dict:
     from geometry_msgs.msg import TransformStamped
     types['geometry_msgs/msg/TransformStamped'] = TransformStamped
     types['diagnostic_msgs/msg/DiagnosticArray'] = DiagnosticArray
-    from sensor_msgs.msg import PointCloud2
+    from sensor_msgs.msg import LaserScan, PointCloud2
     types['sensor_msgs/msg/PointCloud2'] = PointCloud2
+    types['sensor_msgs/msg/LaserScan'] = LaserScan
     reader = open_reader(path)
     try:
         out = {}
@@ -421,3 +422,40 @@ def test_ctrl_c_leaves_no_out_and_says_how_far_it_got(recorded, tmp_path):
     assert lines[-2].endswith(f'pairs done; nothing written to {out}'), lines
     assert 0 < int(lines[-2].split()[0]) < 450
     assert sorted(p.name for p in tmp_path.iterdir()) == ['long']  # no OUT, no staging
+
+
+def test_a_bag_gets_the_views_the_scan_and_the_lighter_cloud(recorded, tmp_path):
+    """The outputs for the rest of a stack go into OUT as the node publishes them: each
+    view's depth, CameraInfo and transform, the scan and its transform, the strided
+    coloured cloud; the depth is the view of the pipeline's range."""
+    import yaml
+    from sphstereo_ros.config import node_config
+    from sphstereo_ros.geometry.views import view_depth, view_maps
+    rig_params, bags = recorded
+    document = yaml.safe_load(rig_params.read_text())
+    section = document[next(iter(document))]['ros__parameters']
+    extra = {'publish_scan': True, 'publish_points': True,
+             'points': {'stride': 2, 'color': True},
+             'views': {'names': ['front'], 'front': {'width': 32, 'height': 24}}}
+    section.update(extra)
+    params = tmp_path / 'stack.yaml'
+    params.write_text(yaml.safe_dump(document))
+    out = tmp_path / 'out'
+    assert main(['bag', str(bags['mcap']), '--params', str(params), '--out', str(out),
+                 '--quiet']) == 0
+    got = read_bag(out)
+    for topic in ('/views/front/depth', '/views/front/camera_info', '/scan', '/points'):
+        assert len(got[topic]) == 3, topic
+    assert len(got['/views/front/transform']) == 1 and len(got['/scan/transform']) == 1
+    cloud = got['/points'][0][1]
+    assert (cloud.height, cloud.width) == (48, 48) and cloud.fields[-1].name == 'rgb'
+    inputs = read_bag(bags['mcap'])
+    images = [conversions.image_to_numpy(inputs[f'/cam{c}/image_raw'][0][1], want='rgb')
+              for c in (0, 1)]
+    pipeline = pipeline_of(rig_params)
+    result = pipeline(*images)
+    settings = node_config(load_params_file(params))
+    maps = view_maps(settings.view_list[0], pipeline.rig.erp, pipeline.rig.R_rect0,
+                     pipeline.maps.valid)
+    np.testing.assert_array_equal(conversions.image_to_numpy(got['/views/front/depth'][0][1]),
+                                  view_depth(result.range_m, maps))
