@@ -204,22 +204,29 @@ def test_backward_finest_scale_coarsens_only_the_backward_flow():
                                   make_backend('dis', finest_scale=1).backward(image0, image1))
 
 
-@pytest.mark.parametrize('seeded', [False, True])
+@pytest.mark.parametrize('seeded', [False, True, 'sgbm'])
 def test_both_directions_at_once_are_the_directions_one_after_the_other(seeded):
     """forward_backward computes the backward flow in a thread of its own: the same
-    flows, bit for bit, as one after the other, from zero or from a start."""
-    image0, image1 = shifted_pair((96, 128), (2.3, 0.0))
-    backend = make_backend('dis', finest_scale=1, backward_finest_scale=2)
+    flows, bit for bit, as one after the other, from zero, from a start or from SGBM's
+    seeds (one SGBM object: its two runs must not overlap), again and again."""
+    if seeded == 'sgbm':  # big enough for the two SGBM runs to overlap if they could
+        image0, image1 = near_object_pair(0, size=(320, 480))
+        backend = make_backend('dis', axis=0, seed='sgbm', seed_search_px=64)
+    else:
+        image0, image1 = shifted_pair((96, 128), (2.3, 0.0))
+        backend = make_backend('dis', finest_scale=1, backward_finest_scale=2)
     start = None
-    if seeded:
+    if seeded is True:
         shift = np.zeros(image0.shape[:2] + (2,), np.float32)
         shift[..., 0] = 2.0
         start = (shift, -shift)
-    together = backend.forward_backward(image0, image1, start=start)
+    runs = [backend.forward_backward(image0, image1, start=start) for _ in range(20)]
     backend.concurrent = False
     apart = backend.forward_backward(image0, image1, start=start)
-    for a, b in zip(together, apart):
-        np.testing.assert_array_equal(a, b)
+    for together in runs:
+        for a, b in zip(together, apart):
+            np.testing.assert_array_equal(a, b)
+    together = runs[0]
     assert backend._pool is not None  # the thread was used
     assert np.abs(together[0] - together[1]).max() > 1.0  # two directions, not one twice
     with pytest.raises(ValueError, match='backward_finest_scale'):

@@ -188,15 +188,20 @@ class DisFlow(FlowBackend):
         thread of its own while this one computes the forward one: OpenCV releases the
         GIL in DIS, and its own threads do not fill two cores (3 ms of 38 at 640 x 640
         on two cores, docs/benchmarks.md). The same flows as one after the other, bit for
-        bit (each direction has its own DIS object). ``concurrent`` False: one after the
-        other."""
+        bit (each direction has its own DIS object; SGBM's seeds, one object, are made
+        before the threads start). ``concurrent`` False: one after the other."""
         check_image_pair(image0, image1)
+        self.check_size(*image0.shape[:2])  # here, not in the threads: nothing shared there
         if start is not None:
-            forward = lambda: self._flow_from(image0, image1, start[0])  # noqa: E731
-            backward = lambda: self._backward_from(image0, image1, start[1])  # noqa: E731
-        else:
-            forward = lambda: self._flow(image0, image1)  # noqa: E731
-            backward = lambda: self._backward(image0, image1)  # noqa: E731
+            seeds, starts = (None, None), start
+        else:  # SGBM's seeds first, one after the other (one SGBM object)
+            seeds = (self._seed_flow(image0, image1),
+                     self._seed_flow(image0, image1, backward=True))
+            starts = (None, None)
+        forward = lambda: self._calc(self._dis, image0, image1, seeds[0],  # noqa: E731
+                                     start=starts[0])
+        backward = lambda: self._calc(self._dis_backward, image1, image0,  # noqa: E731
+                                      seeds[1], start=starts[1])
         if not self.concurrent:
             return forward(), backward()
         if self._pool is None:
