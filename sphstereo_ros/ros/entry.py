@@ -11,7 +11,14 @@ import signal
 import sys
 
 
+#: The signals :func:`_quiet_exit` has taken (a library may turn its SystemExit into
+#: another exception on the way out of an import: rclpy's C extension gives an
+#: ImportError).
+_SIGNALLED = []
+
+
 def _quiet_exit(signum, frame):
+    _SIGNALLED.append(signum)
     raise SystemExit(0)
 
 
@@ -22,6 +29,10 @@ def _run(load) -> None:
         main = load()
     except KeyboardInterrupt:  # a signal that came before the handlers were set
         sys.exit(0)
+    except Exception:
+        if _SIGNALLED:  # the signal's exit, turned into another exception by an import
+            sys.exit(0)
+        raise
     for signum, handler in previous.items():
         signal.signal(signum, handler)
     sys.exit(main())

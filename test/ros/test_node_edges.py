@@ -162,3 +162,36 @@ def test_the_console_entries_import_nothing_heavy_before_their_handlers(entry):
     done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           timeout=60, cwd=Path(__file__).resolve().parents[2])
     assert done.returncode == 0 and done.stdout.strip() == '[]', (done.stdout, done.stderr)
+
+
+def test_a_signal_an_import_turns_into_an_import_error_still_ends_quietly(monkeypatch):
+    """rclpy's C extension, hit by SIGTERM while it loads, raises an ImportError instead of
+    the handler's SystemExit: the console script still ends quietly with 0; an
+    ImportError with no signal stays an error."""
+    import signal as signals
+    from sphstereo_ros.ros import entry
+    monkeypatch.setattr(entry, '_SIGNALLED', [])
+
+    def load_hit_by_a_signal():
+        try:
+            signals.raise_signal(signals.SIGTERM)
+        except SystemExit:
+            raise ImportError('the C extension failed to be imported') from None
+    handlers = {s: signals.getsignal(s) for s in (signals.SIGINT, signals.SIGTERM)}
+    try:
+        with pytest.raises(SystemExit) as ended:
+            entry._run(load_hit_by_a_signal)
+    finally:  # the process would end here; this one goes on with its own handlers
+        for number, handler in handlers.items():
+            signals.signal(number, handler)
+    assert ended.value.code == 0
+    monkeypatch.setattr(entry, '_SIGNALLED', [])
+
+    def broken_install():
+        raise ImportError('no rclpy')
+    try:
+        with pytest.raises(ImportError, match='no rclpy'):
+            entry._run(broken_install)
+    finally:
+        for number, handler in handlers.items():
+            signals.signal(number, handler)
