@@ -227,7 +227,7 @@ def test_both_directions_at_once_are_the_directions_one_after_the_other(seeded):
         for a, b in zip(together, apart):
             np.testing.assert_array_equal(a, b)
     together = runs[0]
-    assert backend._pool is not None  # the thread was used
+    assert backend.threads_started == 20  # the thread was used
     assert np.abs(together[0] - together[1]).max() > 1.0  # two directions, not one twice
     with pytest.raises(ValueError, match='backward_finest_scale'):
         make_backend('dis', backward_finest_scale=-1)

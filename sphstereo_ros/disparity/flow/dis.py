@@ -24,7 +24,7 @@ budget of a forward and a backward flow per frame.
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
+import threading
 
 import cv2
 import numpy as np
@@ -174,8 +174,8 @@ class DisFlow(FlowBackend):
         self._dis_backward = cv2.DISOpticalFlow_create(PRESETS[preset])
         for option, value in {**params, 'finest_scale': backward}.items():
             getattr(self._dis_backward, 'set' + _PARAMETERS[option][0])(value)
-        self._pool = None  # the backward flow's thread, made at the first pair
         self.concurrent = True
+        self.threads_started = 0  # backward flows computed in a thread of their own
 
     @property
     def params(self) -> dict:
@@ -204,14 +204,26 @@ class DisFlow(FlowBackend):
                                       seeds[1], start=starts[1])
         if not self.concurrent:
             return forward(), backward()
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix='dis_backward')
-        later = self._pool.submit(backward)
+        # A plain thread a pair (some 0.1 ms), not a pool: nothing is left behind to be
+        # finalised (a pool's clean-up runs at garbage collection, where a signal's
+        # exception can only be printed as ignored)
+        answer = []
+
+        def run_backward():
+            try:
+                answer.append(backward())
+            except BaseException as exc:  # re-raised in the caller's thread
+                answer.append(exc)
+        thread = threading.Thread(target=run_backward, name='dis_backward', daemon=True)
+        thread.start()
+        self.threads_started += 1
         try:
             first = forward()
         finally:
-            second = later.result()  # never left running behind an exception
-        return first, second
+            thread.join()  # never left running behind an exception
+        if isinstance(answer[0], BaseException):
+            raise answer[0]
+        return first, answer[0]
 
     def _flow(self, image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
         self.check_size(*image0.shape[:2])
