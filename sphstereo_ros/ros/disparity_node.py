@@ -25,6 +25,7 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.timer import Timer
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Header
 
@@ -765,7 +766,7 @@ class DisparityCore(LiveParameters, node_params.StartupQosErrors):
         """Destroy what :meth:`_build` made (after :meth:`_stop_built`): the node is as
         before it (a managed node's cleanup)."""
         for entity in getattr(self, '_entities', ()):
-            if hasattr(entity, 'cancel'):
+            if isinstance(entity, Timer):
                 self.destroy_timer(entity)
             else:
                 self.destroy_subscription(entity)

@@ -26,6 +26,8 @@ from stereo_msgs.msg import DisparityImage
 from .. import schema
 from ..geometry import triangulation
 from ..geometry.rig import quaternion_from_matrix
+from ..geometry.views import (ScanSpec, depth_millimetres, scan_maps, scan_ranges, view_depth,
+                              view_image, view_maps)
 from ..params import ConfigError
 from . import conversions
 
@@ -205,18 +207,16 @@ def scan_limits(pipeline) -> tuple[float, float]:
     B f_alpha: beyond it the rig does not tell distances apart)."""
     rig = pipeline.rig
     low = pipeline.min_range_m or rig.baseline
-    high = getattr(pipeline, 'max_range_m', 0.0) or rig.baseline * rig.erp.f_alpha
+    high = pipeline.max_range_m or rig.baseline * rig.erp.f_alpha
     return float(low), float(high)
 
 
 def _scan_prepare(pipeline, settings):
-    from ..geometry.views import ScanSpec, scan_maps
     rig, limits = pipeline.rig, scan_limits(pipeline)
     return scan_maps(ScanSpec(**settings.scan), rig.erp, rig.R_rect0, limits[0]), limits
 
 
 def _scan(frame: FrameOutputs, header) -> LaserScan:
-    from ..geometry.views import scan_ranges
     maps, (low, high) = frame.prepared('scan')
     spec = maps.spec
     ranges = scan_ranges(frame.result.range_m, maps, low, high)
@@ -244,7 +244,6 @@ def _colour(frame: FrameOutputs, header) -> Image:
 
 def _view_prepare(spec):
     def prepare(pipeline, settings):
-        from ..geometry.views import view_maps
         rig = pipeline.rig
         maps = view_maps(spec, rig.erp, rig.R_rect0, pipeline.maps.valid)
         if maps.seen == 0.0:
@@ -259,7 +258,6 @@ def _view_prepare(spec):
 
 def _view_depth(key: str):
     def build(frame: FrameOutputs, header) -> Image:
-        from ..geometry.views import depth_millimetres, view_depth
         maps = frame.prepared(key)
         depth = view_depth(frame.result.range_m, maps)
         if maps.spec.encoding == '16UC1':
@@ -279,7 +277,6 @@ def view_camera_info(spec, header) -> CameraInfo:
 
 def _view_image(key: str):
     def build(frame: FrameOutputs, header) -> Image:
-        from ..geometry.views import view_image
         image = view_image(frame.result.erp0, frame.prepared(key))
         return conversions.numpy_to_image(image, 'rgb8' if image.ndim == 3 else 'mono8',
                                           header=header)
