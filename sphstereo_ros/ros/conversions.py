@@ -338,50 +338,33 @@ def disparity_to_message(disparity: np.ndarray, *, header: Header, f: float, t: 
                           max_disparity=float(max_disparity), delta_d=float(delta_d))
 
 
-def points_to_cloud(points: np.ndarray, *, header: Header,
-                    colours: np.ndarray | None = None) -> PointCloud2:
-    """A sensor_msgs/PointCloud2 with float32 fields x, y, z (metres), and with
-    ``colours`` a packed ``rgb`` field (PCL's layout: a float32 whose bits are
-    ``0x00RRGGBB``, as RViz and stereo_image_proc read it).
+def points_to_cloud(points: np.ndarray, *, header: Header) -> PointCloud2:
+    """A sensor_msgs/PointCloud2 with float32 fields x, y, z (metres).
 
     ``points`` is (N, 3) (an unorganised cloud, height 1) or (H, W, 3) (organised),
-    dtype float32; NaN marks a missing point and clears ``is_dense``. ``colours``: uint8
-    (..., 3) RGB of the same leading shape.
+    dtype float32; NaN marks a missing point and clears ``is_dense``.
     """
     points = np.asarray(points)
     if points.ndim not in (2, 3) or points.shape[-1] != 3 or points.dtype != np.float32:
         raise ImageConversionError('points must be a (N, 3) or (H, W, 3) float32 array, got '
                                    f'shape {points.shape} dtype {points.dtype}')
     grid = np.ascontiguousarray(points.reshape((1,) * (3 - points.ndim) + points.shape))
-    names = 'xyz' if colours is None else ('x', 'y', 'z', 'rgb')
     fields = [PointField(name=name, offset=4 * i, datatype=PointField.FLOAT32, count=1)
-              for i, name in enumerate(names)]
-    if colours is not None:
-        colours = np.asarray(colours)
-        if colours.dtype != np.uint8 or colours.shape != points.shape:
-            raise ImageConversionError(f'colours must be uint8 of shape {points.shape}, got '
-                                       f'shape {colours.shape} dtype {colours.dtype}')
-        packed = ((colours[..., 0].astype(np.uint32) << 16) |
-                  (colours[..., 1].astype(np.uint32) << 8) | colours[..., 2])
-        record = np.empty(grid.shape[:2] + (4,), np.float32)  # native byte order
-        record[..., :3] = grid
-        record[..., 3] = packed.reshape(grid.shape[:2]).view(np.float32)
-        grid = record
-    step = 4 * len(names)
+              for i, name in enumerate('xyz')]
     msg = PointCloud2(header=header, height=grid.shape[0], width=grid.shape[1], fields=fields,
-                      is_bigendian=_is_bigendian(grid.dtype), point_step=step,
-                      row_step=step * grid.shape[1],
-                      is_dense=bool(np.isfinite(grid[..., :3]).all()))
+                      is_bigendian=_is_bigendian(grid.dtype), point_step=12,
+                      row_step=12 * grid.shape[1], is_dense=bool(np.isfinite(grid).all()))
     _fill(msg.data, grid)
     return msg
 
 
 def range_to_cloud(range_m: np.ndarray, rays, *, header: Header,
                    colours: np.ndarray | None = None, organized: bool = True) -> PointCloud2:
-    """The PointCloud2 of :func:`points_to_cloud` for the points ``range_m * rays``, built
-    with no intermediate point array: the same message as
-    ``points_to_cloud(triangulation.points_in_cam0(range_m, ..., rays=rays), ...)``, bit for
-    bit (the same float32 products).
+    """The PointCloud2 of the points ``range_m * rays``, built with no intermediate point
+    array: without colours the same message as ``points_to_cloud(triangulation.
+    points_in_cam0(range_m, ..., rays=rays), ...)``, bit for bit (the same float32
+    products); with them a fourth float32 field ``rgb`` whose bits are ``0x00RRGGBB``
+    (PCL's layout, as RViz and stereo_image_proc read it).
 
     ``range_m``: (H, W) float32, NaN invalid; ``rays``: (H, W, 3) float32 unit rays, or
     their x, y and z as three contiguous (H, W) planes (the layout it is built from);
